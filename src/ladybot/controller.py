@@ -1,0 +1,250 @@
+"""The paper's look-ahead feedback controller (eq. 6 and 7) and the approach-from-above logic.
+
+Everything here is pure numpy: state in, command out. The scene (``ladybot.scene``) turns the
+commanded end-effector position into joint targets; the grasp loop (``ladybot.grasp``) wires
+prediction, controller and scene together.
+
+Eq. 6, look-ahead time::
+
+    t_L = alpha * ||p_ee - p_d||            clamped to [1, 150] frames / 240 Hz
+
+``alpha`` [s/m] is how many seconds to look ahead per metre between the suction cup and the
+target's *current* (observed) position: far away, the arm must aim at where the box will be
+when the arm gets there; close, at where it is now.
+
+Eq. 7, feedback step::
+
+    p_ee' = p_ee + min(1, beta / t_L) * (p_aim - p_ee)
+
+``beta`` [s] sets the fraction of the remaining way to the aim point commanded per control
+step. Far from the target (``beta / t_L < 1``) the step length is ``beta / alpha`` metres per
+step whatever the distance, i.e. a commanded approach speed of ``beta / (alpha * dt)`` m/s;
+within ``beta / alpha`` metres the command jumps to the aim point itself (fraction 1).
+
+``p_aim`` is the predicted future position ``p_d,k+L`` lifted to a hover height while the cup is
+not yet above it (:func:`approach_aim`): the cup approaches from above and only descends to the
+box top once it is close horizontally, so it never sweeps into a box's side.
+
+Chosen values and how: ``alpha = 0.5 s/m`` and ``beta = 1/240 s``. The natural scale of
+``alpha`` is the inverse of the speed at which the cup closes in (a cup closing at ~2 m/s
+needs about 0.5 s/m of look-ahead); ``beta = dt`` makes the commanded approach speed
+``1 / alpha = 2 m/s``, above what the UR5's 180 deg/s joints deliver, so the joints' speed
+limit, not the controller, bounds the approach, and fraction 1 is reached within 2 mm. They were
+picked by a grid over alpha in {0.25, 0.5, 1.0, 1.5} s/m and beta in {0.5, 1, 2} / 240 s with
+the ground-truth predictor on sequences from training seeds only (the test generator in
+``tests/test_grasp.py`` with seeds disjoint from those of the tests); the grid and the result
+are in ``benchmarks/bench_grasp.py --tune``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from ladybot.errors import LadybotError
+
+DT = 1.0 / 240.0
+"""Control and simulation period [s]."""
+
+BOX_HALF_HEIGHT = 0.0175
+"""Half the pudding box's height [m] (0.035 m lying on its largest face)."""
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Controller parameters (SI units).
+
+    alpha: eq. 6 gain [s/m], look-ahead seconds per metre of cup-to-target distance.
+    beta: eq. 7 gain [s], per-step move fraction is ``min(1, beta / t_L)``.
+    approach_height: hover height of the cup tip above the box top while approaching [m].
+    descend_radius: horizontal cup-to-aim distance under which the aim is the box top [m].
+    funnel_radius: horizontal distance above which the aim is the full hover height [m];
+        between the two radii the aim height falls linearly (a funnel over the box).
+    press_depth: how far below the box top the cup tip is aimed during descent [m], so
+        the contact query finds it touching.
+    slow_zone: height above the box top [m] under which the cup descends at no more than
+    descent_speed [m/s], so that it meets the box softly.
+    box_half_height: distance from the box centre to its top face [m].
+    lift_height: height the held box is lifted after suction [m].
+    lift_frames: length of the lift in control steps (frames at 240 Hz).
+    min_lookahead_frames, max_lookahead_frames: eq. 6 clamp, the trained range 1..150.
+    dt: control period [s].
+    """
+
+    alpha: float = 0.5
+    beta: float = 0.05
+    approach_height: float = 0.08
+    descend_radius: float = 0.012
+    funnel_radius: float = 0.06
+    press_depth: float = 0.004
+    slow_zone: float = 0.03
+    descent_speed: float = 0.1
+    box_half_height: float = BOX_HALF_HEIGHT
+    lift_height: float = 0.15
+    lift_frames: int = 96
+    min_lookahead_frames: int = 1
+    max_lookahead_frames: int = 150
+    dt: float = DT
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.alpha) and self.alpha > 0):
+            raise LadybotError(f"controller alpha must be a positive number of s/m, got {self.alpha}")
+        if not (np.isfinite(self.beta) and self.beta > 0):
+            raise LadybotError(f"controller beta must be a positive number of seconds, got {self.beta}")
+        if not 1 <= self.min_lookahead_frames <= self.max_lookahead_frames:
+            raise LadybotError(
+                "look-ahead clamp must satisfy 1 <= min <= max frames, got "
+                f"{self.min_lookahead_frames}..{self.max_lookahead_frames}"
+            )
+        if self.descend_radius <= 0 or self.funnel_radius <= self.descend_radius:
+            raise LadybotError("need 0 < descend_radius < funnel_radius")
+        if self.approach_height < 0 or self.lift_height <= 0 or self.lift_frames < 1:
+            raise LadybotError("approach_height >= 0, lift_height > 0 and lift_frames >= 1 needed")
+        if self.dt <= 0:
+            raise LadybotError(f"dt must be positive, got {self.dt}")
+
+
+class Phase(str, Enum):
+    """Where the grasp stands: approaching/descending, lifting a held box."""
+
+    APPROACH = "approach"
+    LIFT = "lift"
+
+
+@dataclass(frozen=True)
+class Command:
+    """One control step's output.
+
+    position: (3,) commanded cup-tip position [m]; suction: switch the suction on;
+    phase: the phase for the next step.
+    """
+
+    position: np.ndarray
+    suction: bool
+    phase: Phase
+
+
+def lookahead_time(
+    p_ee: np.ndarray,
+    p_target_now: np.ndarray,
+    alpha: float,
+    min_frames: int = 1,
+    max_frames: int = 150,
+    dt: float = DT,
+) -> float:
+    """Eq. 6: ``t_L = alpha * ||p_ee - p_target_now||`` [s], clamped to [min, max] frames * dt.
+
+    p_ee, p_target_now: (3,) positions [m]; alpha [s/m].
+    """
+    d = float(np.linalg.norm(np.asarray(p_ee, dtype=float) - np.asarray(p_target_now, dtype=float)))
+    return float(np.clip(alpha * d, min_frames * dt, max_frames * dt))
+
+
+def lookahead_frames(t_l: float, dt: float = DT) -> int:
+    """Look-ahead time [s] -> whole frames (at least 1)."""
+    return max(1, int(round(t_l / dt)))
+
+
+def controller_step(
+    p_ee: np.ndarray, p_pred_future: np.ndarray, t_l: float, beta: float
+) -> np.ndarray:
+    """Eq. 7: ``p_ee + min(1, beta / t_L) * (p_pred_future - p_ee)``; (3,) in, (3,) out [m]."""
+    if t_l <= 0:
+        raise LadybotError(f"look-ahead time must be positive, got {t_l}")
+    p_ee = np.asarray(p_ee, dtype=float)
+    frac = min(1.0, beta / t_l)
+    return p_ee + frac * (np.asarray(p_pred_future, dtype=float) - p_ee)
+
+
+def joint_reference_step(
+    q_ref: np.ndarray,
+    v_ref: np.ndarray,
+    q_goal: np.ndarray,
+    v_max: float,
+    a_max: float,
+    dt: float = DT,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Advance a speed- and acceleration-limited joint reference one step towards ``q_goal``.
+
+    q_ref, v_ref, q_goal: (J,) [rad], [rad/s], [rad]. Each joint heads for its goal at the
+    largest speed from which it can still brake, in whole steps of ``a_max * dt``, within the
+    remaining distance (at most ``v_max``), changing speed by at most ``a_max * dt`` per
+    step; a goal closer than one step at the new speed is reached exactly. Returns the new
+    (q_ref, v_ref); ``|v_ref| <= v_max`` always.
+    """
+    q_ref = np.asarray(q_ref, dtype=float)
+    v_ref = np.asarray(v_ref, dtype=float)
+    err = np.asarray(q_goal, dtype=float) - q_ref
+    a_dt = a_max * dt
+    # largest speed n * a_dt from which n braking steps of a_dt stop within |err|:
+    # |err| = a_dt * dt * n (n + 1) / 2
+    n = np.maximum(np.floor(0.5 * (np.sqrt(1.0 + 8.0 * np.abs(err) / (a_dt * dt)) - 1.0)), 1.0)
+    v_want = np.sign(err) * np.minimum(n * a_dt, v_max)
+    v_new = np.clip(v_want, v_ref - a_dt, v_ref + a_dt)
+    v_new = np.clip(v_new, -v_max, v_max)
+    snap = np.abs(err) <= np.abs(v_new) * dt
+    v_new = np.where(snap, err / dt, v_new)
+    return q_ref + v_new * dt, v_new
+
+
+def approach_aim(p_ee: np.ndarray, p_box_future: np.ndarray, config: ControllerConfig) -> np.ndarray:
+    """Aim point for the cup tip: above the predicted box centre, lowered as the cup closes in.
+
+    p_ee: (3,) cup tip; p_box_future: (3,) predicted box centre. Returns (3,): the box's x, y
+    and a height that is ``top + approach_height`` beyond ``funnel_radius`` horizontally,
+    ``top - press_depth`` within ``descend_radius``, linear in between.
+    """
+    p_ee = np.asarray(p_ee, dtype=float)
+    p_box = np.asarray(p_box_future, dtype=float)
+    d_xy = float(np.hypot(p_ee[0] - p_box[0], p_ee[1] - p_box[1]))
+    s = np.clip(
+        (d_xy - config.descend_radius) / (config.funnel_radius - config.descend_radius), 0.0, 1.0
+    )
+    top = p_box[2] + config.box_half_height
+    z = top - config.press_depth + s * (config.approach_height + config.press_depth)
+    return np.array([p_box[0], p_box[1], z])
+
+
+def descent_floor(z_prev: float, z_box: float, config: ControllerConfig) -> float:
+    """Lowest cup-tip height [m] to command next, given the previous command's height
+    ``z_prev``: down to ``slow_zone`` above the box top in one go, then at most
+    ``descent_speed * dt`` per step below the previous command (never below the aimed press)."""
+    top = z_box + config.box_half_height
+    slow = min(z_prev - config.descent_speed * config.dt, top + config.slow_zone)
+    return max(top - config.press_depth, slow)
+
+
+def grasp_command(
+    phase: Phase,
+    p_ee: np.ndarray,
+    p_box_future: np.ndarray,
+    t_l: float,
+    touching: bool,
+    lift_from: np.ndarray | None,
+    config: ControllerConfig,
+    prev_command: np.ndarray | None = None,
+) -> Command:
+    """One step of approach -> descend -> suction -> lift, as a pure function.
+
+    phase: current phase; p_ee: (3,) cup tip [m]; p_box_future: (3,) predicted target centre at
+    the look-ahead; t_l: eq. 6 look-ahead [s]; touching: the cup touches a box now; lift_from:
+    (3,) cup position when suction went on (LIFT phase only); prev_command: (3,) the previous
+    step's command (None at the first step). In APPROACH the eq. 7 step towards
+    :func:`approach_aim`, its height floored by :func:`descent_floor`; once touching, suction on
+    and LIFT. In LIFT, straight up ``lift_height`` above ``lift_from``.
+    """
+    p_ee = np.asarray(p_ee, dtype=float)
+    if phase is Phase.LIFT:
+        if lift_from is None:
+            raise LadybotError("LIFT phase needs the position the lift started from")
+        goal = np.asarray(lift_from, dtype=float) + np.array([0.0, 0.0, config.lift_height])
+        return Command(goal, True, Phase.LIFT)
+    if touching:
+        return Command(p_ee.copy(), True, Phase.LIFT)
+    aim = approach_aim(p_ee, p_box_future, config)
+    cmd = controller_step(p_ee, aim, t_l, config.beta)
+    z_prev = p_ee[2] if prev_command is None else float(prev_command[2])
+    cmd[2] = max(cmd[2], descent_floor(z_prev, float(p_box_future[2]), config))
+    return Command(cmd, False, Phase.APPROACH)

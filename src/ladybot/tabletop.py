@@ -1,0 +1,208 @@
+"""The table-top task composed from its stages: data -> windows -> train -> evaluate -> predict.
+
+The CLI and the report call these functions; each stage's own logic lives in its module.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .encoders import make_encoder
+from .episodes import TARGET_CLASSES, Episodes, load_split, read_meta
+from .errors import LadybotError
+from .evaluate import circle_fit, constant_velocity, predict, pose_errors, score, switch_rate
+from .instructions import Instruction, load_bags, read_bag_file, read_instruction_file
+from .runs import Run, load_run
+from .train import TrainConfig, train
+from .windows import WindowConfig, Windows, observed_to_input, tabletop_windows
+
+EVAL_SEED = 20_240_601  # fixed test windows: look-ahead, noise and box order drawn once
+NOISE_LEVELS = {"none": 0.0, "low": 0.001, "high": 0.01}
+
+
+def parse_noise(value: str | float | None, default: float) -> float:
+    """``none``/``low``/``high`` or a standard deviation in metres."""
+    if value is None:
+        return default
+    if isinstance(value, str) and value in NOISE_LEVELS:
+        return NOISE_LEVELS[value]
+    try:
+        sigma = float(value)
+    except ValueError:
+        raise LadybotError(f"noise must be none, low, high or a sigma in metres, got {value!r}") from None
+    if not np.isfinite(sigma) or sigma < 0:
+        raise LadybotError(f"noise sigma must be a finite number >= 0, got {value!r}")
+    return sigma
+
+
+def task_config(data_dir: str | Path, wcfg: WindowConfig) -> dict:
+    meta = read_meta(data_dir)
+    if abs(meta["fps"] - wcfg.fps) > 1e-9:
+        raise LadybotError(f"{data_dir}: data at {meta['fps']} fps, windows expect {wcfg.fps}")
+    return {"name": "tabletop", "data_dir": str(data_dir), "data_hash": meta["hash"], "window": asdict(wcfg)}
+
+
+def train_tabletop(
+    data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig, bag_file: str | Path | None = None,
+    wcfg: WindowConfig | None = None, progress: bool = True,
+) -> dict:
+    """Train LaDyNet on a data folder's training split; returns the run config."""
+    wcfg = wcfg or WindowConfig()
+    tcfg = task_config(data_dir, wcfg)
+    eps = load_split(data_dir, "train")
+    bags = load_bags("tabletop")
+    if bag_file is not None:
+        bags = read_bag_file(bag_file, bags)
+        tcfg["bag_file"] = str(bag_file)
+    encoder = make_encoder(cfg.encoder, cfg.encoder_path)
+
+    def make_windows(rng: np.random.Generator) -> Windows:
+        return tabletop_windows(eps.positions, eps.classes, rng, wcfg, n_classes=len(TARGET_CLASSES))
+
+    return train(run_dir, make_windows, bags, encoder, cfg, tcfg, progress=progress)
+
+
+@dataclass
+class LoadedRun:
+    """A run with its encoder and window geometry, ready to predict."""
+
+    run: Run
+    wcfg: WindowConfig
+    encoder: object | None
+    classes: tuple[str, ...]
+
+    def embed(self, texts: list[str]) -> list[np.ndarray | None]:
+        if self.encoder is None:
+            return [None] * len(texts)
+        return list(self.encoder.encode(texts))
+
+
+def open_run(run_dir: str | Path, device: str = "auto", encoder_path: str | None = None) -> LoadedRun:
+    """Load a table-top run and the encoder it was trained with (checked by key and size)."""
+    run = load_run(run_dir, device)
+    cfg = run.config
+    if cfg.get("task", {}).get("name") != "tabletop":
+        raise LadybotError(f"{run_dir}: not a table-top run (task {cfg.get('task', {}).get('name')!r})")
+    wcfg = WindowConfig(**cfg["task"]["window"])
+    enc = None
+    if cfg["encoder"] is not None:
+        enc = make_encoder(cfg["encoder"]["name"], encoder_path or cfg["train"].get("encoder_path"))
+        if enc.dim != run.spec.embed_dim:
+            raise LadybotError(
+                f"{run_dir}: trained with {cfg['encoder']['dim']}-D {cfg['encoder']['name']} embeddings, "
+                f"the encoder here gives {enc.dim}-D"
+            )
+        if enc.key != cfg["encoder"]["key"]:
+            raise LadybotError(f"{run_dir}: trained with encoder {cfg['encoder']['key']}, found {enc.key}")
+    return LoadedRun(run, wcfg, enc, tuple(cfg["classes"]))
+
+
+def test_windows(data_dir: str | Path, wcfg: WindowConfig, noise_sigma: float) -> tuple[Episodes, Windows]:
+    """The fixed evaluation windows of the test split."""
+    eps = load_split(data_dir, "test")
+    w = tabletop_windows(
+        eps.positions, eps.classes, np.random.default_rng(EVAL_SEED), wcfg, noise_sigma=noise_sigma,
+        n_classes=len(TARGET_CLASSES), keep_observed=True,
+    )
+    return eps, w
+
+
+def references(w: Windows, wcfg: WindowConfig, classes: tuple[str, ...]) -> dict:
+    """Constant-velocity and true-model-fit errors on the named box, per class (metres)."""
+    out = {}
+    rows = np.arange(len(w))
+    for ci, c in enumerate(classes):
+        obs = w.observed[rows, w.label[:, ci]]  # (B, W+1, 3)
+        cv = constant_velocity(obs, w.lookahead)
+        fit = cv if c == "linear" else circle_fit(obs, w.lookahead, wcfg.fps)
+        out[c] = {
+            "constant_velocity_m": float(pose_errors(cv, w.future[:, ci]).mean()),
+            "model_fit_m": float(pose_errors(fit, w.future[:, ci]).mean()),
+        }
+    return out
+
+
+def evaluate_tabletop(
+    run_dir: str | Path, data_dir: str | Path, instructions: str | Path | None = None,
+    noise: str | float | None = None, device: str = "auto", encoder_path: str | None = None,
+) -> dict:
+    """Tables 2/4 figures of a run on the test split (see ``ladybot eval tabletop --json``)."""
+    lr = open_run(run_dir, device, encoder_path)
+    meta = read_meta(data_dir)
+    if meta["hash"] != lr.run.config["task"]["data_hash"]:
+        raise LadybotError(
+            f"{data_dir}: data content hash {meta['hash'][:12]} differs from the data the run was "
+            f"trained on ({lr.run.config['task']['data_hash'][:12]})"
+        )
+    sigma = parse_noise(noise, lr.wcfg.noise_sigma)
+    bags = load_bags("tabletop")
+    _, w = test_windows(data_dir, lr.wcfg, sigma)
+    ins: list[Instruction] = (
+        read_instruction_file(instructions, lr.classes) if instructions else bags.evaluation_set()
+    )
+    embs = lr.embed([i.text for i in ins])
+    rows, preds = [], {}
+    for i, emb in zip(ins, embs):
+        ci = lr.classes.index(i.cls)
+        p = predict(lr.run.model, w, emb, lr.run.device)
+        preds[(i.id, i.cls)] = p
+        rows.append({"class": i.cls, "instruction_id": i.id, "instruction": i.text, **score(w, ci, p)})
+    switch = {}
+    for iid in dict.fromkeys(i.id for i in ins):
+        pair = {lr.classes.index(c): preds[(iid, c)] for c in lr.classes if (iid, c) in preds}
+        if len(pair) == len(lr.classes):
+            switch[iid] = switch_rate(w, pair)
+    return {
+        "rows": rows,
+        "switch_rate": switch,
+        "reference": references(w, lr.wcfg, lr.classes),
+        "config": {
+            "run": str(run_dir),
+            "data": str(data_dir),
+            "data_hash": meta["hash"],
+            "variant": lr.run.config["train"]["variant"],
+            "profile": lr.run.config["train"]["profile"],
+            "seed": lr.run.config["train"]["seed"],
+            "encoder": lr.run.config["encoder"],
+            "noise_sigma_m": sigma,
+            "eval_seed": EVAL_SEED,
+            "test_windows": len(w),
+            "ladybot_version": lr.run.config["ladybot_version"],
+        },
+    }
+
+
+def predict_one(lr: LoadedRun, observed: np.ndarray, lookahead_s: float, instruction: str) -> dict:
+    """Scores, chosen box and its predicted absolute position for one window.
+
+    ``observed: (N, W+1, 3)`` observed absolute positions of frames ``k-W..k`` (metres).
+    """
+    if not instruction or not instruction.strip():
+        raise LadybotError("empty instruction")
+    x = observed_to_input(np.asarray(observed, dtype=np.float64))
+    n, w, _ = x.shape
+    spec = lr.run.spec
+    if n * w * 3 != spec.pose_features:
+        raise LadybotError(f"window {observed.shape} does not fit the run (it takes {spec.pose_features // 3 // w} boxes x {w + 1} frames)")
+    max_s = lr.wcfg.max_lookahead / lr.wcfg.fps
+    if not 0 < lookahead_s <= max_s + 1e-9:
+        raise LadybotError(f"look-ahead must be in (0, {max_s:.3f}] s (the trained range), got {lookahead_s}")
+    win = Windows(
+        x=x[None], lookahead_s=np.array([lookahead_s], np.float32), valid=np.ones((1, 1), bool),
+        label=np.zeros((1, 1), np.int64), target=np.zeros((1, 1, 3), np.float32),
+        future=np.zeros((1, 1, 3)), anchor=observed[None, :, -1], episode=np.zeros(1, np.int64),
+        frame=np.zeros(1, np.int64), lookahead=np.zeros(1, np.int64),
+    )
+    emb = lr.embed([instruction.strip()])[0]
+    p = predict(lr.run.model, win, emb, lr.run.device)
+    choice = int(p.choice[0])
+    return {
+        "instruction": instruction,
+        "scores": p.probs[0].tolist(),
+        "choice": choice,
+        "position": (observed[choice, -1] + p.offset[0]).tolist(),
+        "lookahead_s": float(lookahead_s),
+    }

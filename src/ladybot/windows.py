@@ -1,0 +1,144 @@
+"""Windows of past poses and look-ahead targets, built vectorised from episode arrays.
+
+A :class:`Windows` batch is task-neutral, so the table-top and the hand task share the model,
+the trainer and the metrics. ``B`` windows, ``N`` input slots (boxes, or 1 hand), ``W`` frames,
+``D`` pose components (3 for a box, 63 for a hand), ``C`` classes an instruction can name.
+
+Table-top reading (``decisions.md``, "Windows and targets"), frames 0-based, current frame k:
+the input is ``p_obs[k-W+1..k] - p_obs[k-W..k-1]`` per box (observed = true + N(0, sigma)),
+``k >= W`` and ``k + L <= T - 1``, look-ahead ``L`` in 1..150 frames fed in seconds; the target
+is the true position at ``k + L`` minus the observed position at ``k`` of the named box; box
+order is shuffled per window.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .errors import LadybotError
+
+
+@dataclass
+class Windows:
+    """A batch of windows; see the module docstring for the letters."""
+
+    x: np.ndarray  # (B, N, W, D) float32 relative pose input
+    lookahead_s: np.ndarray  # (B,) float32 look-ahead time in seconds
+    valid: np.ndarray  # (B, C) bool: class c may be named for this window
+    label: np.ndarray  # (B, C) int64: input slot the selection head must pick when c is named
+    target: np.ndarray  # (B, C, D) float32: pose-head target (metres, relative to anchor)
+    future: np.ndarray  # (B, C, D) float64: true absolute future pose of the named thing
+    anchor: np.ndarray  # (B, A, D) float64: absolute = anchor[slot] + predicted offset
+    episode: np.ndarray  # (B,) int64 index into the source split
+    frame: np.ndarray  # (B,) int64 current frame k
+    lookahead: np.ndarray  # (B,) int64 look-ahead L in frames
+    observed: np.ndarray | None = None  # (B, N, W+1, 3) observed positions (references)
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+    @property
+    def n_classes(self) -> int:
+        return int(self.valid.shape[1])
+
+    def take(self, idx: np.ndarray) -> Windows:
+        """Sub-batch (all per-window arrays indexed by ``idx``)."""
+        kw = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            kw[f.name] = None if v is None else v[idx]
+        return Windows(**kw)
+
+    def anchor_for(self, slot: np.ndarray) -> np.ndarray:
+        """``(B, D)`` anchor of the chosen input slot (the only one when A == 1)."""
+        if self.anchor.shape[1] == 1:
+            return self.anchor[:, 0]
+        return self.anchor[np.arange(len(self)), slot]
+
+
+@dataclass(frozen=True)
+class WindowConfig:
+    """Window geometry and noise; defaults are the table-top reading of the paper."""
+
+    window: int = 50
+    max_lookahead: int = 150  # frames
+    noise_sigma: float = 0.01  # m, standard deviation per axis and frame
+    fps: float = 240.0
+
+
+def sample_frames(
+    rng: np.random.Generator, n_episodes: int, n_frames: int, cfg: WindowConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every valid current frame of every episode, each with a uniform look-ahead.
+
+    Returns ``episode, k, L`` each ``(n_episodes * (n_frames - 1 - window),)``: k runs over
+    ``window .. n_frames - 2`` and ``L ~ U{1 .. min(max_lookahead, n_frames - 1 - k)}``.
+    """
+    ks = np.arange(cfg.window, n_frames - 1)
+    if ks.size == 0:
+        raise LadybotError(f"episodes of {n_frames} frames are too short for a {cfg.window}-frame window")
+    ep = np.repeat(np.arange(n_episodes), ks.size)
+    k = np.tile(ks, n_episodes)
+    lmax = np.minimum(cfg.max_lookahead, n_frames - 1 - k)
+    lookahead = 1 + np.floor(rng.random(k.size) * lmax).astype(np.int64)
+    return ep.astype(np.int64), k.astype(np.int64), lookahead
+
+
+def tabletop_windows(
+    positions: np.ndarray,
+    box_classes: np.ndarray,
+    rng: np.random.Generator,
+    cfg: WindowConfig,
+    noise_sigma: float | None = None,
+    n_classes: int = 2,
+    keep_observed: bool = False,
+) -> Windows:
+    """All windows of a split with fresh noise, look-ahead and box order from ``rng``.
+
+    ``positions: (E, N, T, 3)`` true positions; ``box_classes: (E, N)`` motion class of each
+    box (classes ``0..n_classes-1`` can be named; others, e.g. "at rest", are distractors).
+    """
+    sigma = cfg.noise_sigma if noise_sigma is None else noise_sigma
+    e_count, n, t, d = positions.shape
+    ep, k, lookahead = sample_frames(rng, e_count, t, cfg)
+    b, w = k.size, cfg.window
+    pos_t = np.transpose(positions, (0, 2, 1, 3))  # (E, T, N, 3)
+    frames = k[:, None] + np.arange(-w, 1)[None, :]  # (B, W+1)
+    obs = pos_t[ep[:, None], frames] + sigma * rng.standard_normal((b, w + 1, n, d))  # (B, W+1, N, 3)
+    fut = pos_t[ep, k + lookahead]  # (B, N, 3)
+    perm = np.argsort(rng.random((b, n)), axis=1)  # input slot j shows box perm[:, j]
+    rows = np.arange(b)[:, None]
+    obs = np.take_along_axis(obs, perm[:, None, :, None], axis=2)
+    fut = np.take_along_axis(fut, perm[:, :, None], axis=1)
+    cls_in_slot = np.take_along_axis(box_classes[ep].astype(np.int64), perm, axis=1)  # (B, N)
+    label = np.stack([np.argmax(cls_in_slot == c, axis=1) for c in range(n_classes)], axis=1)
+    valid = np.stack([(cls_in_slot == c).any(axis=1) for c in range(n_classes)], axis=1)
+    current = obs[:, -1]  # (B, N, 3) observed at k
+    future = fut[rows, label]  # (B, C, 3)
+    target = future - current[rows, label]
+    obs_boxes = obs.transpose(0, 2, 1, 3)  # (B, N, W+1, 3)
+    x = np.diff(obs_boxes, axis=2).astype(np.float32)  # (B, N, W, 3)
+    return Windows(
+        x=x,
+        lookahead_s=(lookahead / cfg.fps).astype(np.float32),
+        valid=valid,
+        label=label,
+        target=target.astype(np.float32),
+        future=future,
+        anchor=current,
+        episode=ep,
+        frame=k,
+        lookahead=lookahead,
+        observed=obs_boxes if keep_observed else None,
+    )
+
+
+def observed_to_input(observed: np.ndarray) -> np.ndarray:
+    """``observed: (N, W+1, 3)`` absolute positions -> ``(N, W, 3)`` frame-to-frame increments."""
+    if observed.ndim != 3 or observed.shape[-1] != 3 or observed.shape[1] < 2:
+        raise LadybotError(f"observed positions must be (N, W+1, 3), got {observed.shape}")
+    if not np.all(np.isfinite(observed)):
+        raise LadybotError("observed positions contain NaN or infinite values")
+    return np.diff(observed, axis=1).astype(np.float32)

@@ -1,0 +1,142 @@
+"""Pure controller math: eq. 6/7, approach funnel, descent floor, joint reference limiter."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ladybot.controller import (
+    DT,
+    ControllerConfig,
+    Phase,
+    approach_aim,
+    controller_step,
+    descent_floor,
+    grasp_command,
+    joint_reference_step,
+    lookahead_frames,
+    lookahead_time,
+)
+from ladybot.errors import LadybotError
+
+
+def test_lookahead_time_is_eq6_and_clamped() -> None:
+    ee = np.array([0.5, 0.0, 0.3])
+    box = np.array([0.5, 0.0, 0.0])
+    assert lookahead_time(ee, box, alpha=0.5) == pytest.approx(0.15)
+    # clamp to 150 frames far away, to 1 frame on top of the target
+    assert lookahead_time(ee, box + [10.0, 0, 0], alpha=0.5) == pytest.approx(150 * DT)
+    assert lookahead_time(box, box, alpha=0.5) == pytest.approx(DT)
+    assert lookahead_frames(0.15) == 36
+    assert lookahead_frames(1e-6) == 1
+
+
+def test_controller_step_moves_eq7_fraction() -> None:
+    ee = np.zeros(3)
+    goal = np.array([1.0, 0.0, 0.0])
+    np.testing.assert_allclose(controller_step(ee, goal, t_l=0.5, beta=0.05), [0.1, 0, 0])
+    np.testing.assert_allclose(controller_step(ee, goal, t_l=0.01, beta=0.05), goal)
+    with pytest.raises(LadybotError):
+        controller_step(ee, goal, t_l=0.0, beta=0.05)
+
+
+def _run_point_controller(target_at, alpha: float, beta: float, steps: int) -> np.ndarray:
+    """A point end effector following eq. 6/7 with perfect prediction; returns (steps,) dist."""
+    ee = np.array([0.45, 0.0, 0.30])
+    dist = []
+    for k in range(steps):
+        t_l = lookahead_time(ee, target_at(k), alpha)
+        future = target_at(k + lookahead_frames(t_l))
+        ee = controller_step(ee, future, t_l, beta)
+        dist.append(np.linalg.norm(ee - target_at(k + 1)))
+    return np.array(dist)
+
+
+@pytest.mark.parametrize("alpha,beta", [(0.5, 0.05), (1.0, 0.02)])
+def test_converges_on_linear_target(alpha: float, beta: float) -> None:
+    start, vel = np.array([0.35, -0.3, 0.0175]), np.array([0.2, 0.3, 0.0])  # 0.36 m/s
+
+    def target(k: int) -> np.ndarray:
+        return start + vel * k * DT
+
+    dist = _run_point_controller(target, alpha, beta, 300)
+    assert dist[0] > 0.2
+    assert np.all(dist[150:] < 1e-3)
+
+
+def test_converges_on_circular_target() -> None:
+    centre, r, w = np.array([0.5, 0.1, 0.0175]), 0.05, -10.5
+
+    def target(k: int) -> np.ndarray:
+        a = w * k * DT
+        return centre + r * np.array([np.cos(a), np.sin(a), 0.0])
+
+    dist = _run_point_controller(target, 0.5, 0.05, 300)
+    assert np.all(dist[150:] < 1e-3)
+
+
+def test_approach_aim_hovers_far_and_descends_close() -> None:
+    cfg = ControllerConfig()
+    box = np.array([0.5, 0.1, 0.0175])
+    top = box[2] + cfg.box_half_height
+    far = approach_aim(np.array([0.3, -0.2, 0.3]), box, cfg)
+    np.testing.assert_allclose(far, [0.5, 0.1, top + cfg.approach_height])
+    close = approach_aim(np.array([0.505, 0.1, 0.06]), box, cfg)
+    np.testing.assert_allclose(close, [0.5, 0.1, top - cfg.press_depth])
+    mid = approach_aim(np.array([0.5 + 0.5 * (cfg.descend_radius + cfg.funnel_radius), 0.1, 0.1]),
+                       box, cfg)
+    assert top < mid[2] < top + cfg.approach_height
+
+
+def test_descent_floor_limits_speed_in_slow_zone() -> None:
+    cfg = ControllerConfig()
+    top = 0.0175 + cfg.box_half_height
+    assert descent_floor(0.3, 0.0175, cfg) == pytest.approx(top + cfg.slow_zone)
+    z = top + 0.01
+    assert descent_floor(z, 0.0175, cfg) == pytest.approx(z - cfg.descent_speed * cfg.dt)
+    assert descent_floor(top - 0.01, 0.0175, cfg) == pytest.approx(top - cfg.press_depth)
+
+
+def test_grasp_command_phases() -> None:
+    cfg = ControllerConfig()
+    ee = np.array([0.5, 0.0, 0.036])
+    box = np.array([0.5, 0.0, 0.0175])
+    cmd = grasp_command(Phase.APPROACH, ee, box, 0.01, False, None, cfg)
+    assert cmd.phase is Phase.APPROACH and not cmd.suction
+    assert cmd.position[2] < ee[2]
+    cmd = grasp_command(Phase.APPROACH, ee, box, 0.01, True, None, cfg)
+    assert cmd.phase is Phase.LIFT and cmd.suction
+    cmd = grasp_command(Phase.LIFT, ee, box, 0.01, True, ee, cfg)
+    np.testing.assert_allclose(cmd.position, ee + [0, 0, cfg.lift_height])
+    with pytest.raises(LadybotError):
+        grasp_command(Phase.LIFT, ee, box, 0.01, True, None, cfg)
+
+
+def test_joint_reference_respects_speed_and_acceleration() -> None:
+    q = np.zeros(3)
+    v = np.zeros(3)
+    goal = np.array([2.0, -1.0, 0.001])
+    vmax, amax = math.pi, 40.0
+    vs = []
+    for _ in range(600):
+        q_new, v_new = joint_reference_step(q, v, goal, vmax, amax)
+        assert np.all(np.abs(v_new) <= vmax + 1e-12)
+        np.testing.assert_allclose((q_new - q) / DT, v_new)
+        vs.append(v_new)
+        q, v = q_new, v_new
+    np.testing.assert_allclose(q, goal, atol=1e-9)
+    acc = np.abs(np.diff(np.array(vs)[:, :2], axis=0)) / DT
+    assert acc.max() <= amax + 1e-6
+    assert np.max(np.abs(np.array(vs))) == pytest.approx(vmax)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [dict(alpha=0.0), dict(beta=-1.0), dict(alpha=float("nan")), dict(min_lookahead_frames=0),
+     dict(descend_radius=0.1, funnel_radius=0.05), dict(lift_frames=0)],
+)
+def test_bad_config_is_rejected(kwargs: dict) -> None:
+    with pytest.raises(LadybotError):
+        ControllerConfig(**kwargs)
