@@ -90,9 +90,9 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.alpha) and self.alpha > 0):
-            raise LadybotError(f"controller alpha must be a positive number of s/m, got {self.alpha}")
+            raise LadybotError(f"controller alpha must be a positive s/m, got {self.alpha}")
         if not (np.isfinite(self.beta) and self.beta > 0):
-            raise LadybotError(f"controller beta must be a positive number of seconds, got {self.beta}")
+            raise LadybotError(f"controller beta must be a positive s, got {self.beta}")
         if not 1 <= self.min_lookahead_frames <= self.max_lookahead_frames:
             raise LadybotError(
                 "look-ahead clamp must satisfy 1 <= min <= max frames, got "
@@ -189,7 +189,9 @@ def joint_reference_step(
     return q_ref + v_new * dt, v_new
 
 
-def approach_aim(p_ee: np.ndarray, p_box_future: np.ndarray, config: ControllerConfig) -> np.ndarray:
+def approach_aim(
+    p_ee: np.ndarray, p_box_future: np.ndarray, config: ControllerConfig
+) -> np.ndarray:
     """Aim point for the cup tip: above the predicted box centre, lowered as the cup closes in.
 
     p_ee: (3,) cup tip; p_box_future: (3,) predicted box centre. Returns (3,): the box's x, y

@@ -174,7 +174,9 @@ def classify_outcome(
     return "wrong_pick", f"held box {held}, target was {target_index}"
 
 
-def _check_prediction(scores: np.ndarray, future: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+def _check_prediction(
+    scores: np.ndarray, future: np.ndarray, n: int
+) -> tuple[np.ndarray, np.ndarray]:
     scores = np.asarray(scores, dtype=float).reshape(-1)
     future = np.asarray(future, dtype=float).reshape(-1)
     if scores.shape != (n,) or future.shape != (3,):
@@ -225,6 +227,26 @@ def run_episode(
         scene = Scene(positions, gui=gui)
     else:
         scene.reset(positions)
+    try:
+        return _simulate(
+            scene, positions, observed_all, target_index, predictor, config, deadline, on_step
+        )
+    finally:
+        if own_scene:
+            scene.close()
+
+
+def _simulate(
+    scene: Scene,
+    positions: np.ndarray,
+    observed_all: np.ndarray,
+    target_index: int,
+    predictor: Predictor,
+    config: ControllerConfig,
+    deadline: int,
+    on_step: Callable[[Scene, StepInfo], None] | None,
+) -> EpisodeResult:
+    n = positions.shape[0]
     frames, scores_log, pred_log, chosen_log, ee_log, la_log, lat_log = [], [], [], [], [], [], []
     phase = Phase.APPROACH
     chosen: int | None = None
@@ -279,7 +301,8 @@ def run_episode(
             if phase is Phase.LIFT:
                 if lift_steps >= config.lift_frames:
                     break
-                cmd = grasp_command(phase, scene.cup_position(), lift_from, 1.0, True, lift_from, config)
+                p_ee = scene.cup_position()
+                cmd = grasp_command(phase, p_ee, lift_from, 1.0, True, lift_from, config)
                 scene.command_position(cmd.position)
                 lift_steps += 1
             scene.step()
@@ -295,8 +318,6 @@ def run_episode(
         min_height=config.box_half_height + 0.5 * config.lift_height, fault=fault,
     )
     sim_frames = scene.frame
-    if own_scene:
-        scene.close()
     return EpisodeResult(
         outcome=outcome,
         reason=reason,

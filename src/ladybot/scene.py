@@ -145,7 +145,9 @@ def _arm_info(client: int, body: int) -> _Arm:
 
 def _static_box(client: int, half: tuple[float, float, float], pos, rgba) -> int:
     col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=client)
-    vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=client)
+    vis = pb.createVisualShape(
+        pb.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=client
+    )
     return pb.createMultiBody(0.0, col, vis, pos, physicsClientId=client)
 
 
@@ -264,7 +266,8 @@ class Scene:
     def cup_position(self) -> np.ndarray:
         """Cup-tip position (3,) [m]."""
         st = pb.getLinkState(
-            self.robot, self.arm.cup_link, computeForwardKinematics=True, physicsClientId=self.client
+            self.robot, self.arm.cup_link, computeForwardKinematics=True,
+            physicsClientId=self.client,
         )
         return np.array(st[4])
 
@@ -351,8 +354,9 @@ class Scene:
 
     def box_positions(self) -> np.ndarray:
         """Simulated box centres (N, 3) [m]."""
+        c = self.client
         return np.array(
-            [pb.getBasePositionAndOrientation(b, physicsClientId=self.client)[0] for b in self.boxes]
+            [pb.getBasePositionAndOrientation(b, physicsClientId=c)[0] for b in self.boxes]
         )
 
     # ----------------------------------------------------------------- suction
@@ -393,7 +397,9 @@ class Scene:
             self.robot, self.arm.cup_link, body, -1, pb.JOINT_FIXED, (0, 0, 0),
             rel_pos, (0, 0, 0), rel_orn, (0, 0, 0, 1), physicsClientId=self.client,
         )
-        pb.changeConstraint(self._constraint, maxForce=SUCTION_MAX_FORCE, physicsClientId=self.client)
+        pb.changeConstraint(
+            self._constraint, maxForce=SUCTION_MAX_FORCE, physicsClientId=self.client
+        )
         self.held = i
         return i
 
@@ -465,7 +471,9 @@ class Scene:
         if width < 1 or height < 1:
             raise LadybotError(f"image size must be positive, got {width}x{height}")
         view = pb.computeViewMatrix(eye, target, (0, 0, 1), physicsClientId=self.client)
-        proj = pb.computeProjectionMatrixFOV(fov, width / height, 0.02, 5.0, physicsClientId=self.client)
+        proj = pb.computeProjectionMatrixFOV(
+            fov, width / height, 0.02, 5.0, physicsClientId=self.client
+        )
         img = pb.getCameraImage(
             width, height, view, proj, renderer=pb.ER_TINY_RENDERER, physicsClientId=self.client
         )

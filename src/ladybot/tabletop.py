@@ -206,3 +206,26 @@ def predict_one(lr: LoadedRun, observed: np.ndarray, lookahead_s: float, instruc
         "position": (observed[choice, -1] + p.offset[0]).tolist(),
         "lookahead_s": float(lookahead_s),
     }
+
+
+def prediction_samples(
+    run_dir: str | Path, data_dir: str | Path, per_class: int = 4, device: str = "auto", seed: int = 0
+) -> list[dict]:
+    """A few test windows per class with the named box's window, true and predicted future."""
+    lr = open_run(run_dir, device)
+    bags = load_bags("tabletop")
+    _, w = test_windows(data_dir, lr.wcfg, lr.wcfg.noise_sigma)
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(w), size=per_class, replace=False)
+    sub = w.take(pick)
+    out = []
+    for ci, c in enumerate(lr.classes):
+        p = predict(lr.run.model, sub, lr.embed([bags.canonical[c]])[0], lr.run.device)
+        pred_abs = sub.anchor_for(p.choice) + p.offset
+        for j in range(len(sub)):
+            out.append({
+                "cls": c, "observed": sub.observed[j, sub.label[j, ci]], "true": sub.future[j, ci],
+                "pred": pred_abs[j], "lookahead_s": float(sub.lookahead_s[j]),
+                "correct": bool(p.choice[j] == sub.label[j, ci]),
+            })
+    return out

@@ -1,0 +1,188 @@
+"""``ladybot`` command line: composes the stage modules; no logic of its own.
+
+Every failure the user can fix ends with ``ladybot: error: <one line>`` and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import LadybotError
+
+
+def _add_train_args(p: argparse.ArgumentParser) -> None:
+    from .train import VARIANTS
+
+    p.add_argument("--variant", choices=VARIANTS, default="bag")
+    p.add_argument("--profile", choices=("quick", "paper"), default="paper")
+    p.add_argument("--encoder", default="minilm", help="minilm (default, offline) or roberta")
+    p.add_argument("--encoder-path", help="local folder of the roberta weights")
+    p.add_argument("--epochs", type=int)
+    p.add_argument("--lr", type=float)
+    p.add_argument("--batch-size", type=int)
+    p.add_argument("--lam", type=float, help="loss weight of the pose MSE")
+    p.add_argument("--text-mix", type=float)
+    p.add_argument("--text-noise", type=float)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--device", default="auto", help="cpu, cuda or auto (default)")
+    p.add_argument("--threads", type=int, help="torch CPU threads")
+
+
+def _train_overrides(a: argparse.Namespace) -> dict:
+    from .train import TrainConfig
+
+    names = {f.name for f in fields(TrainConfig)} - {"profile"}
+    return {k: getattr(a, k) for k in names if hasattr(a, k) and getattr(a, k) is not None}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="ladybot", description="Language-guided dynamics (LaDyBot).")
+    ap.add_argument("--version", action="version", version=f"ladybot {__version__}")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    data = sub.add_parser("data", help="generate data sets").add_subparsers(dest="task", required=True)
+    d = data.add_parser("tabletop", help="moving-box episodes")
+    d.add_argument("--out", required=True)
+    d.add_argument("--episodes", type=int, default=120)
+    d.add_argument("--seed", type=int, default=0)
+    d = data.add_parser("hands", help="generated hand sequences in the F-PHAB layout")
+    d.add_argument("--out", required=True)
+    d.add_argument("--subjects", type=int, default=6)
+    d.add_argument("--sequences-per-action", type=int, default=20)
+    d.add_argument("--seed", type=int, default=0)
+
+    tr = sub.add_parser("train", help="train LaDyNet").add_subparsers(dest="task", required=True)
+    t = tr.add_parser("tabletop")
+    t.add_argument("--data", required=True)
+    t.add_argument("--out", required=True, help="run directory (resumed if it holds the same setup)")
+    t.add_argument("--bag", help="TSV class<TAB>text training bag replacing Table 1's")
+    _add_train_args(t)
+
+    ev = sub.add_parser("eval", help="evaluate a run").add_subparsers(dest="task", required=True)
+    e = ev.add_parser("tabletop")
+    e.add_argument("--run", required=True)
+    e.add_argument("--data", required=True)
+    e.add_argument("--instructions", help="TSV class<TAB>text; default: canonical and NI 1..4")
+    e.add_argument("--noise", help="none, low, high or sigma in metres (default: the training noise)")
+    e.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    e.add_argument("--device", default="auto")
+
+    p = sub.add_parser("predict", help="scores and future position for one window and any instruction")
+    p.add_argument("--run", required=True)
+    p.add_argument("--data", required=True)
+    p.add_argument("--split", default="test", choices=("train", "test"))
+    p.add_argument("--episode", type=int, required=True)
+    p.add_argument("--frame", type=int, required=True, help="current frame k (>= window)")
+    p.add_argument("--lookahead", type=float, required=True, help="seconds")
+    p.add_argument("--instruction", required=True)
+    p.add_argument("--noise", help="pose noise added to the window (default none)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto")
+
+    dm = sub.add_parser("demo", help="data -> train (bag, no-bag, no-language) -> eval -> report")
+    dm.add_argument("--out", default="out/demo")
+    dm.add_argument("--profile", choices=("quick", "paper"), default="quick")
+    dm.add_argument("--seed", type=int, default=0)
+    dm.add_argument("--device", default="auto")
+    dm.add_argument("--encoder", default="minilm")
+    dm.add_argument("--encoder-path")
+    return ap
+
+
+def cmd_data(a: argparse.Namespace) -> int:
+    if a.task == "tabletop":
+        from .episodes import TabletopDataConfig, write_dataset
+
+        meta = write_dataset(a.out, TabletopDataConfig(episodes=a.episodes, seed=a.seed))
+        s = meta["splits"]
+        print(f"wrote {a.out}: {s['train']['episodes']} train + {s['test']['episodes']} test episodes "
+              f"(hash {meta['hash'][:12]})")
+        return 0
+    from .hands import HandGenConfig, generate_hands
+
+    summary = generate_hands(HandGenConfig(subjects=a.subjects, sequences_per_action=a.sequences_per_action, seed=a.seed), a.out)
+    print(summary)
+    return 0
+
+
+def cmd_train(a: argparse.Namespace) -> int:
+    from .tabletop import train_tabletop
+    from .train import resolve_config
+
+    cfg = resolve_config("tabletop", a.profile, **_train_overrides(a))
+    train_tabletop(a.data, a.out, cfg, bag_file=a.bag)
+    print(f"trained {a.out} ({cfg.variant}, profile {cfg.profile}, {cfg.epochs} epochs)")
+    return 0
+
+
+def cmd_eval(a: argparse.Namespace) -> int:
+    from .io import write_json, write_text
+    from .report import tabletop_report
+    from .tabletop import evaluate_tabletop
+
+    res = evaluate_tabletop(a.run, a.data, a.instructions, a.noise, a.device)
+    write_json(Path(a.run) / "eval.json", res)
+    write_text(Path(a.run) / "report.md", "# LaDyBot table-top evaluation\n\n" + tabletop_report({res["config"]["variant"]: res}))
+    if a.json:
+        print(json.dumps(res, indent=2))
+    else:
+        from .report import tabletop_table
+
+        print(tabletop_table(res))
+    return 0
+
+
+def cmd_predict(a: argparse.Namespace) -> int:
+    from .episodes import load_split
+    from .tabletop import open_run, parse_noise, predict_one
+
+    lr = open_run(a.run, a.device)
+    eps = load_split(a.data, a.split)
+    if not 0 <= a.episode < len(eps):
+        raise LadybotError(f"episode {a.episode} out of range (split {a.split} has {len(eps)})")
+    w, t = lr.wcfg.window, eps.positions.shape[2]
+    if not w <= a.frame <= t - 1:
+        raise LadybotError(f"frame must be in {w}..{t - 1}, got {a.frame}")
+    obs = eps.positions[a.episode, :, a.frame - w : a.frame + 1]
+    sigma = parse_noise(a.noise, 0.0)
+    obs = obs + sigma * np.random.default_rng(a.seed).standard_normal(obs.shape)
+    out = predict_one(lr, obs, a.lookahead, a.instruction)
+    lf = round(a.lookahead * lr.wcfg.fps)
+    if a.frame + lf < t:
+        out["true_position_of_choice"] = eps.positions[a.episode, out["choice"], a.frame + lf].tolist()
+    out["box_classes"] = [["linear", "circular", "rest"][c] for c in eps.classes[a.episode]]
+    print(json.dumps(out, indent=2))
+    return 0
+
+
+def cmd_demo(a: argparse.Namespace) -> int:
+    from .pipeline import run_demo
+
+    print(run_demo(a.out, a.profile, seed=a.seed, device=a.device, encoder=a.encoder, encoder_path=a.encoder_path))
+    return 0
+
+
+COMMANDS = {"data": cmd_data, "train": cmd_train, "eval": cmd_eval, "predict": cmd_predict, "demo": cmd_demo}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.cmd](args)
+    except LadybotError as e:
+        print(f"ladybot: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ladybot: interrupted (finished epochs and stages are kept; re-run to resume)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

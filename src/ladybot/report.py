@@ -1,0 +1,168 @@
+"""Markdown tables and plots: our measured figures beside the paper's.
+
+Every number here is read from evaluation results passed in; the paper's figures come from
+:mod:`ladybot.paper` and only fill the reference rows.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import paper
+
+VARIANT_TABLES = {"bag": ("Table 2", paper.TABLE2), "no-bag": ("Table 4", paper.TABLE4)}
+VARIANT_TITLES = {
+    "bag": "LaDyBot trained with the instruction bag",
+    "no-bag": "LaDyBot trained without the instruction bag (canonical only)",
+    "no-language": "Ablation: no language (poses and look-ahead only)",
+}
+
+
+def _cell(s: float, e: float) -> str:
+    return f"{s:.3f} / {e:.4f}"
+
+
+def tabletop_table(result: dict) -> str:
+    """One variant's Table 2/4 layout: success / pose error (m), ours, paper and difference."""
+    variant = result["config"]["variant"]
+    name, ref = VARIANT_TABLES.get(variant, ("Ablation", None))
+    rows = {(r["class"], r["instruction_id"]): r for r in result["rows"]}
+    classes = list(dict.fromkeys(r["class"] for r in result["rows"]))
+    cols = [c for c in paper.COLUMNS if any((k, c) in rows for k in classes)]
+    head = ["", ""] + [("Canonical" if c == "canonical" else c.replace("NI", "NI ")) for c in cols]
+    lines = [
+        f"**{name}: {VARIANT_TITLES.get(variant, variant)}.** Object prediction success rate ↑ / "
+        f"pose prediction error (m) ↓ on {result['config']['test_windows']} test windows, "
+        f"pose noise σ = {result['config']['noise_sigma_m']} m.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for c in classes:
+        ours = [rows.get((c, col)) for col in cols]
+        lines.append(f"| {c.capitalize()} | ours | " + " | ".join(
+            _cell(r["success"], r["pose_error_m"]) if r else "–" for r in ours) + " |")
+        if ref is not None:
+            lines.append(f"| | paper | " + " | ".join(_cell(*ref[c][col]) for col in cols) + " |")
+            lines.append("| | Δ | " + " | ".join(
+                f"{r['success'] - ref[c][col][0]:+.3f} / {r['pose_error_m'] - ref[c][col][1]:+.4f}" if r else "–"
+                for r, col in zip(ours, cols)) + " |")
+    return "\n".join(lines)
+
+
+def extra_rows_table(result: dict) -> str:
+    """Rows whose instruction is not a paper column (a user's file)."""
+    extra = [r for r in result["rows"] if r["instruction_id"] not in paper.COLUMNS]
+    if not extra:
+        return ""
+    lines = ["| class | id | instruction | success ↑ | pose error (m) ↓ | n |", "|---|---|---|---|---|---|"]
+    for r in extra:
+        lines.append(f"| {r['class']} | {r['instruction_id']} | {r['instruction']} | {r['success']:.3f} | "
+                     f"{r['pose_error_m']:.4f} | {r['n']} |")
+    return "\n".join(lines)
+
+
+def reference_table(result: dict) -> str:
+    """Constant-velocity and true-model-fit errors beside the model's canonical error."""
+    canon = {r["class"]: r for r in result["rows"] if r["instruction_id"] == "canonical"}
+    lines = [
+        "| class | LaDyNet canonical (m) | constant velocity (m) | true-model fit (m) |",
+        "|---|---|---|---|",
+    ]
+    for c, ref in result["reference"].items():
+        ours = f"{canon[c]['pose_error_m']:.4f}" if c in canon else "–"
+        lines.append(f"| {c} | {ours} | {ref['constant_velocity_m']:.4f} | {ref['model_fit_m']:.4f} |")
+    return "\n".join(lines)
+
+
+def switch_table(results: dict[str, dict]) -> str:
+    """Share of windows whose pick follows the words, per variant and instruction pair."""
+    ids = list(dict.fromkeys(i for r in results.values() for i in r["switch_rate"]))
+    lines = ["| variant | " + " | ".join(ids) + " |", "|---|" + "---|" * len(ids)]
+    for v, r in results.items():
+        lines.append(f"| {v} | " + " | ".join(f"{r['switch_rate'][i]:.3f}" if i in r["switch_rate"] else "–" for i in ids) + " |")
+    return "\n".join(lines)
+
+
+def tabletop_report(results: dict[str, dict], plots: dict[str, str] | None = None) -> str:
+    """The table-top section: Tables 2 and 4 (and the ablation), references, switch rates."""
+    first = next(iter(results.values()))["config"]
+    parts = [
+        "## Table-top: object selection and pose prediction",
+        "",
+        f"Data hash `{first['data_hash'][:12]}`, evaluation seed {first['eval_seed']}, "
+        f"pose noise σ = {first['noise_sigma_m']} m.",
+        "",
+    ]
+    for v, r in results.items():
+        c = r["config"]
+        enc = c["encoder"]["name"] if c["encoder"] else "none"
+        parts += [tabletop_table(r), "", f"_Run `{c['run']}`: profile {c['profile']}, seed {c['seed']}, encoder {enc}._", ""]
+        extra = extra_rows_table(r)
+        if extra:
+            parts += [extra, ""]
+    parts += [
+        "### Reference points (same test windows, the true target)",
+        "",
+        "Constant velocity: least-squares line through the 51 observed positions, extrapolated. "
+        "True-model fit: knows the motion class; a line for linear boxes (so it equals constant "
+        "velocity there), a circle with angular speed searched over ±[10, 11] rad/s for circular ones. "
+        "These are references, not floors: with 1 cm noise on a 1 cm circle the fit is poorly conditioned.",
+        "",
+    ]
+    for v, r in results.items():
+        parts += [f"**{v}**", "", reference_table(r), ""]
+    parts += [
+        "### Selection follows the words",
+        "",
+        "Share of test windows on which both classes' instructions of a pair pick their own box "
+        "(a model that ignores the words scores at most 0.5 here).",
+        "",
+        switch_table(results),
+        "",
+    ]
+    for name, path in (plots or {}).items():
+        parts += [f"![{name}]({path})", ""]
+    return "\n".join(parts)
+
+
+def plot_predictions(samples: list[dict], path: str | Path) -> Path:
+    """Predicted vs true future positions for a few test windows per class (top view).
+
+    Each sample: ``observed (W+1, 3)`` of the named box, ``true (3,)``, ``pred (3,)``,
+    ``cls``, ``lookahead_s``, ``correct`` (bool: the named box was picked).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    classes = list(dict.fromkeys(s["cls"] for s in samples))
+    per = max(sum(s["cls"] == c for s in samples) for c in classes)
+    fig, axes = plt.subplots(len(classes), per, figsize=(2.6 * per, 2.6 * len(classes)), squeeze=False)
+    for row, c in enumerate(classes):
+        mine = [s for s in samples if s["cls"] == c]
+        for col in range(per):
+            ax = axes[row][col]
+            if col >= len(mine):
+                ax.axis("off")
+                continue
+            s = mine[col]
+            o = np.asarray(s["observed"])
+            ax.plot(o[:, 0], o[:, 1], ".", color="0.6", ms=3, label="observed window")
+            ax.plot(*s["true"][:2], "o", color="tab:green", label="true future")
+            ax.plot(*s["pred"][:2], "x", color="tab:red" if not s["correct"] else "tab:blue", ms=9,
+                    mew=2, label="predicted")
+            ax.set_title(f"{c}, L = {s['lookahead_s']:.2f} s", fontsize=8)
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.tick_params(labelsize=6)
+    axes[0][0].legend(fontsize=6, loc="best")
+    fig.suptitle("Predicted (x) vs true (o) future position, top view (m); red x: wrong box picked", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,81 @@
+import numpy as np
+import pytest
+
+from ladybot.encoders import CachedEncoder, RobertaEncoder, make_encoder
+from ladybot.errors import LadybotError
+
+
+def test_cache_computes_each_text_once_and_survives_a_new_instance(tmp_path, fake_encoder):
+    enc = CachedEncoder(fake_encoder, tmp_path)
+    a = enc.encode(["go straight", "spin", "go straight"])
+    assert a.shape == (3, 8) and np.array_equal(a[0], a[2])
+    assert fake_encoder.calls == [["go straight", "spin"]]
+    again = CachedEncoder(fake_encoder, tmp_path).encode(["spin", "go straight"])
+    assert np.array_equal(again, a[[1, 0]])
+    assert len(fake_encoder.calls) == 1  # served from disk
+    assert len(list((tmp_path / "embeddings" / "fake-0").glob("*.npy"))) == 2
+
+
+def test_cache_recovers_from_a_corrupt_entry(tmp_path, fake_encoder):
+    enc = CachedEncoder(fake_encoder, tmp_path)
+    v = enc.encode(["x"])
+    next((tmp_path / "embeddings" / "fake-0").glob("*.npy")).write_bytes(b"garbage")
+    assert np.array_equal(CachedEncoder(fake_encoder, tmp_path).encode(["x"]), v)
+
+
+def test_empty_instruction_is_refused(tmp_path, fake_encoder):
+    with pytest.raises(LadybotError, match="empty instruction"):
+        CachedEncoder(fake_encoder, tmp_path).encode(["  "])
+
+
+def test_unknown_encoder(tmp_path):
+    with pytest.raises(LadybotError, match="unknown encoder"):
+        make_encoder("word2vec", cache_dir=tmp_path)
+
+
+def test_minilm_is_real_and_offline(tmp_path):
+    enc = make_encoder("minilm", cache_dir=tmp_path)
+    v = enc.encode(["Pick the objects that are pushed linearly", "Grab objects zooming in a straight line",
+                    "Pick the objects that are spinning circularly"])
+    assert v.shape == (3, 384)
+    assert np.allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-5)
+    # a real sentence encoder puts the two straight-line sentences closer than linear vs circular
+    assert v[0] @ v[1] > 0.3 and v[0] @ v[1] != pytest.approx(1.0)
+    assert np.all(np.isfinite(v))
+
+
+def _tiny_roberta(path):
+    """A randomly initialised RoBERTa with a small trained BPE tokenizer, saved like a real one."""
+    from tokenizers import Tokenizer, models, pre_tokenizers, trainers
+    from transformers import PreTrainedTokenizerFast, RobertaConfig, RobertaModel
+
+    tok = Tokenizer(models.BPE(unk_token="<unk>"))
+    tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    trainer = trainers.BpeTrainer(vocab_size=300, special_tokens=["<s>", "<pad>", "</s>", "<unk>", "<mask>"])
+    tok.train_from_iterator(["pick the objects that are pushed linearly", "spinning circularly in a loop"], trainer)
+    fast = PreTrainedTokenizerFast(tokenizer_object=tok, bos_token="<s>", eos_token="</s>", unk_token="<unk>",
+                                   pad_token="<pad>", mask_token="<mask>")
+    fast.save_pretrained(path)
+    cfg = RobertaConfig(vocab_size=fast.vocab_size + 5, hidden_size=32, num_hidden_layers=2, num_attention_heads=2,
+                        intermediate_size=64, max_position_embeddings=64, pad_token_id=1)
+    RobertaModel(cfg).save_pretrained(path)
+
+
+def test_roberta_loads_from_a_local_folder_through_the_same_code(tmp_path):
+    model_dir = tmp_path / "tiny-roberta"
+    _tiny_roberta(model_dir)
+    enc = make_encoder("roberta", path=model_dir, cache_dir=tmp_path / "cache")
+    assert enc.dim == 32 and enc.key.startswith("roberta-")
+    v = enc.encode(["pick the objects", "spinning in a loop now", "pick the objects"])
+    assert v.shape == (3, 32) and np.allclose(v[0], v[2])
+    assert not np.allclose(v[0], v[1])
+    assert np.allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-5)
+
+
+def test_roberta_absent_gives_a_clear_message(tmp_path, monkeypatch):
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "empty-hf"))
+    monkeypatch.delenv("LADYBOT_ROBERTA", raising=False)
+    with pytest.raises(LadybotError, match="--encoder-path"):
+        RobertaEncoder("roberta-base-that-is-not-here")
+    with pytest.raises(LadybotError, match="config.json"):
+        RobertaEncoder(tmp_path)

@@ -1,0 +1,227 @@
+"""Grasp loop end to end in DIRECT, outcome classification, Wilson interval.
+
+The trajectory generator here is the tests' own (linear + circular + at rest, no overlap);
+its seeds (0..) are disjoint from the training seeds (1000..) alpha and beta were tuned on.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ladybot.controller import ControllerConfig
+from ladybot.errors import LadybotError
+from ladybot.grasp import (
+    GroundTruthPredictor,
+    classify_outcome,
+    run_episode,
+    wilson_interval,
+)
+from ladybot.scene import Scene
+
+T, DT, Z = 400, 1.0 / 240.0, 0.0175
+LINEAR, CIRCULAR, REST = 0, 1, 2
+
+
+def _linear(rng: np.random.Generator) -> np.ndarray:
+    v = rng.uniform(0.3, 0.4)
+    length = v * (T - 1) * DT
+    while True:
+        h = rng.uniform(0, 2 * np.pi)
+        d = np.array([np.cos(h), np.sin(h)])
+        s = np.array([rng.uniform(0.3, 0.7), rng.uniform(-0.4, 0.4)])
+        e = s + length * d
+        if 0.3 <= e[0] <= 0.7 and -0.4 <= e[1] <= 0.4:
+            break
+    xy = s + np.outer(np.arange(T) * DT * v, d)
+    return np.column_stack([xy, np.full(T, Z)])
+
+
+def _circular(rng: np.random.Generator) -> np.ndarray:
+    r = rng.uniform(0.01, 0.05)
+    w = rng.uniform(10.0, 11.0) * rng.choice([-1.0, 1.0])
+    c = np.array([rng.uniform(0.3, 0.7), rng.uniform(-0.4, 0.4)])
+    a = rng.uniform(0, 2 * np.pi) + w * np.arange(T) * DT
+    return np.column_stack([c[0] + r * np.cos(a), c[1] + r * np.sin(a), np.full(T, Z)])
+
+
+def _rest(rng: np.random.Generator) -> np.ndarray:
+    return np.tile([rng.uniform(0.3, 0.7), rng.uniform(-0.4, 0.4), Z], (T, 1))
+
+
+def _overlap(pos: np.ndarray, gap: float = 0.01) -> bool:
+    for i in range(len(pos)):
+        for j in range(i + 1, len(pos)):
+            d = np.abs(pos[i, :, :2] - pos[j, :, :2])
+            if np.any((d[:, 0] < 0.089 + gap) & (d[:, 1] < 0.110 + gap)):
+                return True
+    return False
+
+
+def make_episode(seed: int) -> np.ndarray:
+    """(3, 400, 3): box 0 linear, box 1 circular, box 2 at rest, never overlapping."""
+    rng = np.random.default_rng(seed)
+    while True:
+        pos = np.stack([_linear(rng), _circular(rng), _rest(rng)])
+        if not _overlap(pos):
+            return pos
+
+
+@pytest.fixture(scope="module")
+def scene():
+    s = Scene(make_episode(0))
+    yield s
+    s.close()
+
+
+# ---------------------------------------------------------------- pure pieces
+def test_wilson_interval_known_values() -> None:
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
+    lo, hi = wilson_interval(10, 10)
+    assert lo == pytest.approx(0.7225, abs=1e-4) and hi == 1.0
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+    with pytest.raises(LadybotError):
+        wilson_interval(11, 10)
+
+
+def test_classify_outcome_staged_cases() -> None:
+    boxes = np.array([[0.5, 0.0, 0.20], [0.4, 0.2, Z], [0.6, -0.2, Z]])
+    cup = np.array([0.5, 0.0, 0.22])
+    h = Z + 0.075
+    assert classify_outcome(0, boxes, cup, 0, h) == ("success", "")
+    outcome, reason = classify_outcome(0, boxes, cup, 1, h)
+    assert outcome == "wrong_pick" and "target was 1" in reason
+    assert classify_outcome(None, boxes, cup, 0, h)[0] == "fail_pick"
+    # attached but never lifted (e.g. dragged along the belt)
+    assert classify_outcome(1, boxes, cup, 1, h)[0] == "fail_pick"
+    # attached, lifted, but far from the cup
+    assert classify_outcome(0, boxes, cup + [0.2, 0, 0], 0, h)[0] == "fail_pick"
+    # any scene fault is a fail pick with its reason
+    assert classify_outcome(0, boxes, cup, 0, h, fault="ik: cannot reach") == (
+        "fail_pick", "ik: cannot reach")
+
+
+def test_ground_truth_predictor_reads_true_future() -> None:
+    pos = make_episode(3)
+    gt = GroundTruthPredictor(pos, CIRCULAR)
+    gt.set_frame(100)
+    scores, future = gt.predict(pos[:, 50:101], 10 * DT)
+    np.testing.assert_array_equal(scores, [0, 1, 0])
+    np.testing.assert_allclose(future, pos[CIRCULAR, 110])
+    gt.set_frame(395)
+    np.testing.assert_allclose(gt.predict(pos[:, 345:396], 0.5)[1], pos[CIRCULAR, -1])
+    with pytest.raises(LadybotError):
+        GroundTruthPredictor(pos, 3)
+
+
+# ---------------------------------------------------------------- end to end
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("target", [LINEAR, CIRCULAR])
+def test_gt_grasp_succeeds_and_joint_speed_stays_limited(
+    scene: Scene, seed: int, target: int
+) -> None:
+    pos = make_episode(seed)
+    r = run_episode(pos, target, GroundTruthPredictor(pos, target), scene=scene)
+    assert r.outcome == "success", r.reason
+    assert r.held == target
+    assert r.grasp_frame is not None and 50 <= r.grasp_frame <= 399
+    assert r.max_joint_speed <= math.pi
+    n = len(r.frames)
+    assert r.frames[0] == 50 and r.scores.shape == (n, 3) and r.predicted.shape == (n, 3)
+    assert r.ee.shape == (n, 3) and np.all((r.lookahead >= 1) & (r.lookahead <= 150))
+    assert r.sim_frames == r.grasp_frame + ControllerConfig().lift_frames
+
+
+class _Recorder:
+    """Wraps GT and checks the observed windows' shape and noise level."""
+
+    def __init__(self, pos: np.ndarray, target: int) -> None:
+        self.gt = GroundTruthPredictor(pos, target)
+        self.pos = pos
+        self.residuals: list[np.ndarray] = []
+
+    def set_frame(self, frame: int) -> None:
+        self.gt.set_frame(frame)
+
+    def predict(self, observed: np.ndarray, lookahead_s: float):
+        k = self.gt.frame
+        assert observed.shape == (3, 51, 3)
+        self.residuals.append(observed - self.pos[:, k - 50 : k + 1])
+        return self.gt.predict(observed, lookahead_s)
+
+
+def test_observed_window_carries_requested_noise(scene: Scene) -> None:
+    pos = make_episode(4)
+    rec = _Recorder(pos, LINEAR)
+    r = run_episode(pos, LINEAR, rec, noise_sigma=0.01, rng=np.random.default_rng(7), scene=scene)
+    assert r.outcome == "success", r.reason
+    last = rec.residuals[-1]
+    assert last.std() == pytest.approx(0.01, rel=0.15)
+    # one draw per frame: consecutive windows see the same noise on shared frames
+    np.testing.assert_array_equal(rec.residuals[-2][:, 1:], rec.residuals[-1][:, :-1])
+
+
+def test_distractor_chosen_is_a_wrong_pick(scene: Scene) -> None:
+    pos = make_episode(5)
+    # the predictor goes for the box at rest while the instruction names the linear one
+    r = run_episode(pos, LINEAR, GroundTruthPredictor(pos, REST), scene=scene)
+    assert r.outcome == "wrong_pick" and r.held == REST
+
+
+class _Nowhere:
+    """Predicts a point in the air: nothing is ever touched."""
+
+    def predict(self, observed: np.ndarray, lookahead_s: float):
+        return np.array([1.0, 0.0, 0.0]), np.array([0.5, 0.0, 0.2])
+
+
+class _OutOfReach:
+    def predict(self, observed: np.ndarray, lookahead_s: float):
+        return np.array([1.0, 0.0, 0.0]), np.array([1.6, 0.0, 0.0175])
+
+
+class _BadShape:
+    def predict(self, observed: np.ndarray, lookahead_s: float):
+        return np.ones(2), np.zeros(3)
+
+
+def test_nothing_grasped_is_a_fail_pick(scene: Scene) -> None:
+    pos = make_episode(6)
+    r = run_episode(pos, LINEAR, _Nowhere(), scene=scene)
+    assert r.outcome == "fail_pick" and "frame 399" in r.reason and r.held is None
+    assert r.frames[-1] == 399
+
+
+def test_unreachable_ik_ends_episode_as_fail_pick(scene: Scene) -> None:
+    pos = make_episode(6)
+    r = run_episode(pos, LINEAR, _OutOfReach(), scene=scene)
+    assert r.outcome == "fail_pick" and r.reason.startswith("ik: cannot reach")
+
+
+def test_bad_input_raises(scene: Scene) -> None:
+    pos = make_episode(6)
+    with pytest.raises(LadybotError):
+        run_episode(pos, LINEAR, _BadShape(), scene=scene)
+    with pytest.raises(LadybotError):
+        run_episode(pos[:, :40], LINEAR, _Nowhere(), scene=scene)
+    with pytest.raises(LadybotError):
+        run_episode(pos, 5, _Nowhere(), scene=scene)
+    with pytest.raises(LadybotError):
+        run_episode(pos, LINEAR, _Nowhere(), noise_sigma=0.01, scene=scene)
+
+
+@pytest.mark.slow
+def test_gt_grasps_every_sequence_of_both_classes(scene: Scene) -> None:
+    failures = []
+    for seed in range(10, 34):
+        pos = make_episode(seed)
+        for target in (LINEAR, CIRCULAR):
+            r = run_episode(pos, target, GroundTruthPredictor(pos, target), scene=scene)
+            if r.outcome != "success" or r.max_joint_speed > math.pi:
+                failures.append((seed, target, r.outcome, r.reason, r.max_joint_speed))
+    assert failures == []
