@@ -104,8 +104,14 @@ def bench(episodes: int) -> dict:
         tic = time.perf_counter()
         scene.step()
         phys.append(time.perf_counter() - tic)
+    render = []
+    for _ in range(10):
+        tic = time.perf_counter()
+        scene.render(320, 240)
+        render.append(time.perf_counter() - tic)
     scene.close()
     return {
+        "render_320x240": _stats(np.array(render)),
         "control_step": _stats(np.concatenate(lat)),
         "controller_only": _stats(np.array(ctrl)),
         "ik_and_command": _stats(np.array(ik)),
@@ -161,7 +167,9 @@ def main() -> None:
     else:
         res = bench(args.episodes)
         print(f"{'measure':<18}{'median ms':>10}{'p99 ms':>10}")
-        for key in ("control_step", "controller_only", "ik_and_command", "physics_step"):
+        keys = ("control_step", "controller_only", "ik_and_command", "physics_step",
+                "render_320x240")
+        for key in keys:
             print(f"{key:<18}{res[key]['median_ms']:>10.3f}{res[key]['p99_ms']:>10.3f}")
         print(f"real-time factor (headless, control included): {res['real_time_factor']:.1f}x;"
               f" budget {res['budget_ms']:.2f} ms/step; GT success {res['gt_success']:.2f}"

@@ -17,23 +17,30 @@ Eq. 7, feedback step::
     p_ee' = p_ee + min(1, beta / t_L) * (p_aim - p_ee)
 
 ``beta`` [s] sets the fraction of the remaining way to the aim point commanded per control
-step. Far from the target (``beta / t_L < 1``) the step length is ``beta / alpha`` metres per
-step whatever the distance, i.e. a commanded approach speed of ``beta / (alpha * dt)`` m/s;
-within ``beta / alpha`` metres the command jumps to the aim point itself (fraction 1).
+step. Far from the target (``beta / t_L < 1``) the command leads the cup by ``beta / alpha``
+metres whatever the distance; within that distance the command is the aim point itself
+(fraction 1). The command is a position set-point for the arm (IK, then a speed- and
+acceleration-limited joint reference the motors track, see ``ladybot.scene``), so the lead
+decides how hard the arm is driven: a lead under the joints' braking distance
+(about 0.1 m at 180 deg/s and 40 rad/s^2) slows the arm down.
 
 ``p_aim`` is the predicted future position ``p_d,k+L`` lifted to a hover height while the cup is
 not yet above it (:func:`approach_aim`): the cup approaches from above and only descends to the
-box top once it is close horizontally, so it never sweeps into a box's side.
+box top once it is close horizontally, so it never sweeps into a box's side. The last
+``slow_zone`` metres above the box are descended at ``descent_speed`` at most
+(:func:`descent_floor`), so the cup meets the box softly. Suction switches on when the scene's
+contact query finds the cup touching a box; then the cup lifts straight up.
 
-Chosen values and how: ``alpha = 0.5 s/m`` and ``beta = 1/240 s``. The natural scale of
-``alpha`` is the inverse of the speed at which the cup closes in (a cup closing at ~2 m/s
-needs about 0.5 s/m of look-ahead); ``beta = dt`` makes the commanded approach speed
-``1 / alpha = 2 m/s``, above what the UR5's 180 deg/s joints deliver, so the joints' speed
-limit, not the controller, bounds the approach, and fraction 1 is reached within 2 mm. They were
-picked by a grid over alpha in {0.25, 0.5, 1.0, 1.5} s/m and beta in {0.5, 1, 2} / 240 s with
-the ground-truth predictor on sequences from training seeds only (the test generator in
-``tests/test_grasp.py`` with seeds disjoint from those of the tests); the grid and the result
-are in ``benchmarks/bench_grasp.py --tune``.
+Chosen values and how: ``alpha = 0.5 s/m`` and ``beta = 0.05 s`` (a 0.1 m lead). Picked with
+the ground-truth predictor on training seeds only (``benchmarks/bench_grasp.py --tune``: 30
+episodes from seeds 1000..1029, each with its linear and its circular box as target, a grid
+alpha in {0.25, 0.5, 1.0, 1.5} s/m x beta in {1/240, 0.02, 0.05, 0.1} s). Small beta (1/240 s)
+leaves the arm too slow to reach the box by frame 399 (success 0.6/0.43 at alpha 0.5, 0 at
+alpha 1.5); every beta >= 0.02 with alpha <= 1 grasped all 60, grasps coming earlier as beta
+grows and alpha shrinks. (0.5, 0.05) sits inside that plateau with all its neighbours at 60/60,
+grasps at frame 172 (median), 220 (latest), well before 399, and keeps the command lead
+moderate, which matters once predictions are noisy. The tests' sequences (seeds 0..) are
+disjoint from these.
 """
 
 from __future__ import annotations

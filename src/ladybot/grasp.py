@@ -122,7 +122,11 @@ class EpisodeResult:
 
 @dataclass(frozen=True)
 class StepInfo:
-    """What an ``on_step`` callback sees after each physics step (for figures and videos)."""
+    """What an ``on_step`` callback sees after each physics step (for figures and videos).
+
+    frame: the frame k this step acted on (the scene is now at k + 1); scores (N,) and
+    predicted (3,) are this step's prediction, None while waiting at home or lifting.
+    """
 
     frame: int
     phase: Phase
@@ -309,7 +313,7 @@ def _simulate(
             _, dq = scene.joint_state()
             max_speed = max(max_speed, float(np.max(np.abs(dq))))
             if on_step is not None:
-                on_step(scene, StepInfo(scene.frame, phase, scores, future))
+                on_step(scene, StepInfo(k, phase, scores, future))
     except SceneFault as exc:
         fault = str(exc)
     held = scene.held

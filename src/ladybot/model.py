@@ -32,6 +32,12 @@ class ModelSpec:
     out_dim: int  # D
     hidden: tuple[int, ...] = (256, 256)
     arch: str = "mlp"
+    window: int = 1  # W: frames per slot in the pose input (for the input transform)
+    frame_dim: int = 3  # D: pose components per frame
+    # "integrate": turn the frame-to-frame increments into positions relative to the window's
+    # last frame (a fixed, invertible linear map, applied before the normaliser); "none" feeds
+    # the increments as they are (the paper's literal input).
+    input_transform: str = "integrate"
     lam: float = 50.0  # loss = lam * MSE + CE
 
     def to_dict(self) -> dict:
@@ -80,17 +86,39 @@ class LaDyNetMLP(nn.Module):
     @torch.no_grad()
     def fit_normaliser(self, pose: torch.Tensor, lookahead_s: torch.Tensor, target: torch.Tensor) -> None:
         """``pose: (B, F)``, ``lookahead_s: (B,)``, ``target: (B, D)`` from training windows."""
-        feats = torch.cat([pose, lookahead_s[:, None]], dim=1).double()
+        feats = torch.cat([self.transform(pose), lookahead_s[:, None]], dim=1).double()
         self.in_mean.copy_(feats.mean(0).float())
         self.in_std.copy_(feats.std(0).clamp(min=1e-6).float())
         self.out_scale.copy_(target.double().std(0).clamp(min=1e-6).float())
         self.fitted.fill_(1.0)
 
+    def transform(self, pose: torch.Tensor) -> torch.Tensor:
+        """``(B, N*W*D)`` increments -> the features the trunk sees (same shape)."""
+        if self.spec.input_transform == "none":
+            return pose
+        b, w = pose.shape[0], self.spec.window
+        x = pose.view(b, -1, w, pose.shape[1] // (b and 1) // w if False else -1)
+        # position of frame j relative to the last frame: minus the sum of increments after j
+        rel = x.flip(2).cumsum(2).flip(2) - x
+        return -rel.reshape(b, -1)
+
+    def transform(self, pose: torch.Tensor) -> torch.Tensor:
+        """``(B, N*W*D)`` increments -> the features the trunk sees (same shape).
+
+        With ``integrate``, feature ``i`` of a slot is ``p[k-W+i] - p[k]``: the position of
+        frame ``k-W+i`` relative to the current frame, summed from the increments.
+        """
+        if self.spec.input_transform == "none":
+            return pose
+        b = pose.shape[0]
+        x = pose.view(b, -1, self.spec.window, self.spec.frame_dim)  # (B, N, W, D)
+        return -x.flip(2).cumsum(2).flip(2).reshape(b, -1)
+
     def predict(
         self, pose: torch.Tensor, lookahead_s: torch.Tensor, embedding: torch.Tensor | None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, F), (B,), (B, E)`` -> selection logits ``(B, n_select)``, offset ``(B, D)`` in m."""
-        feats = torch.cat([pose, lookahead_s[:, None]], dim=1)
+        feats = torch.cat([self.transform(pose), lookahead_s[:, None]], dim=1)
         feats = (feats - self.in_mean) / self.in_std
         if self.spec.embed_dim:
             if embedding is None:

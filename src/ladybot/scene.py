@@ -7,9 +7,11 @@ lies 5 mm under it, the belt being 5 mm thick), workspace x in [0.30, 0.70], y i
 their orientation.
 
 The UR5 comes from ``example-robot-data`` (``ur5_joint_limited_robot.urdf``: every joint within
-[-pi, pi], inside the real arm's +-2 pi), with a suction cup link added at ``tool0``. Joints are
-driven by position motors with the URDF efforts and a velocity cap of pi rad/s (the datasheet's
-180 deg/s). Inverse kinematics runs on a kinematic twin of the arm in a second, private
+[-pi, pi], inside the real arm's +-2 pi), with a suction cup link (5 cm, radius 2 cm, compliant
+contact) added at ``tool0``; its origin, the IK point, is the cup tip. Joints are driven by
+position motors with the URDF efforts and a velocity cap of pi rad/s (the datasheet's
+180 deg/s), tracking a joint reference that moves towards the IK goal at most 0.95 pi rad/s
+and 40 rad/s^2. Inverse kinematics runs on a kinematic twin of the arm in a second, private
 physics client, so the check that IK reached the point (forward kinematics of the solution)
 never disturbs the simulated arm.
 
@@ -53,6 +55,10 @@ CUP_RADIUS = 0.02
 CUP_LENGTH = 0.05
 SUCTION_MAX_FORCE = 60.0
 """Strength of the suction constraint [N]."""
+CUP_CONTACT_STIFFNESS = 5000.0
+CUP_CONTACT_DAMPING = 100.0
+"""The cup's contact is compliant [N/m, N s/m], like a suction cup's bellows: a rigid cup
+meeting a box that is driven along its trajectory kicks the wrist over 180 deg/s."""
 TOOL_DOWN = (1.0, 0.0, 0.0, 0.0)
 """Quaternion (x, y, z, w) of the cup frame with its z axis pointing down (world -z)."""
 HOME = np.array([0.45, 0.0, 0.30])
@@ -187,6 +193,10 @@ class Scene:
         pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, physicsClientId=c)
         self.robot = _load_ur5(c, self._share)
         self.arm = _arm_info(c, self.robot)
+        pb.changeDynamics(
+            self.robot, self.arm.cup_link, contactStiffness=CUP_CONTACT_STIFFNESS,
+            contactDamping=CUP_CONTACT_DAMPING, physicsClientId=c,
+        )
         self._twin = _load_ur5(self._ik_client, self._share)
         self._ranges = self.arm.upper - self.arm.lower
         # pedestal (top flush with z = 0), table (top 5 mm below the belt), belt (top at z = 0)

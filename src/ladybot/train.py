@@ -47,6 +47,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"
     threads: int = 0  # torch CPU threads; 0 keeps torch's default
+    input_transform: str = "integrate"  # or "none": see ladybot.model.ModelSpec
     # Language augmentation for the bag variant (not in the paper; see README): with
     # probability text_mix a data point's embedding is a random convex mix (Dirichlet(1)) of its
     # class's bag embeddings instead of one of them; then N(0, text_noise) per dimension is
@@ -218,6 +219,9 @@ def train(
         out_dim=int(probe.target.shape[2]),
         hidden=tuple(cfg.hidden),
         lam=cfg.lam,
+        window=int(probe.x.shape[2]),
+        frame_dim=int(probe.x.shape[3]),
+        input_transform=cfg.input_transform,
     )
     config = {
         "ladybot_version": __version__,

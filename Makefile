@@ -1,0 +1,35 @@
+# Two commands on a fresh machine:  make demo  (install + main job)  and  make test  (install + tests).
+VENV ?= .venv
+PY := $(VENV)/bin/python
+OUT ?= out/demo
+PROFILE ?= quick
+
+.PHONY: install demo test test-fast lint bench clean
+
+install: $(VENV)/.installed
+
+# torch is installed first and pinned: a bare "torch" requirement would pull a multi-GB CUDA build.
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e ".[dev]"
+	touch $@
+
+demo: install
+	$(VENV)/bin/ladybot demo --profile $(PROFILE) --out $(OUT)
+
+test: install
+	$(PY) -m pytest -ra
+
+test-fast: install
+	$(PY) -m pytest -ra -m "not slow"
+
+lint: install
+	$(VENV)/bin/ruff check src tests benchmarks
+
+bench: install
+	$(PY) benchmarks/bench_core.py --out benchmarks/results.json
+
+clean:
+	rm -rf $(VENV) out
