@@ -64,8 +64,21 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", required=True, help="run directory (resumed if it holds the same setup)")
     t.add_argument("--bag", help="TSV class<TAB>text training bag replacing Table 1's")
     _add_train_args(t)
+    t = tr.add_parser("hands", help="leave-one-subject-out hand runs (one per fold)")
+    t.add_argument("--data", required=True, help="F-PHAB tree (real or generated)")
+    t.add_argument("--out", required=True, help="run directory (folds resumed if same setup)")
+    t.add_argument("--fold", default="all", help="test subject 1..6, or all (default)")
+    _add_train_args(t)
 
     ev = sub.add_parser("eval", help="evaluate a run").add_subparsers(dest="task", required=True)
+    e = ev.add_parser("hands", help="each fold's model on its held-out subject (Table 7)")
+    e.add_argument("--run", required=True)
+    e.add_argument("--data", required=True)
+    e.add_argument("--instructions", help="TSV class<TAB>text; default: canonical and NI 1..3")
+    e.add_argument("--paraphrases", action="store_true", help="add paraphrases in neither table")
+    e.add_argument("--figure", help="also write Figure 4 to this PNG")
+    e.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    e.add_argument("--device", default="auto")
     e = ev.add_parser("tabletop")
     e.add_argument("--run", required=True)
     e.add_argument("--data", required=True)
@@ -113,6 +126,8 @@ def cmd_data(a: argparse.Namespace) -> int:
 
 
 def cmd_train(a: argparse.Namespace) -> int:
+    if a.task == "hands":
+        return cmd_train_hands(a)
     from .tabletop import train_tabletop
     from .train import resolve_config
 
@@ -122,7 +137,37 @@ def cmd_train(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train_hands(a: argparse.Namespace) -> int:
+    from .handtask import hand_config, train_hands
+
+    if a.fold != "all" and not a.fold.isdigit():
+        raise LadybotError(f"--fold must be a subject number or all, got {a.fold!r}")
+    cfg = hand_config(a.profile, **_train_overrides(a))
+    info = train_hands(a.data, a.out, cfg, folds=a.fold if a.fold == "all" else int(a.fold))
+    print(f"trained {a.out} ({cfg.variant}, profile {cfg.profile}, {cfg.epochs} epochs; "
+          f"folds {', '.join(map(str, info['folds']))})")
+    return 0
+
+
+def cmd_eval_hands(a: argparse.Namespace) -> int:
+    from .handtask import evaluate_hands, figure4, hands_report
+    from .io import write_json, write_text
+
+    res = evaluate_hands(a.run, a.data, a.instructions, a.paraphrases, a.device)
+    fig = None
+    if a.figure:
+        res["figure4"] = figure4(a.run, a.data, a.figure, device=a.device)
+        fig = str(Path(a.figure).resolve())
+    report = hands_report({res["config"]["variant"]: res}, figure=fig)
+    write_json(Path(a.run) / "eval.json", res)
+    write_text(Path(a.run) / "report.md", "# LaDyBot hand-action evaluation\n\n" + report)
+    print(json.dumps(res, indent=2) if a.json else report)
+    return 0
+
+
 def cmd_eval(a: argparse.Namespace) -> int:
+    if a.task == "hands":
+        return cmd_eval_hands(a)
     from .io import write_json, write_text
     from .report import tabletop_report
     from .tabletop import evaluate_tabletop

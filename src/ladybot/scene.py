@@ -226,7 +226,7 @@ class Scene:
 
     def _home_configuration(self) -> np.ndarray:
         self._set_twin(np.array(_REST_POSE))
-        q = self.solve_ik(HOME, iterations=4)
+        q = self.solve_ik(HOME, iterations=20)
         return q
 
     def reset(self, positions: np.ndarray | None = None) -> None:
@@ -293,10 +293,12 @@ class Scene:
         return np.array(st[4])
 
     def solve_ik(
-        self, target: np.ndarray, iterations: int = 2, tolerance: float = 0.01
+        self, target: np.ndarray, iterations: int = 3, tolerance: float = 0.01
     ) -> np.ndarray:
         """Joint positions (6,) within the joint limits putting the cup tip at ``target`` (3,)
-        with the tool pointing down, seeded from the twin's current configuration.
+        with the tool pointing down, seeded from the twin's current configuration: up to
+        ``iterations`` passes of PyBullet's damped least squares (10 steps each), re-seeded
+        from the last solution, stopping once forward kinematics is within 1 mm.
 
         Raises SceneFault when the solution's forward kinematics misses by more than
         ``tolerance`` metres (out of reach).
@@ -309,7 +311,7 @@ class Scene:
                 self._twin, self.arm.cup_link, target.tolist(), TOOL_DOWN,
                 lowerLimits=self.arm.lower.tolist(), upperLimits=self.arm.upper.tolist(),
                 jointRanges=self._ranges.tolist(), restPoses=list(_REST_POSE),
-                maxNumIterations=30, residualThreshold=1e-4, physicsClientId=self._ik_client,
+                maxNumIterations=10, residualThreshold=1e-4, physicsClientId=self._ik_client,
             )
             q = np.clip(np.array(sol[:6]), self.arm.lower, self.arm.upper)
             self._set_twin(q)
