@@ -106,6 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--device", default="auto")
     dm.add_argument("--encoder", default="minilm")
     dm.add_argument("--encoder-path")
+    dm.add_argument("--threads", type=int, help="torch CPU threads")
     return ap
 
 
@@ -210,7 +211,8 @@ def cmd_predict(a: argparse.Namespace) -> int:
 def cmd_demo(a: argparse.Namespace) -> int:
     from .pipeline import run_demo
 
-    print(run_demo(a.out, a.profile, seed=a.seed, device=a.device, encoder=a.encoder, encoder_path=a.encoder_path))
+    print(run_demo(a.out, a.profile, seed=a.seed, device=a.device, encoder=a.encoder, encoder_path=a.encoder_path,
+                   threads=a.threads))
     return 0
 
 

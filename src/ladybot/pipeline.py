@@ -61,7 +61,7 @@ def run_stage(out: Path, name: str, config: dict, fn: Callable[[Path], dict], lo
 
 
 def run_demo(out: str | Path, profile: str = "quick", seed: int = 0, device: str = "auto",
-             encoder: str = "minilm", encoder_path: str | None = None) -> str:
+             encoder: str = "minilm", encoder_path: str | None = None, threads: int | None = None) -> str:
     """Table-top job: data -> train bag, no-bag, no-language -> evaluate -> ``report.md``.
 
     Returns the report's Table 2 section as text.
@@ -79,9 +79,10 @@ def run_demo(out: str | Path, profile: str = "quick", seed: int = 0, device: str
     results = {}
     for v in VARIANTS:
         cfg = resolve_config("tabletop", profile, variant=v, seed=seed, device=device, encoder=encoder,
-                             encoder_path=encoder_path)
+                             encoder_path=encoder_path, threads=threads)
         tconf = {**asdict(cfg), "data": data["result"]["hash"]}
         tconf.pop("device")
+        tconf.pop("threads")
         run_stage(out, f"train-tabletop-{v}", tconf, lambda d, cfg=cfg: {"config": train_tabletop(data_dir, d, cfg)["train"]})
         ev = run_stage(out, f"eval-tabletop-{v}", {"train": tconf},
                        lambda d, v=v: evaluate_tabletop(out / f"train-tabletop-{v}", data_dir, device=device))

@@ -54,13 +54,13 @@ class TrainConfig:
     # added and the vector re-normalised. It widens each class's region in embedding space so
     # that unseen paraphrases land inside it.
     text_mix: float = 0.5
-    text_noise: float = 0.02
+    text_noise: float = 0.05
 
 
 PROFILES: dict[str, dict[str, dict]] = {
     "tabletop": {
         "paper": {},
-        "quick": {"epochs": 12, "lr": 1e-3},
+        "quick": {"epochs": 15, "lr": 1e-3},
     },
     "hands": {
         "paper": {"lam": 20.0, "lr": 1e-5, "epochs": 100},
