@@ -99,14 +99,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")
 
-    dm = sub.add_parser("demo", help="data -> train (bag, no-bag, no-language) -> eval -> report")
-    dm.add_argument("--out", default="out/demo")
-    dm.add_argument("--profile", choices=("quick", "paper"), default="quick")
-    dm.add_argument("--seed", type=int, default=0)
-    dm.add_argument("--device", default="auto")
-    dm.add_argument("--encoder", default="minilm")
-    dm.add_argument("--encoder-path")
-    dm.add_argument("--threads", type=int, help="torch CPU threads")
+    rp = sub.add_parser("reproduce", help="every stage, table and figure; resumable and content-addressed")
+    rp.add_argument("--out", default="out/reproduce")
+    rp.add_argument("--profile", choices=("quick", "paper"), default="quick")
+    rp.add_argument("--seeds", type=int, default=1)
+    rp.add_argument("--only", default=",".join(("tabletop", "grasp", "hands")),
+                    help="comma-separated parts: tabletop, grasp, hands")
+    rp.add_argument("--backend", choices=("local", "ray"), default="local")
+    rp.add_argument("--workers", type=int, help="parallel jobs (default: the cores)")
+    rp.add_argument("--encoder", default="minilm")
+    rp.add_argument("--device", default="cpu", help="cpu (default: bitwise-reproducible) or cuda/auto")
+    rp.add_argument("--episodes", type=int, default=120, help=argparse.SUPPRESS)
+    rp.add_argument("--epochs", type=int, help=argparse.SUPPRESS)
+    rp.add_argument("--sequences", type=int, help="grasp sequences per class (default: the profile's)")
     return ap
 
 
@@ -208,15 +213,25 @@ def cmd_predict(a: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_demo(a: argparse.Namespace) -> int:
-    from .pipeline import run_demo
+def cmd_reproduce(a: argparse.Namespace) -> int:
+    from .backends import make_backend
+    from .pipeline import PARTS, ReproduceConfig, reproduce
 
-    print(run_demo(a.out, a.profile, seed=a.seed, device=a.device, encoder=a.encoder, encoder_path=a.encoder_path,
-                   threads=a.threads))
+    only = tuple(p.strip() for p in a.only.split(",") if p.strip())
+    bad = [p for p in only if p not in PARTS]
+    if bad or not only:
+        raise LadybotError(f"--only takes a comma-separated subset of {', '.join(PARTS)}, got {a.only!r}")
+    if a.seeds < 1:
+        raise LadybotError("--seeds must be at least 1")
+    cfg = ReproduceConfig(profile=a.profile, seeds=a.seeds, only=only, encoder=a.encoder, device=a.device,
+                          episodes=a.episodes, epochs=a.epochs, sequences=a.sequences)
+    md = reproduce(a.out, cfg, make_backend(a.backend, a.workers), log=lambda m: print(m, file=sys.stderr))
+    print(md)
+    print(f"\nreport: {Path(a.out) / 'report.md'} and {Path(a.out) / 'report.html'}", file=sys.stderr)
     return 0
 
 
-COMMANDS = {"data": cmd_data, "train": cmd_train, "eval": cmd_eval, "predict": cmd_predict, "demo": cmd_demo}
+COMMANDS = {"data": cmd_data, "train": cmd_train, "eval": cmd_eval, "predict": cmd_predict, "reproduce": cmd_reproduce}
 
 
 def main(argv: list[str] | None = None) -> int:

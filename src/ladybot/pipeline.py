@@ -1,18 +1,23 @@
-"""Stages composed into whole jobs, each stage content-addressed by a manifest.
+"""Content-addressed stages, a job graph, and the whole reproduction (``ladybot reproduce``).
 
-A stage writes into ``OUT/<name>/`` and, when it finishes, ``manifest.json`` with the hash of
-its config and inputs. Re-running a job skips a stage whose manifest matches and redoes one
-that changed; a stage interrupted mid-way resumes where its own outputs allow (training
-resumes at the last finished epoch).
+A job is a named stage of a known ``kind`` with a plain-JSON ``config`` and the names of the
+jobs it depends on. Its key is the hash of kind, config, package version and its
+dependencies' keys. A job writes into ``OUT/<name>/`` and, last of all, ``manifest.json`` with
+the key, the inputs' keys, seed, wall time, pid and its ``result``. Re-running skips a job
+whose manifest key matches, redoes one whose key changed (clearing its folder), and resumes a
+job interrupted mid-way where its own outputs allow (training resumes at the last epoch).
+
+Jobs are run by a backend (:mod:`ladybot.backends`): each job fixes its own seed and its own
+torch thread count, so results do not depend on which backend or how many workers ran them.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import time
-from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from . import __version__
@@ -20,92 +25,224 @@ from .errors import LadybotError
 from .io import hash_text, write_json, write_text
 
 MANIFEST = "manifest.json"
+MARKER = ".ladybot"
 
 
-def stage_key(config: dict) -> str:
-    """Hash of a stage's config and its inputs' hashes."""
-    return hash_text(json.dumps(config, sort_keys=True, default=str))
+@dataclass(frozen=True)
+class Job:
+    """One stage: ``kind`` names the function in :data:`KINDS`; ``deps`` are job names."""
+
+    name: str
+    kind: str
+    config: dict
+    deps: tuple[str, ...] = ()
+    threads: int = 1
 
 
-def run_stage(out: Path, name: str, config: dict, fn: Callable[[Path], dict], log: Callable[[str], None] = print) -> dict:
-    """Run ``fn(stage_dir) -> result`` unless ``stage_dir`` already holds the same key.
+def job_key(job: Job, dep_keys: dict[str, str]) -> str:
+    return hash_text(json.dumps({"kind": job.kind, "config": job.config, "version": __version__,
+                                 "deps": {d: dep_keys[d] for d in job.deps}}, sort_keys=True, default=str))
 
-    Returns the manifest (with ``result``). A stage whose key changed is cleared first.
-    """
-    d = out / name
-    key = stage_key({"name": name, "config": config, "version": __version__})
-    mpath = d / MANIFEST
-    if mpath.is_file():
-        m = json.loads(mpath.read_text())
-        if m.get("key") == key:
-            log(f"[{name}] up to date, skipped")
-            return m
-        log(f"[{name}] inputs changed, redoing")
-        shutil.rmtree(d)
-    elif d.exists():
+
+def read_manifest(out: Path, name: str) -> dict | None:
+    p = out / name / MANIFEST
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text())
+    except json.JSONDecodeError:
+        return None
+
+
+def prepare(out: Path, job: Job, key: str) -> bool:
+    """True when the job is already done with ``key``; otherwise make its folder ready."""
+    d = out / job.name
+    m = read_manifest(out, job.name)
+    if m is not None and m.get("key") == key:
+        return True
+    if d.exists():
         partial = d / ".key"
-        if not partial.is_file() or partial.read_text() != key:
-            shutil.rmtree(d)
-        else:
-            log(f"[{name}] resuming an interrupted stage")
+        if m is not None or not partial.is_file() or partial.read_text() != key:
+            shutil.rmtree(d)  # another setup's leftovers: start clean
     d.mkdir(parents=True, exist_ok=True)
     write_text(d / ".key", key)
+    return False
+
+
+def execute(out: str | Path, job: Job, key: str, dep_keys: dict[str, str]) -> dict:
+    """Run one job in this process and write its manifest (the worker-side entry point)."""
+    import torch
+
+    out = Path(out)
+    if job.threads:
+        torch.set_num_threads(job.threads)
+    d = out / job.name
     t0 = time.perf_counter()
-    log(f"[{name}] running")
-    result = fn(d)
-    manifest = {"stage": name, "key": key, "config": config, "ladybot_version": __version__,
-                "wall_s": time.perf_counter() - t0, "result": result}
-    write_json(mpath, manifest)
-    (d / ".key").unlink()
+    result = KINDS[job.kind](out, d, job.config)
+    now = {dep: (read_manifest(out, dep) or {}).get("key") for dep in job.deps}
+    changed = [dep for dep in job.deps if now[dep] != dep_keys[dep]]
+    if changed:
+        raise LadybotError(f"{job.name}: inputs changed while it ran ({', '.join(changed)}); re-run")
+    manifest = {"stage": job.name, "kind": job.kind, "key": key, "config": job.config,
+                "inputs": {dep: dep_keys[dep] for dep in job.deps}, "ladybot_version": __version__,
+                "seed": job.config.get("seed"), "wall_s": time.perf_counter() - t0, "pid": os.getpid(),
+                "result": result}
+    write_json(d / MANIFEST, manifest)
+    (d / ".key").unlink(missing_ok=True)
     return manifest
 
 
-def run_demo(out: str | Path, profile: str = "quick", seed: int = 0, device: str = "auto",
-             encoder: str = "minilm", encoder_path: str | None = None, threads: int | None = None) -> str:
-    """Table-top job: data -> train bag, no-bag, no-language -> evaluate -> ``report.md``.
+@dataclass
+class Outcome:
+    """What a backend reports per job."""
 
-    Returns the report's Table 2 section as text.
-    """
+    status: str  # done | skipped | failed
+    manifest: dict | None = None
+    error: str = ""
+    attempts: int = 0
+
+
+@dataclass
+class Graph:
+    jobs: list[Job] = field(default_factory=list)
+
+    def add(self, job: Job) -> Job:
+        if any(j.name == job.name for j in self.jobs):
+            raise ValueError(f"duplicate job {job.name}")
+        self.jobs.append(job)
+        return job
+
+
+def run_graph(out: Path, graph: Graph, backend, log=print) -> dict[str, Outcome]:
+    """Run jobs in dependency order on ``backend``; a failed job fails its dependants only."""
+    outcomes: dict[str, Outcome] = {}
+    keys: dict[str, str] = {}
+    pending = list(graph.jobs)
+    while pending:
+        ready, still = [], []
+        for j in pending:
+            bad = [d for d in j.deps if d in outcomes and outcomes[d].status == "failed"]
+            if bad:
+                outcomes[j.name] = Outcome("failed", error=f"not run: {bad[0]} failed")
+                log(f"[{j.name}] not run: {bad[0]} failed")
+            elif all(d in outcomes for d in j.deps):
+                ready.append(j)
+            else:
+                still.append(j)
+        if not ready and still and all(j.name not in outcomes for j in still):
+            raise ValueError(f"unknown or cyclic dependencies among {[j.name for j in still]}")
+        todo = []
+        for j in ready:
+            keys[j.name] = job_key(j, keys)
+            if prepare(out, j, keys[j.name]):
+                outcomes[j.name] = Outcome("skipped", read_manifest(out, j.name))
+                log(f"[{j.name}] up to date, skipped")
+            else:
+                todo.append(j)
+        if todo:
+            for j in todo:
+                log(f"[{j.name}] running")
+            for name, oc in backend.run(out, todo, keys).items():
+                outcomes[name] = oc
+                msg = f"done in {oc.manifest['wall_s']:.1f} s" if oc.status == "done" else f"FAILED: {oc.error}"
+                log(f"[{name}] {msg}")
+        pending = still
+    return outcomes
+
+
+def check_out(out: Path) -> None:
+    """Refuse an output folder that holds files that are not ladybot stages."""
+    if out.exists() and not (out / MARKER).is_file() and any(out.iterdir()):
+        raise LadybotError(f"{out}: exists and holds other files (no {MARKER} marker); choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / MARKER, {"ladybot_version": __version__})
+
+
+# --------------------------------------------------------------------------- job kinds
+# Each takes (out, stage_dir, config) and returns a plain-JSON result.
+
+
+def _data_tabletop(out: Path, d: Path, cfg: dict) -> dict:
     from .episodes import TabletopDataConfig, write_dataset
-    from .report import plot_predictions, tabletop_report, tabletop_table
-    from .tabletop import evaluate_tabletop, prediction_samples, train_tabletop
-    from .train import VARIANTS, resolve_config
+
+    return {"hash": write_dataset(d, TabletopDataConfig(episodes=cfg["episodes"], seed=cfg["seed"]), progress=False)["hash"]}
+
+
+def _train_tabletop(out: Path, d: Path, cfg: dict) -> dict:
+    from .tabletop import train_tabletop
+    from .train import resolve_config
+
+    tc = resolve_config("tabletop", cfg["profile"], **cfg["train"])
+    train_tabletop(out / cfg["data"], d, tc, progress=False)
+    return {"epochs": tc.epochs}
+
+
+def _eval_tabletop(out: Path, d: Path, cfg: dict) -> dict:
+    from .report import plot_predictions
+    from .tabletop import evaluate_tabletop, prediction_samples
+
+    res = evaluate_tabletop(out / cfg["run"], out / cfg["data"], device=cfg.get("device", "auto"))
+    if cfg.get("plot"):
+        plot_predictions(prediction_samples(out / cfg["run"], out / cfg["data"]), d / "predictions.png")
+        res["plot"] = f"{d.name}/predictions.png"
+    return res
+
+
+KINDS = {
+    "data-tabletop": _data_tabletop,
+    "train-tabletop": _train_tabletop,
+    "eval-tabletop": _eval_tabletop,
+}
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """``ladybot reproduce``: which parts, profile, seeds, backend."""
+
+    profile: str = "quick"
+    seeds: int = 1
+    only: tuple[str, ...] = ("tabletop", "grasp", "hands")
+    encoder: str = "minilm"
+    device: str = "cpu"
+    episodes: int = 120
+    epochs: int | None = None  # override the profile's epochs (tiny test reproductions)
+    sequences: int | None = None  # grasp sequences per class (default: the profile's)
+
+
+PARTS = ("tabletop", "grasp", "hands")
+
+
+def build_graph(cfg: ReproduceConfig) -> Graph:
+    """Every stage of the reproduction as a job graph."""
+    from .train import VARIANTS
+
+    g = Graph()
+    for s in range(cfg.seeds):
+        if "tabletop" in cfg.only or "grasp" in cfg.only:
+            data = g.add(Job(f"data-tabletop-s{s}", "data-tabletop", {"episodes": cfg.episodes, "seed": s}))
+            for v in VARIANTS:
+                tr = g.add(Job(f"train-tabletop-{v}-s{s}", "train-tabletop", {
+                    "profile": cfg.profile, "data": data.name, "seed": s,
+                    "train": {"variant": v, "seed": s, "encoder": cfg.encoder, "device": cfg.device,
+                              "epochs": cfg.epochs}}, (data.name,)))
+                if "tabletop" in cfg.only:
+                    g.add(Job(f"eval-tabletop-{v}-s{s}", "eval-tabletop", {
+                        "run": tr.name, "data": data.name, "seed": s, "device": cfg.device,
+                        "plot": v == "bag" and s == 0}, (tr.name, data.name)))
+    return g
+
+
+def reproduce(out: str | Path, cfg: ReproduceConfig, backend, log=print) -> dict:
+    """Run (or resume) the whole reproduction and write ``report.md`` and ``report.html``."""
+    from .report import write_full_report
 
     out = Path(out)
-    _check_out(out)
-    dcfg = TabletopDataConfig(seed=seed)
-    data = run_stage(out, "data-tabletop", asdict(dcfg), lambda d: {"hash": write_dataset(d, dcfg)["hash"]})
-    data_dir = out / "data-tabletop"
-    results = {}
-    for v in VARIANTS:
-        cfg = resolve_config("tabletop", profile, variant=v, seed=seed, device=device, encoder=encoder,
-                             encoder_path=encoder_path, threads=threads)
-        tconf = {**asdict(cfg), "data": data["result"]["hash"]}
-        tconf.pop("device")
-        tconf.pop("threads")
-        run_stage(out, f"train-tabletop-{v}", tconf, lambda d, cfg=cfg: {"config": train_tabletop(data_dir, d, cfg)["train"]})
-        ev = run_stage(out, f"eval-tabletop-{v}", {"train": tconf},
-                       lambda d, v=v: evaluate_tabletop(out / f"train-tabletop-{v}", data_dir, device=device))
-        results[v] = ev["result"]
-    plot = plot_predictions(prediction_samples(out / "train-tabletop-bag", data_dir, device=device), out / "predictions.png")
-    report = "\n".join([
-        "# LaDyBot report",
-        "",
-        f"ladybot {__version__}, profile `{profile}`, seed {seed}, encoder `{encoder}`.",
-        "",
-        tabletop_report(results, {"Predicted vs true future positions (bag model)": plot.name}),
-    ])
-    write_text(out / "report.md", report)
-    write_json(out / "results.json", {"tabletop": results})
-    return "\n\n".join(tabletop_table(results[v]) for v in VARIANTS) + f"\n\nreport: {out / 'report.md'}"
-
-
-def _check_out(out: Path) -> None:
-    """Refuse an output folder that holds something other than ladybot stages."""
-    if not out.exists():
-        out.mkdir(parents=True)
-        write_json(out / ".ladybot", {"ladybot_version": __version__})
-        return
-    if not (out / ".ladybot").is_file() and any(out.iterdir()):
-        raise LadybotError(f"{out}: exists and is not a ladybot output folder; choose another --out")
-    write_json(out / ".ladybot", {"ladybot_version": __version__})
+    check_out(out)
+    t0 = time.perf_counter()
+    graph = build_graph(cfg)
+    outcomes = run_graph(out, graph, backend, log)
+    summary = {name: {"status": oc.status, "error": oc.error,
+                      "wall_s": (oc.manifest or {}).get("wall_s")} for name, oc in outcomes.items()}
+    write_json(out / "stages.json", {"config": asdict(cfg), "stages": summary,
+                                     "wall_s": time.perf_counter() - t0})
+    return write_full_report(out, cfg, outcomes)

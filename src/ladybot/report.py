@@ -20,8 +20,14 @@ VARIANT_TITLES = {
 }
 
 
-def _cell(s: float, e: float) -> str:
-    return f"{s:.3f} / {e:.4f}"
+def _cell(s: float, e: float, s_sd: float | None = None, e_sd: float | None = None) -> str:
+    if s_sd is None:
+        return f"{s:.3f} / {e:.4f}"
+    return f"{s:.3f}±{s_sd:.3f} / {e:.4f}±{e_sd:.4f}"
+
+
+def _ours(r: dict) -> str:
+    return _cell(r["success"], r["pose_error_m"], r.get("success_std"), r.get("pose_error_m_std"))
 
 
 def tabletop_table(result: dict) -> str:
@@ -35,7 +41,8 @@ def tabletop_table(result: dict) -> str:
     lines = [
         f"**{name}: {VARIANT_TITLES.get(variant, variant)}.** Object prediction success rate ↑ / "
         f"pose prediction error (m) ↓ on {result['config']['test_windows']} test windows, "
-        f"pose noise σ = {result['config']['noise_sigma_m']} m.",
+        f"pose noise σ = {result['config']['noise_sigma_m']} m"
+        + (f"; mean ± std over {result['config']['n_seeds']} seeds." if result["config"].get("n_seeds", 1) > 1 else "."),
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
@@ -43,7 +50,7 @@ def tabletop_table(result: dict) -> str:
     for c in classes:
         ours = [rows.get((c, col)) for col in cols]
         lines.append(f"| {c.capitalize()} | ours | " + " | ".join(
-            _cell(r["success"], r["pose_error_m"]) if r else "–" for r in ours) + " |")
+            _ours(r) if r else "–" for r in ours) + " |")
         if ref is not None:
             lines.append(f"| | paper | " + " | ".join(_cell(*ref[c][col]) for col in cols) + " |")
             lines.append("| | Δ | " + " | ".join(
@@ -166,3 +173,139 @@ def plot_predictions(samples: list[dict], path: str | Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def aggregate(results: list[dict]) -> dict:
+    """Mean (and std over seeds when there are several) of evaluation results of one variant."""
+    if len(results) == 1:
+        return results[0]
+    first = results[0]
+    out = {"rows": [], "switch_rate": {}, "reference": {}, "config": {**first["config"], "n_seeds": len(results),
+                                                                     "seed": [r["config"]["seed"] for r in results]}}
+    for i, row in enumerate(first["rows"]):
+        vals = {k: np.array([r["rows"][i][k] for r in results]) for k in ("success", "pose_error_m")}
+        out["rows"].append({**row, **{k: float(v.mean()) for k, v in vals.items()},
+                            **{f"{k}_std": float(v.std(ddof=1)) for k, v in vals.items()}})
+    for k in first["switch_rate"]:
+        out["switch_rate"][k] = float(np.mean([r["switch_rate"][k] for r in results]))
+    for c, ref in first["reference"].items():
+        out["reference"][c] = {k: float(np.mean([r["reference"][c][k] for r in results])) for k in ref}
+    return out
+
+
+def markdown_to_html(md: str, base: Path, title: str = "LaDyBot report") -> str:
+    """A small, self-contained HTML rendering of our report markdown (images embedded)."""
+    import base64
+    import html
+    import re
+
+    def inline(t: str) -> str:
+        t = html.escape(t)
+        t = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", t)
+        t = re.sub(r"`(.+?)`", r"<code>\1</code>", t)
+        return re.sub(r"(?<![\w*])_(.+?)_(?![\w*])", r"<i>\1</i>", t)
+
+    body, table, para = [], [], []
+
+    def flush() -> None:
+        if para:
+            body.append("<p>" + inline(" ".join(para)) + "</p>")
+            para.clear()
+        if table:
+            rows = [r for r in table if not re.fullmatch(r"\|?(\s*:?-+:?\s*\|)+\s*", r)]
+            cells = [[c.strip() for c in r.strip().strip("|").split("|")] for r in rows]
+            h = "".join(f"<th>{inline(c)}</th>" for c in cells[0])
+            b = "".join("<tr>" + "".join(f"<td>{inline(c)}</td>" for c in r) + "</tr>" for r in cells[1:])
+            body.append(f"<table><thead><tr>{h}</tr></thead><tbody>{b}</tbody></table>")
+            table.clear()
+
+    for line in md.splitlines():
+        img = re.fullmatch(r"!\[(.*?)\]\((.+?)\)", line.strip())
+        if line.startswith("|"):
+            if para:
+                flush()
+            table.append(line)
+            continue
+        flush()
+        if img:
+            p = base / img.group(2)
+            if p.is_file():
+                data = base64.b64encode(p.read_bytes()).decode()
+                body.append(f'<figure><img alt="{html.escape(img.group(1))}" src="data:image/png;base64,{data}">'
+                            f"<figcaption>{inline(img.group(1))}</figcaption></figure>")
+        elif line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            body.append(f"<h{level}>{inline(line.lstrip('#').strip())}</h{level}>")
+        elif line.startswith("- "):
+            body.append(f"<ul><li>{inline(line[2:])}</li></ul>")
+        elif line.strip():
+            para.append(line.strip())
+    flush()
+    style = ("body{font-family:sans-serif;max-width:1200px;margin:2em auto;line-height:1.4}"
+             "table{border-collapse:collapse;margin:1em 0;font-size:90%}td,th{border:1px solid #bbb;padding:3px 8px}"
+             "th{background:#eee}img{max-width:100%}code{background:#f4f4f4}")
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n")
+
+
+def environment_section(cfg, outcomes: dict) -> str:
+    """Versions, device, encoder, profile, seeds and wall time per stage."""
+    import platform
+
+    import torch
+
+    from . import __version__
+
+    lines = [
+        "## Environment",
+        "",
+        f"- ladybot {__version__}, Python {platform.python_version()}, torch {torch.__version__}, "
+        f"numpy {np.__version__}, {platform.machine()} with {torch.get_num_threads()} torch threads",
+        f"- profile `{cfg.profile}`, seeds {list(range(cfg.seeds))}, encoder `{cfg.encoder}`, device `{cfg.device}`",
+        "",
+        "| stage | status | wall time (s) |",
+        "|---|---|---|",
+    ]
+    for name, oc in outcomes.items():
+        wall = (oc.manifest or {}).get("wall_s")
+        status = oc.status if oc.status != "failed" else f"FAILED: {oc.error}"
+        lines.append(f"| {name} | {status} | {wall:.1f} |" if wall is not None else f"| {name} | {status} | – |")
+    return "\n".join(lines)
+
+
+def write_full_report(out: Path, cfg, outcomes: dict) -> str:
+    """``report.md`` and ``report.html`` from the stages' manifests; returns the markdown."""
+    from .io import write_text
+
+    def results(prefix: str) -> list[dict]:
+        return [oc.manifest["result"] for n, oc in outcomes.items() if n.startswith(prefix) and oc.manifest]
+
+    parts = ["# LaDyBot report", "",
+             f"Profile `{cfg.profile}`, {cfg.seeds} seed(s), encoder `{cfg.encoder}`. Every number below was "
+             "read from the stages' outputs in this folder; the paper's figures are the reference rows.", ""]
+    failed = [(n, oc.error) for n, oc in outcomes.items() if oc.status == "failed"]
+    if failed:
+        parts += ["## Failed stages", ""] + [f"- `{n}`: {e}" for n, e in failed] + [""]
+    if "tabletop" in cfg.only:
+        from .train import VARIANTS
+
+        tab = {v: aggregate(r) for v in VARIANTS if (r := results(f"eval-tabletop-{v}-"))}
+        if tab:
+            plots = {}
+            for n, oc in outcomes.items():
+                if n.startswith("eval-tabletop-bag-") and oc.manifest and oc.manifest["result"].get("plot"):
+                    plots["Predicted vs true future positions (bag model)"] = oc.manifest["result"]["plot"]
+                    break
+            parts += [tabletop_report(tab, plots), ""]
+    for section in EXTRA_SECTIONS:
+        text = section(out, cfg, outcomes)
+        if text:
+            parts += [text, ""]
+    parts += [environment_section(cfg, outcomes), ""]
+    md = "\n".join(parts)
+    write_text(out / "report.md", md)
+    write_text(out / "report.html", markdown_to_html(md, out))
+    return md
+
+
+EXTRA_SECTIONS: list = []  # (out, cfg, outcomes) -> markdown; grasp and hand sections register here

@@ -1,0 +1,113 @@
+"""Where jobs run: ``local`` (a pool of worker processes) or ``ray`` (a Ray cluster).
+
+Both run :func:`ladybot.pipeline.execute` in another process, retry a job once when its
+worker fails or dies, and report the rest as failed without stopping the others.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import traceback
+from pathlib import Path
+
+from .errors import LadybotError
+from .pipeline import Job, Outcome, execute, read_manifest
+
+RETRIES = 1
+
+
+def _worker(out: str, job: Job, key: str, dep_keys: dict[str, str]) -> None:
+    """Child-process entry: run the job; on failure leave a one-line reason and exit 1."""
+    try:
+        execute(out, job, key, dep_keys)
+    except BaseException as e:  # reported to the parent through error.txt and the exit code
+        msg = str(e) if isinstance(e, LadybotError) else f"{type(e).__name__}: {e}"
+        (Path(out) / job.name / "error.txt").write_text(msg + "\n\n" + traceback.format_exc())
+        os._exit(1)
+
+
+class LocalBackend:
+    """Up to ``workers`` jobs at a time, each in its own spawned process."""
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = max(1, workers or os.cpu_count() or 1)
+        self.ctx = mp.get_context("spawn")
+
+    def run(self, out: Path, jobs: list[Job], keys: dict[str, str]) -> dict[str, Outcome]:
+        queue = [(j, 0) for j in jobs]
+        running: dict = {}
+        done: dict[str, Outcome] = {}
+        while queue or running:
+            while queue and len(running) < self.workers:
+                job, tries = queue.pop(0)
+                dep_keys = {d: keys[d] for d in job.deps}
+                p = self.ctx.Process(target=_worker, args=(str(out), job, keys[job.name], dep_keys), daemon=False)
+                p.start()
+                running[p.sentinel] = (p, job, tries + 1)
+            ready = mp.connection.wait(list(running))
+            for s in ready:
+                p, job, tries = running.pop(s)
+                p.join()
+                m = read_manifest(out, job.name)
+                if p.exitcode == 0 and m is not None and m.get("key") == keys[job.name]:
+                    done[job.name] = Outcome("done", m, attempts=tries)
+                    continue
+                err_file = out / job.name / "error.txt"
+                reason = (err_file.read_text().split("\n", 1)[0] if err_file.is_file()
+                          else f"worker died (exit code {p.exitcode})")
+                if tries <= RETRIES:
+                    queue.append((job, tries))
+                else:
+                    done[job.name] = Outcome("failed", error=reason, attempts=tries)
+        return done
+
+
+class RayBackend:
+    """Jobs as Ray tasks (``RAY_ADDRESS`` or a local Ray when unset); Ray is imported only here."""
+
+    name = "ray"
+
+    def __init__(self, workers: int | None = None, address: str | None = None) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise LadybotError("--backend ray needs Ray: pip install 'ladybot[ray]'") from None
+        self.ray = ray
+        address = address or os.environ.get("RAY_ADDRESS")
+        if not ray.is_initialized():
+            try:
+                ray.init(address=address, num_cpus=None if address else (workers or os.cpu_count()),
+                         include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+            except Exception as e:  # ConnectionError, TimeoutError, RuntimeError from Ray's client
+                raise LadybotError(f"Ray cluster at {address or 'local'} does not answer ({type(e).__name__}: {e})") from None
+        self.remote = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=True)(_ray_task)
+
+    def run(self, out: Path, jobs: list[Job], keys: dict[str, str]) -> dict[str, Outcome]:
+        refs = {self.remote.remote(str(out), j, keys[j.name], {d: keys[d] for d in j.deps}): j for j in jobs}
+        done: dict[str, Outcome] = {}
+        pending = list(refs)
+        while pending:
+            ready, pending = self.ray.wait(pending, num_returns=1)
+            job = refs[ready[0]]
+            try:
+                m = self.ray.get(ready[0])
+                done[job.name] = Outcome("done", m, attempts=1)
+            except Exception as e:  # a task error or a dead worker after its retry
+                cause = getattr(e, "cause", None) or e
+                done[job.name] = Outcome("failed", error=f"{type(cause).__name__}: {cause}".split("\n")[0], attempts=RETRIES + 1)
+        return done
+
+
+def _ray_task(out: str, job: Job, key: str, dep_keys: dict[str, str]) -> dict:
+    return execute(out, job, key, dep_keys)
+
+
+def make_backend(name: str, workers: int | None = None):
+    if name == "local":
+        return LocalBackend(workers)
+    if name == "ray":
+        return RayBackend(workers)
+    raise LadybotError(f"unknown backend {name!r} (local or ray)")
