@@ -34,14 +34,14 @@ contact query finds the cup touching a box; then the cup lifts straight up.
 Chosen values and how: ``alpha = 0.5 s/m`` and ``beta = 0.05 s`` (a 0.1 m lead). Picked with
 the ground-truth predictor on training seeds only (``benchmarks/bench_grasp.py --tune``: 30
 episodes from seeds 1000..1029, each with its linear and its circular box as target, a grid
-alpha in {0.25, 0.5, 1.0, 1.5} s/m x beta in {1/240, 0.02, 0.05, 0.1} s). Small beta (1/240 s)
-leaves the arm too slow to reach the box by frame 399 (linear/circular success 0.60/0.43 at
-alpha 0.5, 0.03/0.03 at 1.0, 0/0 at 1.5); every beta >= 0.02 grasped all 60 at every alpha,
-grasps coming earlier as beta grows and alpha shrinks (median frame 261 at (1.5, 0.02), 165
-at (0.25, 0.1)), joint speeds never above 3.12 rad/s. (0.5, 0.05) sits inside that plateau with all its neighbours at 60/60,
-grasps at frame 172 (median), 220 (latest), well before 399, and keeps the command lead
-moderate, which matters once predictions are noisy. The tests' sequences (seeds 0..) are
-disjoint from these.
+alpha in {0.25, 0.5, 1.0, 1.5} s/m x beta in {1/240, 0.02, 0.05, 0.1} s). beta = 1/240 s leaves
+the arm too slow to reach the box by frame 399 (linear/circular success 0.97/0.87 at alpha 0.5,
+0/0.37 at 1.0, 0/0.03 at 1.5); every beta >= 0.02 grasped all 60 at every alpha, grasps coming
+earlier as beta grows and alpha shrinks (median frame 247 at (1.5, 0.02), 163 at (0.25, 0.1)),
+joint speeds never above 3.111 rad/s. (0.5, 0.05) sits inside that plateau with all its
+neighbours at 60/60, grasps by frame 169 (median) and 220 (latest), well before 399, and keeps
+the command lead moderate, which matters once predictions are noisy. The tests' sequences
+(seeds 0..) are disjoint from these.
 """
 
 from __future__ import annotations

@@ -226,6 +226,7 @@ class Scene:
 
     def _home_configuration(self) -> np.ndarray:
         self._set_twin(np.array(_REST_POSE))
+        self.solve_ik(HOME, iterations=20, rest_pose=True)
         q = self.solve_ik(HOME, iterations=20)
         return q
 
@@ -293,30 +294,38 @@ class Scene:
         return np.array(st[4])
 
     def solve_ik(
-        self, target: np.ndarray, iterations: int = 3, tolerance: float = 0.01
+        self, target: np.ndarray, iterations: int = 6, tolerance: float = 0.01,
+        rest_pose: bool = False,
     ) -> np.ndarray:
         """Joint positions (6,) within the joint limits putting the cup tip at ``target`` (3,)
         with the tool pointing down, seeded from the twin's current configuration: up to
         ``iterations`` passes of PyBullet's damped least squares (10 steps each), re-seeded
-        from the last solution, stopping once forward kinematics is within 1 mm.
+        from the last solution and clipped to the limits, stopping once forward kinematics is
+        within 0.5 mm. ``rest_pose`` adds the null-space pull towards an elbow-up rest pose
+        (used once, for home; it leaves a ~1.5 mm residual, so it is not used per step).
 
         Raises SceneFault when the solution's forward kinematics misses by more than
         ``tolerance`` metres (out of reach).
         """
         target = np.asarray(target, dtype=float)
+        extra = {}
+        if rest_pose:
+            extra = dict(
+                lowerLimits=self.arm.lower.tolist(), upperLimits=self.arm.upper.tolist(),
+                jointRanges=self._ranges.tolist(), restPoses=list(_REST_POSE),
+            )
         q = None
         err = np.inf
         for _ in range(iterations):
             sol = pb.calculateInverseKinematics(
                 self._twin, self.arm.cup_link, target.tolist(), TOOL_DOWN,
-                lowerLimits=self.arm.lower.tolist(), upperLimits=self.arm.upper.tolist(),
-                jointRanges=self._ranges.tolist(), restPoses=list(_REST_POSE),
-                maxNumIterations=10, residualThreshold=1e-4, physicsClientId=self._ik_client,
+                maxNumIterations=10, residualThreshold=1e-5, physicsClientId=self._ik_client,
+                **extra,
             )
             q = np.clip(np.array(sol[:6]), self.arm.lower, self.arm.upper)
             self._set_twin(q)
             err = float(np.linalg.norm(self._twin_cup() - target))
-            if err < 1e-3:
+            if err < 5e-4:
                 break
         if not np.isfinite(err) or err > tolerance:
             raise SceneFault(
