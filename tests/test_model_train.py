@@ -31,7 +31,7 @@ def test_model_shapes_and_loss_is_lambda_mse_plus_ce():
     assert loss.item() == pytest.approx((50 * mse + ce).item(), rel=1e-5)
     assert set(info) == {"loss", "mse", "ce", "acc"} and all(isinstance(v, float) for v in info.values())
     # trunk sizes are the paper's 2 x 256
-    assert [l.out_features for l in m.trunk if isinstance(l, torch.nn.Linear)] == [256, 256]
+    assert [layer.out_features for layer in m.trunk if isinstance(layer, torch.nn.Linear)] == [256, 256]
 
 
 def test_integrate_transform_gives_positions_relative_to_last_frame():

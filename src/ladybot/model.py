@@ -93,16 +93,6 @@ class LaDyNetMLP(nn.Module):
         self.fitted.fill_(1.0)
 
     def transform(self, pose: torch.Tensor) -> torch.Tensor:
-        """``(B, N*W*D)`` increments -> the features the trunk sees (same shape)."""
-        if self.spec.input_transform == "none":
-            return pose
-        b, w = pose.shape[0], self.spec.window
-        x = pose.view(b, -1, w, pose.shape[1] // (b and 1) // w if False else -1)
-        # position of frame j relative to the last frame: minus the sum of increments after j
-        rel = x.flip(2).cumsum(2).flip(2) - x
-        return -rel.reshape(b, -1)
-
-    def transform(self, pose: torch.Tensor) -> torch.Tensor:
         """``(B, N*W*D)`` increments -> the features the trunk sees (same shape).
 
         With ``integrate``, feature ``i`` of a slot is ``p[k-W+i] - p[k]``: the position of

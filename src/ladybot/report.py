@@ -52,7 +52,7 @@ def tabletop_table(result: dict) -> str:
         lines.append(f"| {c.capitalize()} | ours | " + " | ".join(
             _ours(r) if r else "–" for r in ours) + " |")
         if ref is not None:
-            lines.append(f"| | paper | " + " | ".join(_cell(*ref[c][col]) for col in cols) + " |")
+            lines.append("| | paper | " + " | ".join(_cell(*ref[c][col]) for col in cols) + " |")
             lines.append("| | Δ | " + " | ".join(
                 f"{r['success'] - ref[c][col][0]:+.3f} / {r['pose_error_m'] - ref[c][col][1]:+.4f}" if r else "–"
                 for r, col in zip(ours, cols)) + " |")
@@ -103,7 +103,7 @@ def tabletop_report(results: dict[str, dict], plots: dict[str, str] | None = Non
         f"pose noise σ = {first['noise_sigma_m']} m.",
         "",
     ]
-    for v, r in results.items():
+    for r in results.values():
         c = r["config"]
         enc = c["encoder"]["name"] if c["encoder"] else "none"
         parts += [tabletop_table(r), "", f"_Run `{c['run']}`: profile {c['profile']}, seed {c['seed']}, encoder {enc}._", ""]

@@ -13,7 +13,7 @@ import numpy as np
 from .encoders import make_encoder
 from .episodes import TARGET_CLASSES, Episodes, load_split, read_meta
 from .errors import LadybotError
-from .evaluate import circle_fit, constant_velocity, predict, pose_errors, score, switch_rate
+from .evaluate import circle_fit, constant_velocity, pose_errors, predict, score, switch_rate
 from .instructions import Instruction, load_bags, read_bag_file, read_instruction_file
 from .runs import Run, load_run
 from .train import TrainConfig, train
@@ -186,7 +186,8 @@ def predict_one(lr: LoadedRun, observed: np.ndarray, lookahead_s: float, instruc
     n, w, _ = x.shape
     spec = lr.run.spec
     if n * w * 3 != spec.pose_features:
-        raise LadybotError(f"window {observed.shape} does not fit the run (it takes {spec.pose_features // 3 // w} boxes x {w + 1} frames)")
+        n_boxes = spec.pose_features // 3 // spec.window
+        raise LadybotError(f"window {observed.shape} does not fit the run (it takes {n_boxes} boxes x {spec.window + 1} frames)")
     max_s = lr.wcfg.max_lookahead / lr.wcfg.fps
     if not 0 < lookahead_s <= max_s + 1e-9:
         raise LadybotError(f"look-ahead must be in (0, {max_s:.3f}] s (the trained range), got {lookahead_s}")
