@@ -1,7 +1,7 @@
 # Two commands on a fresh machine:  make demo  (install + main job)  and  make test  (install + tests).
 VENV ?= .venv
 PY := $(VENV)/bin/python
-OUT ?= out/demo
+OUT ?= out/quick
 PROFILE ?= quick
 
 .PHONY: install demo test test-fast lint bench clean
@@ -17,7 +17,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 demo: install
-	$(VENV)/bin/ladybot demo --profile $(PROFILE) --out $(OUT)
+	$(VENV)/bin/ladybot reproduce --profile $(PROFILE) --out $(OUT)
 
 test: install
 	$(PY) -m pytest -ra
