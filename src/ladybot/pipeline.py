@@ -188,10 +188,49 @@ def _eval_tabletop(out: Path, d: Path, cfg: dict) -> dict:
     return res
 
 
+def _data_hands(out: Path, d: Path, cfg: dict) -> dict:
+    if cfg.get("fphab"):
+        from .hands import load_fphab
+
+        return {"source": "fphab", "path": cfg["fphab"], "summary": load_fphab(cfg["fphab"]).summary().as_dict()}
+    from .hands import HandGenConfig, generate_hands
+
+    tree = d / "Hand_pose_annotation_v1"
+    if tree.exists():  # an interrupted generation: start it again (deterministic)
+        shutil.rmtree(tree)
+    summary = generate_hands(HandGenConfig(seed=cfg["seed"]), d)
+    return {"source": "generated", "summary": summary.as_dict()}
+
+
+def _hand_data_path(out: Path, cfg: dict) -> Path | str:
+    return cfg["fphab"] if cfg.get("fphab") else out / cfg["data"]
+
+
+def _train_hands(out: Path, d: Path, cfg: dict) -> dict:
+    from .handtask import hand_config, train_hands
+
+    tc = hand_config(cfg["profile"], **{k: v for k, v in cfg["train"].items() if v is not None})
+    train_hands(_hand_data_path(out, cfg), d, tc, folds="all", progress=False)
+    return {"epochs": tc.epochs}
+
+
+def _eval_hands(out: Path, d: Path, cfg: dict) -> dict:
+    from .handtask import evaluate_hands, figure4
+
+    res = evaluate_hands(out / cfg["run"], _hand_data_path(out, cfg), paraphrases=True, device=cfg.get("device", "cpu"))
+    if cfg.get("figure"):
+        figure4(out / cfg["run"], _hand_data_path(out, cfg), d / "figure4.png", device=cfg.get("device", "cpu"))
+        res["figure"] = f"{d.name}/figure4.png"
+    return res
+
+
 KINDS = {
     "data-tabletop": _data_tabletop,
     "train-tabletop": _train_tabletop,
     "eval-tabletop": _eval_tabletop,
+    "data-hands": _data_hands,
+    "train-hands": _train_hands,
+    "eval-hands": _eval_hands,
 }
 
 
@@ -207,6 +246,7 @@ class ReproduceConfig:
     episodes: int = 120
     epochs: int | None = None  # override the profile's epochs (tiny test reproductions)
     sequences: int | None = None  # grasp sequences per class (default: the profile's)
+    fphab: str | None = None  # a user's F-PHAB copy instead of generated hand data
 
 
 PARTS = ("tabletop", "grasp", "hands")
@@ -229,6 +269,17 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
                     g.add(Job(f"eval-tabletop-{v}-s{s}", "eval-tabletop", {
                         "run": tr.name, "data": data.name, "seed": s, "device": cfg.device,
                         "plot": v == "bag" and s == 0}, (tr.name, data.name)))
+        if "hands" in cfg.only:
+            hdata = g.add(Job(f"data-hands-s{s}", "data-hands", {"seed": s, "fphab": cfg.fphab}))
+            for v in VARIANTS:
+                common = {"data": hdata.name, "fphab": cfg.fphab, "seed": s}
+                tr = g.add(Job(f"train-hands-{v}-s{s}", "train-hands", {
+                    **common, "profile": cfg.profile,
+                    "train": {"variant": v, "seed": s, "encoder": cfg.encoder, "device": cfg.device, "epochs": cfg.epochs}},
+                    (hdata.name,)))
+                g.add(Job(f"eval-hands-{v}-s{s}", "eval-hands", {
+                    **common, "run": tr.name, "device": cfg.device, "figure": v == "bag" and s == 0},
+                    (tr.name, hdata.name)))
     return g
 
 

@@ -297,6 +297,15 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
                     plots["Predicted vs true future positions (bag model)"] = oc.manifest["result"]["plot"]
                     break
             parts += [tabletop_report(tab, plots), ""]
+    if "hands" in cfg.only:
+        from .handtask import hands_report
+        from .train import VARIANTS
+
+        hands = {v: r[0] for v in VARIANTS if (r := results(f"eval-hands-{v}-"))}
+        if hands:
+            fig = next((oc.manifest["result"].get("figure") for n, oc in outcomes.items()
+                        if n.startswith("eval-hands-bag-") and oc.manifest), None)
+            parts += [hands_report(hands, figure=fig), ""]
     for section in EXTRA_SECTIONS:
         text = section(out, cfg, outcomes)
         if text:

@@ -17,7 +17,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from .errors import LadybotError
-from .io import atomic_write, write_json
+from .io import atomic_write
 from .model import ModelSpec, build_model
 
 CONFIG, WEIGHTS, STATE, LOG = "config.json", "model.safetensors", "train_state.pt", "log.jsonl"
