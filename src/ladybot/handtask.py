@@ -253,7 +253,9 @@ def _parse_folds(folds: str | int | Sequence[int], subjects: list[int]) -> list[
 
 
 def _comparable(train_cfg: dict) -> dict:
-    return {k: v for k, v in train_cfg.items() if k not in ("epochs", "device", "threads")}
+    """The training settings that must match to resume (JSON-normalised: tuples -> lists)."""
+    d = json.loads(json.dumps(train_cfg))
+    return {k: v for k, v in d.items() if k not in ("epochs", "device", "threads")}
 
 
 def read_run_file(run_dir: str | Path) -> dict:
@@ -379,11 +381,13 @@ def hand_references(w: Windows, classes: Sequence[str]) -> dict[str, dict[str, f
     return out
 
 
-def _encoder_for(run: Run, encoder_path: str | None = None):
+def _encoder_for(run: Run, encoder_path: str | None = None, encoder=None):
+    """The run's encoder (``encoder`` if given), checked by key and size; None without language."""
     enc_cfg = run.config["encoder"]
     if enc_cfg is None:
         return None
-    enc = make_encoder(enc_cfg["name"], encoder_path or run.config["train"].get("encoder_path"))
+    enc = encoder or make_encoder(enc_cfg["name"],
+                                  encoder_path or run.config["train"].get("encoder_path"))
     if enc.dim != run.spec.embed_dim or enc.key != enc_cfg["key"]:
         raise LadybotError(f"{run.path}: trained with encoder {enc_cfg['key']} "
                            f"({enc_cfg['dim']}-D), found {enc.key} ({enc.dim}-D)")
@@ -428,12 +432,14 @@ def evaluate_hands(
     paraphrases: bool = False,
     device: str = "auto",
     encoder_path: str | None = None,
+    encoder=None,
 ) -> dict:
     """Each trained fold's model on its held-out subject; figures as means over folds.
 
     instructions: a TSV ``class<TAB>text`` (ids ``file:LINE``), a list of instructions, or
     ``None`` for canonical + NI 1..3 per class; ``paraphrases`` adds :data:`PARAPHRASES`
-    (ids ``P1..``). Returns ``{"rows", "folds", "table7", "reference", "config"}``: rows with
+    (ids ``P1..``). encoder: overrides the run's (must have the same key). Returns
+    ``{"rows", "folds", "table7", "reference", "config"}``: rows with
     variant, instruction_id, class, instruction, recognition, pose_error_mm, n (means over
     folds; ``*_std`` the sample std over folds; n summed), ``folds`` the per-fold rows.
     """
@@ -461,13 +467,13 @@ def evaluate_hands(
     fold_rows: list[dict] = []
     refs: dict[int, dict] = {}
     fold_meta = []
-    encoder = None
+    enc = None
     embs: list[np.ndarray | None] = [None] * len(ins)
     for s in folds:
         run = _open_fold(run_dir, s, device)
-        if encoder is None and run.config["encoder"] is not None:
-            encoder = _encoder_for(run, encoder_path)
-            embs = list(encoder.encode([i.text for i in ins]))
+        if enc is None and run.config["encoder"] is not None:
+            enc = _encoder_for(run, encoder_path, encoder)
+            embs = list(enc.encode([i.text for i in ins]))
         w, n_short = eval_windows(ds, s, wcfg)
         for i, emb in zip(ins, embs, strict=True):
             r = score(w, classes.index(i.cls), predict(run.model, w, emb, run.device))
@@ -652,6 +658,7 @@ def figure4(
     sequence: int = 0,
     instruction: str | None = None,
     device: str = "auto",
+    encoder=None,
 ) -> dict:
     """Figure 4: the input window (frames 0-19) and the predicted hand at frames 20, 30, 40, 50
     beside the true one, for a test sequence of ``fold``'s held-out subject.
@@ -691,7 +698,7 @@ def figure4(
     w = _assemble(x, target, ref, np.full(frames.size, classes.index(action)), len(classes),
                   np.zeros(frames.size), ks, Ls, wcfg.fps)
     text = instruction or load_bags("hands").canonical[action]
-    enc = _encoder_for(run)
+    enc = _encoder_for(run, encoder=encoder)
     emb = None if enc is None else enc.encode([text])[0]
     p = predict(run.model, w, emb, run.device)
     pred = (w.anchor[:, 0] + p.offset).reshape(-1, 21, 3) * 1000.0
