@@ -99,6 +99,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")
 
+    g = sub.add_parser("grasp", help="closed-loop grasping of moving boxes in PyBullet (Tables 3 and 5)")
+    g.add_argument("--run", required=True)
+    g.add_argument("--data", required=True)
+    g.add_argument("--sequences", type=int, default=10, help="unseen sequences per instruction (default 10)")
+    g.add_argument("--noise", default="none", help="pose-estimate noise: none (default), low, high or sigma in m")
+    gi = g.add_mutually_exclusive_group()
+    gi.add_argument("--instruction", help="one instruction (default: the canonical one of each class)")
+    gi.add_argument("--instructions", help="TSV class<TAB>text")
+    g.add_argument("--class", dest="cls", help="class --instruction names, if it is in no bag")
+    g.add_argument("--mode", choices=("model", "gt"), default="model")
+    g.add_argument("--json", action="store_true", help='print {"rows", "config"} as JSON')
+    g.add_argument("--gui", action="store_true", help="watch in the PyBullet GUI")
+    g.add_argument("--record", help="write a GIF of the first sequence to this path")
+    g.add_argument("--figure", help="write Figure 3 of the first sequence to this PNG")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--device", default="cpu")
+
     rp = sub.add_parser("reproduce", help="every stage, table and figure; resumable and content-addressed")
     rp.add_argument("--out", default="out/reproduce")
     rp.add_argument("--profile", choices=("quick", "paper"), default="quick")
@@ -213,6 +230,51 @@ def cmd_predict(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_grasp(a: argparse.Namespace) -> int:
+    import torch
+
+    from .episodes import TARGET_CLASSES
+    from .grasping import figure3, grasp_experiment, instruction_for, record_episode, rows_text, select_sequences
+    from .instructions import read_instruction_file
+
+    torch.set_num_threads(1)  # batch-of-1 inference in a 240 Hz loop: one thread is fastest and steadiest
+    if a.sequences < 1:
+        raise LadybotError("--sequences must be at least 1")
+    if a.cls is not None and a.instruction is None:
+        raise LadybotError("--class goes with --instruction")
+    ins = None
+    if a.instruction is not None:
+        ins = [instruction_for(a.instruction, a.cls)]
+    elif a.instructions:
+        ins = read_instruction_file(a.instructions, TARGET_CLASSES)
+    res = grasp_experiment(a.run, a.data, mode=a.mode, noise=a.noise, instructions=ins, sequences=a.sequences,
+                           seed=a.seed, device=a.device, progress=True, gui=a.gui)
+    first = res["rows"][0]
+    if a.figure or a.record:
+        _, labels = select_sequences(a.data, first["class"], 1, a.seed)
+        src, idx = labels[0].split(":")
+        first_ins = ins[0] if ins else None
+        if src == "test":
+            if a.figure:
+                res["figure3"] = figure3(a.run, a.data, a.figure, int(idx), first_ins, mode=a.mode, noise=a.noise,
+                                         seed=a.seed, device=a.device, record=a.record)
+            else:
+                res["record"] = record_episode(a.run, a.data, a.record, episode=int(idx), instruction=first_ins,
+                                               mode=a.mode, noise=a.noise, seed=a.seed, device=a.device)
+    if a.json:
+        print(json.dumps({"rows": res["rows"], "config": res["config"]}, indent=2))
+    else:
+        print(rows_text(res["rows"]))
+        lat = res["config"]["step_latency"]
+        if lat.get("steps"):
+            print(f"control step latency: median {lat['median_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms "
+                  f"({lat['steps']} steps)")
+        for key in ("figure3", "record"):
+            if key in res:
+                print(f"{key}: {res[key]['path']}")
+    return 0
+
+
 def cmd_reproduce(a: argparse.Namespace) -> int:
     from .backends import make_backend
     from .pipeline import PARTS, ReproduceConfig, reproduce
@@ -231,7 +293,8 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"data": cmd_data, "train": cmd_train, "eval": cmd_eval, "predict": cmd_predict, "reproduce": cmd_reproduce}
+COMMANDS = {"data": cmd_data, "train": cmd_train, "eval": cmd_eval, "predict": cmd_predict, "grasp": cmd_grasp,
+            "reproduce": cmd_reproduce}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -42,6 +42,18 @@ joint speeds never above 3.111 rad/s. (0.5, 0.05) sits inside that plateau with 
 neighbours at 60/60, grasps by frame 169 (median) and 220 (latest), well before 399, and keeps
 the command lead moderate, which matters once predictions are noisy. The tests' sequences
 (seeds 0..) are disjoint from these.
+
+The funnel (``descend_radius = 0.025 m``, ``funnel_radius = 0.08 m``, first 0.012 / 0.06 m) was
+then widened in model mode, on the training split's episodes only (``ladybot.grasping``; the
+quick-profile bag and no-bag models, 48 + 48 training episodes, high noise sigma = 0.01 m):
+the predicted position, anchored on the noisy observed position, jitters by about a centimetre
+per step, and with a 12 mm descent radius the aim kept leaving the descent zone, so the cup
+hovered past frame 399 (bag model, 12 + 12 episodes: linear/circular 9/12 and 4/12 grasped).
+Tried (descend, funnel) = (0.012, 0.06), (0.02, 0.06), (0.03, 0.06), (0.02, 0.1), (0.03, 0.1)
+on those 24 (23 or 24/24 for each wider one), then (0.02, 0.1), (0.03, 0.1), (0.025, 0.08)
+on all 96: (0.025, 0.08) grasped 95/96 (bag, high noise), 94/96 (no-bag, high noise), 95/96
+(bag, no noise) and 96/96 in gt mode, no wrong picks, median grasp frame 129..167; the others
+were within two episodes of it. A 25 mm offset still lands the cup on the 89 x 110 mm top face.
 """
 
 from __future__ import annotations
@@ -84,8 +96,8 @@ class ControllerConfig:
     alpha: float = 0.5
     beta: float = 0.05
     approach_height: float = 0.08
-    descend_radius: float = 0.012
-    funnel_radius: float = 0.06
+    descend_radius: float = 0.025
+    funnel_radius: float = 0.08
     press_depth: float = 0.004
     slow_zone: float = 0.03
     descent_speed: float = 0.1

@@ -1,0 +1,655 @@
+"""Grasp experiments: LaDyNet in the closed loop, Tables 3 and 5, Figure 3.
+
+The episode loop itself (predictor -> eq. 6/7 controller -> IK -> motors -> physics) lives in
+``ladybot.grasp``; this module supplies the LaDyNet predictor for it and runs the paper's
+experiments on top:
+
+- :class:`LaDyNetPredictor`: the grasp :class:`~ladybot.grasp.Predictor` backed by a trained
+  table-top run and one instruction. The instruction is embedded once, at construction, and the
+  cached embedding is reused at every control step; each step is one batch-of-1 forward pass.
+- :func:`grasp_experiment`: one mode (``model`` or ``gt``), one noise level, a list of
+  instructions; ``sequences`` unseen sequences per instruction, rows with success, wrong-pick
+  and fail-pick rates and the Wilson 95 % interval of the success rate.
+- :func:`grasp_suite`: the paper's columns for one model (GT poses, LB at noise none/low/high,
+  LB + NI 1..4); :func:`grasp_tables` renders Tables 3 and 5 beside the paper's figures.
+- :func:`figure3` and :func:`record_episode`: one sequence drawn at several steps with the
+  predicted future positions as markers plus a heat map of the selection confidence; a GIF.
+
+Sequences (unseen only). Each row uses the test split's episodes whose target class is the row's
+class, in file order (12 per class in the default 120-episode data set). When more sequences are
+asked than the test split holds, fresh episodes are generated with the data generator at seed
+``FRESH_SEED_BASE + seed`` and appended; their episode seeds are checked to be disjoint from the
+training split's before use.
+
+Noise. The pose estimates fed to the predictor are truth + N(0, sigma) per axis and frame, drawn
+from ``default_rng([seed, sequence number])``: every row sees the same standard-normal draws on
+the same sequence (common random numbers), scaled by its own sigma.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from . import __version__
+from .controller import ControllerConfig
+from .episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, generate_episodes, load_split, read_meta
+from .errors import LadybotError
+from .grasp import DEADLINE_FRAME, OUTCOMES, WINDOW, GroundTruthPredictor, StepInfo, run_episode, wilson_interval
+from .instructions import Instruction, load_bags
+from .paper import GRASP_COLUMNS, TABLE3, TABLE5
+from .scene import Scene
+from .tabletop import NOISE_LEVELS, LoadedRun, open_run, parse_noise
+from .windows import observed_to_input
+
+N_BOXES = 3
+"""Boxes in the scene (one linear, one circular, one at rest)."""
+FRESH_SEED_BASE = 1_000_003
+"""Data-generator seed offset for sequences beyond the test split (see the module docstring)."""
+MODES = ("model", "gt")
+CAMERA = {"eye": (0.5, -1.0, 0.75), "target": (0.42, 0.0, 0.05), "fov": 45.0}
+"""Figure 3 / GIF camera: from the side of the belt, the arm on the left."""
+MARKER_RADIUS = 0.012
+"""Predicted-position markers [m]; drawn resting on the predicted box's top face."""
+GRASP_NI = ("NI1", "NI2", "NI3", "NI4")
+
+
+# --------------------------------------------------------------------------- predictor
+class LaDyNetPredictor:
+    """The grasp loop's predictor backed by a trained table-top run and one instruction.
+
+    loaded_run: from :func:`ladybot.tabletop.open_run`; instruction: the text (or an
+    :class:`~ladybot.instructions.Instruction`), embedded once here and cached (``embed_calls``
+    counts the encoder calls: 1, or 0 for a run without language); n_boxes: boxes in the scene.
+    Refuses a run trained for another number of boxes or another window.
+    """
+
+    def __init__(self, loaded_run: LoadedRun, instruction: str | Instruction, n_boxes: int = N_BOXES) -> None:
+        text = instruction.text if isinstance(instruction, Instruction) else instruction
+        if not isinstance(text, str) or not text.strip():
+            raise LadybotError("empty instruction")
+        check_run(loaded_run, n_boxes)
+        self.loaded_run = loaded_run
+        self.instruction = " ".join(text.split())
+        self.n_boxes = n_boxes
+        self.window = loaded_run.wcfg.window
+        self.model = loaded_run.run.model
+        self.device = loaded_run.run.device
+        self.min_s = 1.0 / loaded_run.wcfg.fps
+        self.max_s = loaded_run.wcfg.max_lookahead / loaded_run.wcfg.fps
+        self.embed_calls = 0
+        self.embedding: torch.Tensor | None = None  # (1, E) cached instruction embedding
+        if loaded_run.run.spec.embed_dim:
+            emb = loaded_run.embed([self.instruction])[0]
+            self.embed_calls += 1
+            emb = np.asarray(emb, np.float32).reshape(1, -1)
+            if emb.shape[1] != loaded_run.run.spec.embed_dim:
+                raise LadybotError(
+                    f"encoder gives {emb.shape[1]}-D embeddings, the run takes {loaded_run.run.spec.embed_dim}-D"
+                )
+            self.embedding = torch.from_numpy(emb).to(self.device)
+        self.model.eval()
+
+    def predict(self, observed: np.ndarray, lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """observed: (N, W+1, 3) absolute observed positions of frames k-W..k [m]; lookahead_s [s],
+        clamped to the trained range [1, max_lookahead] frames. Returns softmax scores (N,) and the
+        top-scoring box's predicted absolute position (3,) = its observed position at k + offset."""
+        observed = np.asarray(observed, dtype=np.float64)
+        if observed.shape != (self.n_boxes, self.window + 1, 3):
+            raise LadybotError(
+                f"observed window must be ({self.n_boxes}, {self.window + 1}, 3), got {observed.shape}"
+            )
+        look = float(np.clip(lookahead_s, self.min_s, self.max_s))
+        x = observed_to_input(observed).reshape(1, -1)  # (1, N*W*3)
+        with torch.inference_mode():
+            pose = torch.from_numpy(x).to(self.device)
+            la = torch.tensor([look], dtype=torch.float32, device=self.device)
+            logits, off = self.model.predict(pose, la, self.embedding)
+            probs = torch.softmax(logits, dim=1)[0].cpu().numpy().astype(np.float64)
+            offset = off[0].cpu().numpy().astype(np.float64)
+        choice = int(np.argmax(probs))
+        return probs, observed[choice, -1] + offset
+
+
+def check_run(lr: LoadedRun, n_boxes: int = N_BOXES) -> None:
+    """Refuse a run that does not fit the grasp scene: another number of boxes or window."""
+    spec = lr.run.spec
+    if lr.wcfg.window != WINDOW:
+        raise LadybotError(f"{lr.run.path}: trained on {lr.wcfg.window}-frame windows, the grasp loop uses {WINDOW}")
+    if spec.n_select != n_boxes or spec.pose_features != n_boxes * lr.wcfg.window * 3:
+        trained = spec.pose_features // (3 * max(lr.wcfg.window, 1))
+        raise LadybotError(
+            f"{lr.run.path}: trained for {trained} boxes ({spec.n_select} selection outputs), "
+            f"the grasp scene has {n_boxes}"
+        )
+    if tuple(lr.classes) != TARGET_CLASSES:
+        raise LadybotError(f"{lr.run.path}: trained for classes {lr.classes}, the grasp scene names {TARGET_CLASSES}")
+
+
+def check_episodes(eps: Episodes, where: str) -> None:
+    """Refuse episodes that do not fit the scene: (E, 3, T >= DEADLINE_FRAME + 1, 3), one box per class."""
+    p = eps.positions
+    if p.ndim != 4 or p.shape[1] != N_BOXES or p.shape[3] != 3:
+        raise LadybotError(f"{where}: episodes must be (E, {N_BOXES}, T, 3) box positions, got {p.shape}")
+    if p.shape[2] < DEADLINE_FRAME + 1:
+        raise LadybotError(
+            f"{where}: episodes of {p.shape[2]} frames are too short for the scene (the grasp may take until "
+            f"frame {DEADLINE_FRAME})"
+        )
+    for c in range(len(TARGET_CLASSES)):
+        if not np.all((eps.classes == c).sum(axis=1) == 1):
+            raise LadybotError(f"{where}: every episode needs exactly one {TARGET_CLASSES[c]} box")
+
+
+# --------------------------------------------------------------------------- sequences
+def _fresh_episodes(train_seeds: np.ndarray, need: dict[int, int], seed: int, n_frames: int) -> Episodes:
+    """Fresh episodes (``need[c]`` with target class c), seeds disjoint from ``train_seeds``."""
+    count = 2 * max(need.values(), default=0)
+    eps = generate_episodes(TabletopDataConfig(episodes=max(count, 2), seed=FRESH_SEED_BASE + seed, n_frames=n_frames))
+    if np.isin(eps.episode_seed, train_seeds).any():
+        raise LadybotError("fresh grasp sequences collide with training episode seeds; pick another --seed")
+    return eps
+
+
+def select_sequences(data_dir: str | Path, cls: str, sequences: int, seed: int = 0) -> tuple[Episodes, list[str]]:
+    """The first ``sequences`` unseen episodes whose target is class ``cls``.
+
+    Test-split episodes first, then fresh ones (see the module docstring). Returns the episodes
+    and a source label per episode (``test:<i>`` index in the test split, ``fresh:<i>``).
+    """
+    if sequences < 1:
+        raise LadybotError(f"need at least 1 sequence, got {sequences}")
+    ci = TARGET_CLASSES.index(cls)
+    test = load_split(data_dir, "test")
+    check_episodes(test, f"{data_dir}/test.npz")
+    idx = np.flatnonzero(test.target_class == ci)[:sequences]
+    picked = test.select(idx)
+    labels = [f"test:{int(i)}" for i in idx]
+    missing = sequences - len(idx)
+    if missing > 0:
+        train = load_split(data_dir, "train")
+        fresh = _fresh_episodes(train.episode_seed, {ci: missing}, seed, test.positions.shape[2])
+        fidx = np.flatnonzero(fresh.target_class == ci)[:missing]
+        fresh_sel = fresh.select(fidx)
+        picked = Episodes(**{k: np.concatenate([v, fresh_sel.arrays()[k]]) for k, v in picked.arrays().items()})
+        labels += [f"fresh:{int(i)}" for i in fidx]
+    return picked, labels
+
+
+# --------------------------------------------------------------------------- experiments
+def _noise_label(noise: str | float | None) -> tuple[str, float]:
+    """(label, sigma [m]): ``none``/``low``/``high`` when sigma is one of those levels, else ``f"{sigma:g}"``."""
+    sigma = parse_noise(noise, 0.0)
+    for name, s in NOISE_LEVELS.items():
+        if sigma == s:
+            return name, sigma
+    return f"{sigma:g}", sigma
+
+
+def default_instructions() -> list[Instruction]:
+    """The canonical instruction of each class."""
+    bags = load_bags("tabletop")
+    return [Instruction(c, bags.canonical[c], "canonical") for c in TARGET_CLASSES]
+
+
+def _check_data(lr: LoadedRun | None, data_dir: str | Path) -> dict:
+    meta = read_meta(data_dir)
+    if lr is not None and meta["hash"] != lr.run.config["task"]["data_hash"]:
+        raise LadybotError(
+            f"{data_dir}: data content hash {meta['hash'][:12]} differs from the data the run was trained on "
+            f"({lr.run.config['task']['data_hash'][:12]}); its test split may hold the run's training episodes"
+        )
+    return meta
+
+
+def _run_rows(
+    lr: LoadedRun | None,
+    data_dir: str | Path,
+    mode: str,
+    noise: str | float | None,
+    instructions: Sequence[Instruction],
+    sequences: int,
+    seed: int,
+    config: ControllerConfig,
+    scene: Scene | None,
+    progress: bool,
+    gui: bool = False,
+) -> tuple[list[dict], list[dict], Scene | None, list[np.ndarray]]:
+    """Rows and per-episode records of one (mode, noise) over ``instructions``."""
+    label, sigma = _noise_label(noise)
+    seqs = {c: select_sequences(data_dir, c, sequences, seed) for c in dict.fromkeys(i.cls for i in instructions)}
+    rows, episodes, latencies = [], [], []
+    total = sum(len(seqs[i.cls][1]) for i in instructions)
+    bar = tqdm(total=total, desc=f"grasp {mode} {label}", disable=not progress, leave=False)
+    try:
+        for ins in instructions:
+            eps, labels = seqs[ins.cls]
+            ci = TARGET_CLASSES.index(ins.cls)
+            targets = eps.box_of_class(ci)
+            predictor_model = LaDyNetPredictor(lr, ins) if mode == "model" else None
+            counts = dict.fromkeys(OUTCOMES, 0)
+            for j in range(len(eps)):
+                pos = eps.positions[j]
+                if scene is None:
+                    scene = Scene(pos, gui=gui)
+                pred = predictor_model if predictor_model is not None else GroundTruthPredictor(pos, int(targets[j]))
+                rng = np.random.default_rng([seed, j])
+                on_step = _gui_pacer(config.dt) if gui else None
+                r = run_episode(pos, int(targets[j]), pred, config, sigma, rng, scene=scene, on_step=on_step)
+                counts[r.outcome] += 1
+                latencies.append(r.latency_s)
+                episodes.append({
+                    "class": ins.cls, "mode": mode, "noise": label, "instruction_id": ins.id,
+                    "episode": labels[j], "episode_seed": int(eps.episode_seed[j]), "target_index": int(targets[j]),
+                    "outcome": r.outcome, "reason": r.reason, "held": r.held, "grasp_frame": r.grasp_frame,
+                    "max_joint_speed": r.max_joint_speed,
+                    "step_latency_median_s": float(np.median(r.latency_s)) if r.latency_s.size else None,
+                })
+                bar.update(1)
+            n = len(eps)
+            lo, hi = wilson_interval(counts["success"], n)
+            rows.append({
+                "class": ins.cls, "mode": mode, "noise": label, "noise_sigma_m": sigma,
+                "instruction_id": ins.id, "instruction": ins.text, "sequences": n,
+                "success": counts["success"] / n, "success_ci": [lo, hi],
+                "wrong_pick": counts["wrong_pick"] / n, "fail_pick": counts["fail_pick"] / n,
+                "counts": counts,
+            })
+    finally:
+        bar.close()
+    return rows, episodes, scene, latencies
+
+
+def _gui_pacer(dt: float) -> Callable[[Scene, StepInfo], None]:
+    def pace(scene: Scene, info: StepInfo) -> None:
+        time.sleep(dt)
+
+    return pace
+
+
+def _latency_summary(latencies: list[np.ndarray]) -> dict:
+    lat = np.concatenate(latencies) if latencies else np.zeros(0)
+    if lat.size == 0:
+        return {"steps": 0}
+    return {"steps": int(lat.size), "median_ms": float(np.median(lat) * 1e3),
+            "p99_ms": float(np.percentile(lat, 99) * 1e3)}
+
+
+def _config(lr: LoadedRun | None, run_dir, data_dir, meta: dict, seed: int, sequences: int, ccfg: ControllerConfig,
+            device: str) -> dict:
+    out = {
+        "run": None if run_dir is None else str(run_dir), "data": str(data_dir), "data_hash": meta["hash"],
+        "sequences_per_row": sequences, "seed": seed, "device": device,
+        "sequence_source": "test split by target class, then fresh generator seeds "
+                           f"{FRESH_SEED_BASE}+seed (disjoint from training)",
+        "controller": asdict(ccfg), "deadline_frame": DEADLINE_FRAME, "ladybot_version": __version__,
+    }
+    if lr is not None:
+        tc = lr.run.config["train"]
+        out.update(variant=tc.get("variant"), profile=tc.get("profile"), train_seed=tc.get("seed"),
+                   encoder=lr.run.config.get("encoder"))
+    return out
+
+
+def _resolve_instructions(instructions: Sequence[Instruction] | None) -> list[Instruction]:
+    if instructions is None:
+        return default_instructions()
+    out = list(instructions)
+    if not out:
+        raise LadybotError("no instructions to run")
+    for i in out:
+        if i.cls not in TARGET_CLASSES:
+            raise LadybotError(f"unknown class {i.cls!r} (expected one of {', '.join(TARGET_CLASSES)})")
+    return out
+
+
+def instruction_for(text: str, cls: str | None = None) -> Instruction:
+    """A user's instruction: ``cls`` names the class it means; without it, the class whose
+    training bag or test set holds the text (an unknown text needs ``cls``)."""
+    text = " ".join((text or "").split())
+    if not text:
+        raise LadybotError("empty instruction")
+    if cls is not None:
+        if cls not in TARGET_CLASSES:
+            raise LadybotError(f"unknown class {cls!r} (expected one of {', '.join(TARGET_CLASSES)})")
+        return Instruction(cls, text, "user")
+    bags = load_bags("tabletop")
+    for c in TARGET_CLASSES:
+        if text == bags.canonical[c]:
+            return Instruction(c, text, "canonical")
+        if text in bags.test[c]:
+            return Instruction(c, text, f"NI{bags.test[c].index(text) + 1}")
+    hits = [c for c in TARGET_CLASSES if text in bags.train[c]]
+    if len(hits) == 1:
+        return Instruction(hits[0], text, "bag")
+    raise LadybotError(f"instruction {text!r} is in no bag: say which class it names with --class "
+                       f"({', '.join(TARGET_CLASSES)})")
+
+
+def grasp_experiment(
+    run_dir: str | Path | None,
+    data_dir: str | Path,
+    *,
+    mode: str = "model",
+    noise: str | float | None = "none",
+    instructions: Sequence[Instruction] | None = None,
+    sequences: int = 10,
+    seed: int = 0,
+    device: str = "cpu",
+    progress: bool = True,
+    config: ControllerConfig | None = None,
+    gui: bool = False,
+) -> dict:
+    """Grasp ``sequences`` unseen sequences per instruction in one mode at one noise level.
+
+    mode: ``model`` (LaDyNet from ``run_dir`` picks the box and predicts its future) or ``gt``
+    (true target, true future; ``run_dir`` may be None); noise: none/low/high or sigma [m];
+    instructions: default the canonical instruction of each class. Returns ``{"rows": [...],
+    "episodes": [...], "config": {...}}`` (see the module docstring and ``ladybot grasp --json``).
+    """
+    if mode not in MODES:
+        raise LadybotError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    ins = _resolve_instructions(instructions)
+    ccfg = config or ControllerConfig()
+    lr = None
+    if run_dir is not None:
+        lr = open_run(run_dir, device)
+        check_run(lr)
+    elif mode == "model":
+        raise LadybotError("model mode needs a run")
+    meta = _check_data(lr if mode == "model" else None, data_dir)  # gt mode never reads the model
+    rows, episodes, scene, lat = _run_rows(lr, data_dir, mode, noise, ins, sequences, seed, ccfg, None, progress, gui)
+    if scene is not None:
+        scene.close()
+    cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
+    cfg.update(mode=mode, noise=rows[0]["noise"], noise_sigma_m=rows[0]["noise_sigma_m"],
+               step_latency=_latency_summary(lat))
+    return {"rows": rows, "episodes": episodes, "config": cfg}
+
+
+def grasp_suite(
+    run_dir: str | Path,
+    data_dir: str | Path,
+    *,
+    with_gt: bool,
+    sequences: int = 10,
+    seed: int = 0,
+    device: str = "cpu",
+    progress: bool = True,
+    config: ControllerConfig | None = None,
+) -> dict:
+    """The paper's grasp columns for one model: GT poses (if ``with_gt``), LB with noise
+    none/low/high on the canonical instructions, LB + NI 1..4 (noise none). One scene serves
+    every episode. Returns ``{"rows", "episodes", "config"}`` with ``config["step_latency"]``
+    over the model-mode steps."""
+    ccfg = config or ControllerConfig()
+    lr = open_run(run_dir, device)
+    check_run(lr)
+    meta = _check_data(lr, data_dir)
+    bags = load_bags("tabletop")
+    canonical = [Instruction(c, bags.canonical[c], "canonical") for c in TARGET_CLASSES]
+    ni = [Instruction(c, bags.test[c][i], GRASP_NI[i]) for c in TARGET_CLASSES for i in range(len(GRASP_NI))]
+    plan: list[tuple[str, str, list[Instruction]]] = []
+    if with_gt:
+        plan.append(("gt", "none", canonical))
+    plan += [("model", n, canonical) for n in ("none", "low", "high")]
+    plan.append(("model", "none", ni))
+    rows, episodes, lat_model = [], [], []
+    scene = None
+    try:
+        for mode, noise, ins in plan:
+            r, e, scene, lat = _run_rows(lr, data_dir, mode, noise, ins, sequences, seed, ccfg, scene, progress)
+            rows += r
+            episodes += e
+            if mode == "model":
+                lat_model += lat
+    finally:
+        if scene is not None:
+            scene.close()
+    cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
+    cfg.update(with_gt=with_gt, step_latency=_latency_summary(lat_model))
+    return {"rows": rows, "episodes": episodes, "config": cfg}
+
+
+# --------------------------------------------------------------------------- tables
+def grasp_column(row: dict) -> str | None:
+    """Paper column id of a row: ``gt``, ``none``/``low``/``high`` (canonical), ``NI1..4``."""
+    if row["mode"] == "gt":
+        return "gt"
+    if row["instruction_id"] == "canonical" and row["noise"] in ("none", "low", "high"):
+        return row["noise"]
+    if row["instruction_id"] in GRASP_NI and row["noise"] == "none":
+        return row["instruction_id"]
+    return None
+
+
+_HEADERS = {"gt": "GT poses", "none": "LB", "low": "LB + low noise", "high": "LB + high noise",
+            "NI1": "LB + NI 1", "NI2": "LB + NI 2", "NI3": "LB + NI 3", "NI4": "LB + NI 4"}
+
+
+def _one_table(title: str, rows: Sequence[dict], paper: dict, columns: Sequence[str]) -> str:
+    cells: dict[tuple[str, str], dict] = {}
+    for r in rows:
+        col = grasp_column(r)
+        if col in columns:
+            cells[(r["class"], col)] = r
+    lines = [f"**{title}** — success / wrong pick / fail pick per sequence; ours with (successes/n; Wilson 95 % "
+             "interval of the success rate).", "",
+             "| | " + " | ".join(_HEADERS[c] for c in columns) + " |",
+             "|---|" + "---|" * len(columns)]
+    for cls in TARGET_CLASSES:
+        ours = []
+        for c in columns:
+            r = cells.get((cls, c))
+            if r is None:
+                ours.append("—")
+                continue
+            k = round(r["success"] * r["sequences"])
+            lo, hi = r["success_ci"]
+            ours.append(f"{r['success']:.2f} / {r['wrong_pick']:.2f} / {r['fail_pick']:.2f} "
+                        f"({k}/{r['sequences']}; {lo:.2f}–{hi:.2f})")
+        lines.append(f"| {cls} (ours) | " + " | ".join(ours) + " |")
+        ref = [" / ".join(f"{v:.1f}" for v in paper[cls][c]) if c in paper[cls] else "—" for c in columns]
+        lines.append(f"| {cls} (paper) | " + " | ".join(ref) + " |")
+    return "\n".join(lines)
+
+
+def grasp_tables(bag_rows: Sequence[dict] | None, nobag_rows: Sequence[dict] | None) -> str:
+    """Markdown Tables 3 (bag model, with GT poses) and 5 (no-bag model), ours beside the paper's."""
+    parts = ["### Grasping moving boxes (Tables 3 and 5)", ""]
+    n = sorted({r["sequences"] for r in (*(bag_rows or ()), *(nobag_rows or ()))})
+    nn = "/".join(map(str, n)) if n else "10"
+    parts += [f"Each cell is over {nn} unseen sequences per class. With so few sequences the rates are coarse "
+              f"and their 95 % (Wilson) intervals are wide: 10/10 is still compatible with a true rate of 0.72, "
+              f"9/10 with 0.60, so differences of one or two sequences between us and the paper are not "
+              f"significant.", ""]
+    if bag_rows is not None:
+        parts += [_one_table("Table 3 (model trained with the instruction bag)", bag_rows, TABLE3, GRASP_COLUMNS), ""]
+    if nobag_rows is not None:
+        cols = [c for c in GRASP_COLUMNS if c != "gt"]
+        parts += [_one_table("Table 5 (model trained without the bag, canonical instructions only)", nobag_rows,
+                             TABLE5, cols), ""]
+    return "\n".join(parts).rstrip() + "\n"
+
+
+def rows_text(rows: Sequence[dict]) -> str:
+    """Plain-text summary of experiment rows (one line each) for the CLI."""
+    out = []
+    for r in rows:
+        lo, hi = r["success_ci"]
+        out.append(f"{r['class']:<8} {r['mode']:<5} noise={r['noise']:<6} {r['instruction_id']:<9} "
+                   f"success {r['success']:.2f} [{lo:.2f}, {hi:.2f}]  wrong {r['wrong_pick']:.2f}  "
+                   f"fail {r['fail_pick']:.2f}  (n={r['sequences']})  \"{r['instruction']}\"")
+    return "\n".join(out)
+
+
+# --------------------------------------------------------------------------- figure 3 / video
+def _traced_episode(
+    run_dir: str | Path | None, data_dir: str | Path, episode: int, instruction: Instruction | str | None,
+    mode: str, noise: str | float | None, seed: int, device: str,
+    snap_frames: Sequence[int], gif_every: int | None, gif_size: tuple[int, int], render_size: tuple[int, int],
+    config: ControllerConfig | None = None,
+) -> dict:
+    """Run one test-split episode, rendering snapshots at ``snap_frames`` (and the final state)
+    with the predicted future positions as markers; optionally GIF frames every ``gif_every``."""
+    ccfg = config or ControllerConfig()
+    test = load_split(data_dir, "test")
+    check_episodes(test, f"{data_dir}/test.npz")
+    if not 0 <= episode < len(test):
+        raise LadybotError(f"episode {episode} out of range (the test split has {len(test)})")
+    pos = test.positions[episode]
+    ci = int(test.target_class[episode])
+    cls = TARGET_CLASSES[ci]
+    target = int(test.box_of_class(ci)[episode])
+    if instruction is None:
+        ins = Instruction(cls, load_bags("tabletop").canonical[cls], "canonical")
+    elif isinstance(instruction, str):
+        ins = Instruction(cls, instruction, "user")
+    else:
+        ins = instruction
+    lr = None
+    if run_dir is not None:
+        lr = open_run(run_dir, device)
+        check_run(lr)
+    _check_data(lr if mode == "model" else None, data_dir)
+    if mode == "model":
+        if lr is None:
+            raise LadybotError("model mode needs a run")
+        pred = LaDyNetPredictor(lr, ins)
+    else:
+        pred = GroundTruthPredictor(pos, target)
+    _, sigma = _noise_label(noise)
+    snaps: dict[int, np.ndarray] = {}
+    gif: list[np.ndarray] = []
+    trail: list[np.ndarray] = []
+    want = set(int(f) for f in snap_frames)
+
+    def on_step(scene: Scene, info: StepInfo) -> None:
+        if info.predicted is not None:
+            trail.append(info.predicted)
+        if info.frame in want or (gif_every and info.frame % gif_every == 0):
+            pts = np.array(trail[-1:] + trail[-30::6]) if trail else np.zeros((0, 3))
+            scene.set_markers(pts + [0.0, 0.0, ccfg.box_half_height + MARKER_RADIUS], radius=MARKER_RADIUS)
+            if info.frame in want:
+                snaps[info.frame] = scene.render(*render_size, **CAMERA)
+            if gif_every and info.frame % gif_every == 0:
+                gif.append(scene.render(*gif_size, **CAMERA))
+
+    scene = Scene(pos)
+    try:
+        r = run_episode(pos, target, pred, ccfg, sigma, np.random.default_rng([seed, episode]), scene=scene,
+                        on_step=on_step)
+        scene.set_markers(np.zeros((0, 3)))
+        final = scene.render(*render_size, **CAMERA)
+        if gif_every:
+            gif.append(scene.render(*gif_size, **CAMERA))
+    finally:
+        scene.close()
+    return {"result": r, "snaps": snaps, "final": final, "final_frame": r.sim_frames, "gif": gif,
+            "instruction": ins, "target": target, "classes": test.classes[episode]}
+
+
+def record_gif(frames: Sequence[np.ndarray], out: str | Path, fps: float = 20.0) -> str:
+    """Write (H, W, 3) uint8 frames as an animated GIF; returns the path."""
+    import imageio.v2 as imageio
+
+    if not frames:
+        raise LadybotError("no frames to record")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    imageio.mimsave(out, list(frames), format="GIF", duration=1.0 / fps, loop=0)
+    return str(out)
+
+
+def record_episode(
+    run_dir: str | Path | None, data_dir: str | Path, out: str | Path, *, episode: int = 0,
+    instruction: Instruction | str | None = None, mode: str = "model", noise: str | float | None = "none",
+    seed: int = 0, device: str = "cpu", every: int = 4, size: tuple[int, int] = (240, 180),
+) -> dict:
+    """GIF of one test-split episode rendered headless every ``every``-th frame at ``size`` (W, H)."""
+    t = _traced_episode(run_dir, data_dir, episode, instruction, mode, noise, seed, device, (), every, size, size)
+    path = record_gif(t["gif"], out, fps=240.0 / every / 4)  # 4x slower than real time
+    r = t["result"]
+    return {"path": path, "frames": len(t["gif"]), "outcome": r.outcome, "reason": r.reason}
+
+
+def figure3(
+    run_dir: str | Path | None,
+    data_dir: str | Path,
+    out_png: str | Path,
+    episode: int = 0,
+    instruction: Instruction | str | None = None,
+    steps: Sequence[int | None] = (52, 62, 72, None),
+    *,
+    mode: str = "model",
+    noise: str | float | None = "none",
+    seed: int = 0,
+    device: str = "cpu",
+    record: str | Path | None = None,
+    record_every: int = 4,
+) -> dict:
+    """Figure 3: one test-split sequence. Top row: the scene at ``steps`` (frame k; None = the
+    final state after the lift) with the predicted future positions (current and recent) as white
+    markers. Bottom: selection confidence per box (y) over the control steps (x), the target box
+    marked, the snapshot steps as dashed lines. ``record``: also write a GIF of the episode."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    snap = [int(s) for s in steps if s is not None]
+    t = _traced_episode(run_dir, data_dir, episode, instruction, mode, noise, seed, device, snap,
+                        record_every if record else None, (240, 180), (400, 300))
+    r = t["result"]
+    images = [(f"frame {s}", t["snaps"][s]) for s in snap if s in t["snaps"]]
+    if any(s is None for s in steps):
+        images.append((f"final (frame {t['final_frame']})", t["final"]))
+    if not images:
+        raise LadybotError(f"none of the steps {list(steps)} was simulated (the episode ended at {t['final_frame']})")
+    fig = plt.figure(figsize=(3.2 * len(images), 5.6))
+    gs = fig.add_gridspec(2, len(images), height_ratios=[1.3, 1.0])
+    for j, (title, img) in enumerate(images):
+        ax = fig.add_subplot(gs[0, j])
+        ax.imshow(img)
+        ax.set_title(title, fontsize=9)
+        ax.axis("off")
+    ax = fig.add_subplot(gs[1, :])
+    names = ["linear", "circular", "rest"]
+    labels = [f"box {i} ({names[int(c)]})" + (" ← target" if i == t["target"] else "")
+              for i, c in enumerate(t["classes"])]
+    if r.frames.size:
+        f0, f1 = int(r.frames[0]), int(r.frames[-1])
+        im = ax.imshow(r.scores.T, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=1,
+                       extent=(f0 - 0.5, f1 + 0.5, -0.5, N_BOXES - 0.5), interpolation="nearest")
+        fig.colorbar(im, ax=ax, label="selection confidence")
+        for s in snap:
+            if f0 <= s <= f1:
+                ax.axvline(s, color="w", ls="--", lw=0.8)
+        ax.axhspan(t["target"] - 0.5, t["target"] + 0.5, fill=False, ec="r", lw=2)
+    ax.set_yticks(range(N_BOXES), labels)
+    ax.set_xlabel("frame k (control step at 240 Hz)")
+    ins = t["instruction"]
+    fig.suptitle(f"\"{ins.text}\" ({mode}): {r.outcome}" + (f" — {r.reason}" if r.reason else ""), fontsize=10)
+    fig.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    out = {"path": str(out_png), "episode": episode, "instruction": ins.text, "outcome": r.outcome,
+           "reason": r.reason, "grasp_frame": r.grasp_frame, "steps": [s for s in snap if s in t["snaps"]]}
+    if record:
+        out["record"] = record_gif(t["gif"], record, fps=240.0 / record_every / 4)
+    return out
+
+
+__all__ = [
+    "LaDyNetPredictor", "check_run", "instruction_for", "check_episodes", "select_sequences", "default_instructions",
+    "grasp_experiment", "grasp_suite", "grasp_column", "grasp_tables", "rows_text", "figure3",
+    "record_episode", "record_gif",
+]

@@ -1,0 +1,242 @@
+"""Grasp experiments: the LaDyNet adapter, sequences, tables, Figure 3 and the ``ladybot grasp`` CLI."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ladybot.cli import main
+from ladybot.episodes import Episodes, TabletopDataConfig, load_split, write_dataset
+from ladybot.errors import LadybotError
+from ladybot.grasp import GroundTruthPredictor, run_episode
+from ladybot.grasping import (
+    LaDyNetPredictor,
+    check_episodes,
+    figure3,
+    grasp_experiment,
+    grasp_tables,
+    instruction_for,
+    select_sequences,
+)
+from ladybot.instructions import load_bags
+from ladybot.model import ModelSpec, build_model
+from ladybot.runs import Run
+from ladybot.tabletop import LoadedRun
+from ladybot.windows import WindowConfig
+
+torch.set_num_threads(1)
+
+
+def _fake_run(encoder, n_boxes: int = 3, window: int = 50) -> LoadedRun:
+    """An untrained model with a fitted (identity) normaliser and the counting fake encoder."""
+    spec = ModelSpec(pose_features=n_boxes * window * 3, embed_dim=encoder.dim, n_select=n_boxes, out_dim=3,
+                     hidden=(16,), window=window)
+    torch.manual_seed(0)
+    model = build_model(spec)
+    model.fitted.fill_(1.0)
+    run = Run(Path("fake-run"), {"train": {}}, model.eval(), torch.device("cpu"))
+    return LoadedRun(run, WindowConfig(window=window), encoder, ("linear", "circular"))
+
+
+def _observed(seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.arange(51)[None, :, None] / 240.0
+    return np.array([0.5, 0.0, 0.0175]) + rng.uniform(-0.1, 0.1, (3, 1, 3)) * [1, 1, 0] + 0.3 * t * [1, 0, 0]
+
+
+# ------------------------------------------------------------------------------------------ adapter
+def test_adapter_returns_softmax_scores_and_an_absolute_position(fake_encoder):
+    p = LaDyNetPredictor(_fake_run(fake_encoder), "pick the sliding box")
+    obs = _observed()
+    scores, pos = p.predict(obs, 0.3)
+    assert scores.shape == (3,) and pos.shape == (3,)
+    assert scores.sum() == pytest.approx(1.0, abs=1e-6) and np.all(scores >= 0)
+    # absolute position = the chosen box's observed position at k plus a (bounded) offset
+    assert np.linalg.norm(pos - obs[int(np.argmax(scores)), -1]) < 1.0
+    # look-ahead outside the trained range is clamped, not refused
+    far, _ = p.predict(obs, 10.0)
+    top, _ = p.predict(obs, 150 / 240)
+    np.testing.assert_allclose(far, top)
+    assert p.embed_calls == 1 and fake_encoder.calls == [["pick the sliding box"]]
+
+
+def test_adapter_embeds_once_per_episode(fake_encoder, small_data):
+    d, _, _ = small_data
+    eps = load_split(d, "test")
+    p = LaDyNetPredictor(_fake_run(fake_encoder), "pick the spinning box")
+    r = run_episode(eps.positions[0], int(eps.box_of_class(0)[0]), p)
+    assert len(r.frames) > 10  # many control steps ...
+    assert fake_encoder.calls == [["pick the spinning box"]]  # ... one encoder call
+    assert r.scores.shape[1] == 3 and np.allclose(r.scores.sum(axis=1), 1.0, atol=1e-5)
+
+
+def test_adapter_refuses_runs_and_windows_that_do_not_fit(fake_encoder):
+    with pytest.raises(LadybotError, match="trained for 4 boxes"):
+        LaDyNetPredictor(_fake_run(fake_encoder, n_boxes=4), "x")
+    with pytest.raises(LadybotError, match="windows"):
+        LaDyNetPredictor(_fake_run(fake_encoder, window=30), "x")
+    p = LaDyNetPredictor(_fake_run(fake_encoder), "x")
+    with pytest.raises(LadybotError, match=r"\(3, 51, 3\)"):
+        p.predict(_observed()[:2], 0.2)
+    with pytest.raises(LadybotError, match="empty"):
+        LaDyNetPredictor(_fake_run(fake_encoder), "  ")
+
+
+# ------------------------------------------------------------------------------------------ sequences
+def test_check_episodes_refuses_what_the_scene_cannot_hold(small_data):
+    d, _, _ = small_data
+    eps = load_split(d, "test")
+    check_episodes(eps, "ok")
+    with pytest.raises(LadybotError, match=r"\(E, 3, T, 3\)"):
+        check_episodes(Episodes(**{**eps.arrays(), "positions": eps.positions[:, :2]}), "two boxes")
+    short = Episodes(**{**eps.arrays(), "positions": eps.positions[:, :, :300]})
+    with pytest.raises(LadybotError, match="too short"):
+        check_episodes(short, "short")
+
+
+def test_sequences_beyond_the_test_split_are_fresh_and_unseen(small_data):
+    d, _, _ = small_data
+    eps, labels = select_sequences(d, "circular", 3)
+    assert labels[0].startswith("test:") and all(x.startswith("fresh:") for x in labels[1:])
+    assert np.all(eps.target_class == 1) and len(eps) == 3
+    train = load_split(d, "train")
+    assert not np.isin(eps.episode_seed, train.episode_seed).any()
+
+
+def test_instruction_classes():
+    bags = load_bags("tabletop")
+    assert instruction_for(bags.canonical["circular"]).cls == "circular"
+    ni = instruction_for(bags.test["linear"][2])
+    assert (ni.cls, ni.id) == ("linear", "NI3")
+    assert instruction_for("grab it", "linear").cls == "linear"
+    with pytest.raises(LadybotError, match="--class"):
+        instruction_for("grab it")
+    with pytest.raises(LadybotError, match="unknown class"):
+        instruction_for("grab it", "rest")
+
+
+# ------------------------------------------------------------------------------------------ tables
+def _row(cls, mode, noise, iid, s, w, f, n=10):
+    from ladybot.grasp import wilson_interval
+
+    return {"class": cls, "mode": mode, "noise": noise, "instruction_id": iid, "instruction": "t",
+            "sequences": n, "success": s, "success_ci": list(wilson_interval(round(s * n), n)),
+            "wrong_pick": w, "fail_pick": f}
+
+
+def test_grasp_tables_show_ours_beside_the_papers():
+    bag = [_row(c, "gt", "none", "canonical", 1.0, 0, 0) for c in ("linear", "circular")]
+    bag += [_row(c, "model", n, "canonical", 0.9, 0.1, 0) for c in ("linear", "circular") for n in ("none", "low")]
+    bag += [_row("circular", "model", "none", "NI4", 0.3, 0.7, 0.0)]
+    nobag = [_row("linear", "model", "high", "canonical", 0.8, 0.0, 0.2)]
+    md = grasp_tables(bag, nobag)
+    assert "Table 3" in md and "Table 5" in md and "Wilson" in md and "wide" in md
+    t3, t5 = md.split("Table 5")
+    assert "| GT poses | LB | LB + low noise | LB + high noise | LB + NI 1" in t3
+    assert "GT poses" not in t5
+    # paper's Table 3 circular NI 4 and Table 5 linear NI 2 reference cells
+    assert "0.3 / 0.7 / 0.0" in t3 and "0.2 / 0.8 / 0.0" in t5
+    assert "0.90 / 0.10 / 0.00 (9/10; 0.60–0.98)" in t3
+    assert "0.80 / 0.00 / 0.20 (8/10; 0.49–0.94)" in t5
+    assert t3.count("(ours)") == 2 and t3.count("(paper)") == 2
+    assert "| — |" in t3  # columns not run are marked, not invented
+
+
+# ------------------------------------------------------------------------------------------ trained run
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A 1-epoch run on a tiny data set (8 train, 2 test episodes), with the real default encoder."""
+    d = tmp_path_factory.mktemp("grasp")
+    assert main(["data", "tabletop", "--out", str(d / "data"), "--episodes", "10"]) == 0
+    assert main(["train", "tabletop", "--data", str(d / "data"), "--out", str(d / "run"), "--profile", "quick",
+                 "--epochs", "1", "--device", "cpu", "--threads", "1"]) == 0
+    return d
+
+
+def test_gt_experiment_grasps_one_sequence_per_class(trained):
+    res = grasp_experiment(trained / "run", trained / "data", mode="gt", sequences=1, progress=False)
+    assert [(r["class"], r["mode"], r["success"]) for r in res["rows"]] == [("linear", "gt", 1.0),
+                                                                            ("circular", "gt", 1.0)]
+    assert all(e["outcome"] == "success" and e["grasp_frame"] <= 399 for e in res["episodes"])
+    assert res["rows"][0]["success_ci"][1] == 1.0 and res["config"]["controller"]["alpha"] > 0
+
+
+@pytest.mark.slow
+def test_cli_grasp_json_rows(trained, capsys):
+    assert main(["grasp", "--run", str(trained / "run"), "--data", str(trained / "data"), "--sequences", "1",
+                 "--noise", "low", "--instruction", "grab the sliding thing", "--class", "linear", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"rows", "config"} and len(out["rows"]) == 1
+    row = out["rows"][0]
+    assert {"class", "mode", "noise", "instruction_id", "instruction", "sequences", "success", "success_ci",
+            "wrong_pick", "fail_pick"} <= set(row)
+    assert row["noise"] == "low" and row["noise_sigma_m"] == 0.001 and row["class"] == "linear"
+    assert row["success"] + row["wrong_pick"] + row["fail_pick"] == pytest.approx(1.0)
+    assert out["config"]["step_latency"]["steps"] > 0
+
+
+def _err(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err and err[-1].startswith("ladybot: error: ")
+    assert "Traceback" not in "\n".join(err)
+    return err[-1]
+
+
+def test_cli_grasp_bad_inputs_exit_2(trained, tmp_path, capsys):
+    run, data = str(trained / "run"), str(trained / "data")
+    bad = tmp_path / "bad.tsv"
+    bad.write_text("linear\tpick the sliding one\nrest\tpick the still one\n")
+    assert main(["grasp", "--run", run, "--data", data, "--instructions", str(bad)]) == 2
+    assert "unknown class 'rest'" in _err(capsys)
+
+    boxes = tmp_path / "run4"
+    shutil.copytree(run, boxes)
+    cfg = json.loads((boxes / "config.json").read_text())
+    cfg["model"]["n_select"] = 4
+    (boxes / "config.json").write_text(json.dumps(cfg))
+    assert main(["grasp", "--run", str(boxes), "--data", data]) == 2
+    _err(capsys)
+
+    enc = tmp_path / "run-enc"
+    shutil.copytree(run, enc)
+    cfg = json.loads((enc / "config.json").read_text())
+    cfg["encoder"]["key"] = "another-encoder"
+    (enc / "config.json").write_text(json.dumps(cfg))
+    assert main(["grasp", "--run", str(enc), "--data", data]) == 2
+    assert "encoder" in _err(capsys)
+
+    short = tmp_path / "short"
+    write_dataset(short, TabletopDataConfig(episodes=10, n_frames=300), progress=False)
+    assert main(["grasp", "--run", run, "--data", str(short), "--mode", "gt"]) == 2
+    assert "too short" in _err(capsys)
+
+    assert main(["grasp", "--run", run, "--data", str(short)]) == 2  # not the data the run was trained on
+    assert "hash" in _err(capsys)
+    assert main(["grasp", "--run", run, "--data", data, "--instruction", "grab it"]) == 2
+    assert "--class" in _err(capsys)
+    assert main(["grasp", "--run", run, "--data", data, "--noise", "loud"]) == 2
+    _err(capsys)
+
+
+@pytest.mark.slow
+def test_figure3_and_gif(trained, tmp_path):
+    out = figure3(trained / "run", trained / "data", tmp_path / "fig3.png", episode=0, mode="model",
+                  record=tmp_path / "ep.gif", record_every=12)
+    assert (tmp_path / "fig3.png").stat().st_size > 10_000 and out["steps"] == [52, 62, 72]
+    assert (tmp_path / "ep.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+
+def test_gt_mode_needs_no_model(small_data):
+    d, _, _ = small_data
+    res = grasp_experiment(None, d, mode="gt", sequences=1, progress=False,
+                           instructions=[instruction_for("x", "circular")])
+    assert res["rows"][0]["success"] == 1.0 and res["config"]["run"] is None
+    with pytest.raises(LadybotError, match="needs a run"):
+        grasp_experiment(None, d, mode="model", sequences=1, progress=False)
+    eps = load_split(d, "test")
+    assert GroundTruthPredictor(eps.positions[0], 0).target_index == 0
