@@ -129,6 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--episodes", type=int, default=120, help=argparse.SUPPRESS)
     rp.add_argument("--epochs", type=int, help=argparse.SUPPRESS)
     rp.add_argument("--sequences", type=int, help="grasp sequences per class (default: the profile's)")
+    rp.add_argument("--fphab", help="your F-PHAB copy (folder holding Hand_pose_annotation_v1) instead of generated hands")
     return ap
 
 
@@ -286,7 +287,7 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
     if a.seeds < 1:
         raise LadybotError("--seeds must be at least 1")
     cfg = ReproduceConfig(profile=a.profile, seeds=a.seeds, only=only, encoder=a.encoder, device=a.device,
-                          episodes=a.episodes, epochs=a.epochs, sequences=a.sequences)
+                          episodes=a.episodes, epochs=a.epochs, sequences=a.sequences, fphab=a.fphab)
     md = reproduce(a.out, cfg, make_backend(a.backend, a.workers), log=lambda m: print(m, file=sys.stderr))
     print(md)
     print(f"\nreport: {Path(a.out) / 'report.md'} and {Path(a.out) / 'report.html'}", file=sys.stderr)

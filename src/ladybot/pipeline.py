@@ -224,7 +224,19 @@ def _eval_hands(out: Path, d: Path, cfg: dict) -> dict:
     return res
 
 
+def _grasp(out: Path, d: Path, cfg: dict) -> dict:
+    from .grasping import figure3, grasp_suite
+
+    res = grasp_suite(out / cfg["run"], out / cfg["data"], with_gt=cfg["with_gt"], sequences=cfg["sequences"],
+                      seed=cfg["seed"], device=cfg.get("device", "cpu"), progress=False)
+    if cfg.get("figure"):
+        figure3(out / cfg["run"], out / cfg["data"], d / "figure3.png", device=cfg.get("device", "cpu"))
+        res["figure"] = f"{d.name}/figure3.png"
+    return res
+
+
 KINDS = {
+    "grasp": _grasp,
     "data-tabletop": _data_tabletop,
     "train-tabletop": _train_tabletop,
     "eval-tabletop": _eval_tabletop,
@@ -250,6 +262,7 @@ class ReproduceConfig:
 
 
 PARTS = ("tabletop", "grasp", "hands")
+GRASP_SEQUENCES = 10  # per class and column, as in the paper (both profiles)
 
 
 def build_graph(cfg: ReproduceConfig) -> Graph:
@@ -261,6 +274,8 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
         if "tabletop" in cfg.only or "grasp" in cfg.only:
             data = g.add(Job(f"data-tabletop-s{s}", "data-tabletop", {"episodes": cfg.episodes, "seed": s}))
             for v in VARIANTS:
+                if v == "no-language" and "tabletop" not in cfg.only:
+                    continue  # the grasp tables use the bag and no-bag models only
                 tr = g.add(Job(f"train-tabletop-{v}-s{s}", "train-tabletop", {
                     "profile": cfg.profile, "data": data.name, "seed": s,
                     "train": {"variant": v, "seed": s, "encoder": cfg.encoder, "device": cfg.device,
@@ -269,6 +284,11 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
                     g.add(Job(f"eval-tabletop-{v}-s{s}", "eval-tabletop", {
                         "run": tr.name, "data": data.name, "seed": s, "device": cfg.device,
                         "plot": v == "bag" and s == 0}, (tr.name, data.name)))
+                if "grasp" in cfg.only and v != "no-language":
+                    g.add(Job(f"grasp-{v}-s{s}", "grasp", {
+                        "run": tr.name, "data": data.name, "seed": s, "device": cfg.device, "with_gt": v == "bag",
+                        "sequences": cfg.sequences or GRASP_SEQUENCES, "figure": v == "bag" and s == 0},
+                        (tr.name, data.name)))
         if "hands" in cfg.only:
             hdata = g.add(Job(f"data-hands-s{s}", "data-hands", {"seed": s, "fphab": cfg.fphab}))
             for v in VARIANTS:

@@ -297,6 +297,23 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
                     plots["Predicted vs true future positions (bag model)"] = oc.manifest["result"]["plot"]
                     break
             parts += [tabletop_report(tab, plots), ""]
+    if "grasp" in cfg.only:
+        from .grasping import grasp_tables
+
+        bag, nobag = results("grasp-bag-"), results("grasp-no-bag-")
+        if bag or nobag:
+            parts += ["## Closed loop: grasping moving boxes in PyBullet", ""]
+            if cfg.seeds > 1:
+                parts += [f"Rates pooled over {cfg.seeds} seeds (each seed: its own data, model and noise draws).", ""]
+            parts += [grasp_tables([r for x in bag for r in x["rows"]] or None,
+                                   [r for x in nobag for r in x["rows"]] or None), ""]
+            lat = [x["config"]["step_latency"] for x in bag + nobag if "median_ms" in x["config"].get("step_latency", {})]
+            if lat:
+                parts += [f"Control step (window + LaDyNet + controller + IK), model mode: median "
+                          f"{lat[0]['median_ms']:.2f} ms, p99 {lat[0]['p99_ms']:.2f} ms (240 Hz leaves 4.17 ms).", ""]
+            fig = next((x.get("figure") for x in bag if x.get("figure")), None)
+            if fig:
+                parts += [f"![Figure 3: a grasp sequence, predicted future positions and selection confidence]({fig})", ""]
     if "hands" in cfg.only:
         from .handtask import hands_report
         from .train import VARIANTS
