@@ -16,7 +16,7 @@ VARIANT_TABLES = {"bag": ("Table 2", paper.TABLE2), "no-bag": ("Table 4", paper.
 VARIANT_TITLES = {
     "bag": "LaDyBot trained with the instruction bag",
     "no-bag": "LaDyBot trained without the instruction bag (canonical only)",
-    "no-language": "Ablation: no language (poses and look-ahead only)",
+    "no-language": "no language (poses and look-ahead only)",
 }
 
 
@@ -71,16 +71,19 @@ def extra_rows_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def reference_table(result: dict) -> str:
-    """Constant-velocity and true-model-fit errors beside the model's canonical error."""
-    canon = {r["class"]: r for r in result["rows"] if r["instruction_id"] == "canonical"}
+def reference_table(results: dict[str, dict]) -> str:
+    """Constant-velocity and true-model-fit errors beside each variant's canonical error."""
+    first = next(iter(results.values()))
     lines = [
-        "| class | LaDyNet canonical (m) | constant velocity (m) | true-model fit (m) |",
-        "|---|---|---|---|",
+        "| class | constant velocity (m) | true-model fit (m) | " + " | ".join(f"LaDyNet {v} (m)" for v in results) + " |",
+        "|---|---|---|" + "---|" * len(results),
     ]
-    for c, ref in result["reference"].items():
-        ours = f"{canon[c]['pose_error_m']:.4f}" if c in canon else "–"
-        lines.append(f"| {c} | {ours} | {ref['constant_velocity_m']:.4f} | {ref['model_fit_m']:.4f} |")
+    for c, ref in first["reference"].items():
+        ours = []
+        for r in results.values():
+            canon = [x for x in r["rows"] if x["instruction_id"] == "canonical" and x["class"] == c]
+            ours.append(f"{canon[0]['pose_error_m']:.4f}" if canon else "–")
+        lines.append(f"| {c} | {ref['constant_velocity_m']:.4f} | {ref['model_fit_m']:.4f} | " + " | ".join(ours) + " |")
     return "\n".join(lines)
 
 
@@ -119,13 +122,12 @@ def tabletop_report(results: dict[str, dict], plots: dict[str, str] | None = Non
         "These are references, not floors: with 1 cm noise on a 1 cm circle the fit is poorly conditioned.",
         "",
     ]
-    for v, r in results.items():
-        parts += [f"**{v}**", "", reference_table(r), ""]
+    parts += [reference_table(results), ""]
     parts += [
         "### Selection follows the words",
         "",
         "Share of test windows on which both classes' instructions of a pair pick their own box "
-        "(a model that ignores the words scores at most 0.5 here).",
+        "(a model that ignores the words picks the same box under both and scores 0 here).",
         "",
         switch_table(results),
         "",
