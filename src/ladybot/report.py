@@ -195,6 +195,29 @@ def aggregate(results: list[dict]) -> dict:
     return out
 
 
+def aggregate_hands(results: list[dict]) -> dict:
+    """Mean over seeds of each hand figure (``recognition``, ``pose_error_mm``), std over seeds."""
+    if len(results) == 1:
+        return results[0]
+
+    def merge(items: list):
+        first = items[0]
+        if isinstance(first, dict):
+            out = {k: merge([it[k] for it in items]) for k in first if not k.endswith("_std")}
+            for k in ("recognition", "pose_error_mm"):
+                if k in first and isinstance(first[k], (int, float)):
+                    vals = np.array([it[k] for it in items], float)
+                    out[k], out[f"{k}_std"] = float(vals.mean()), float(vals.std(ddof=1))
+            return out
+        if isinstance(first, list) and first and isinstance(first[0], dict) and len({len(i) for i in items}) == 1:
+            return [merge(list(group)) for group in zip(*items)]
+        return first
+
+    merged = merge(results)
+    merged["config"] = {**results[0]["config"], "seeds": [r["config"].get("seed") for r in results]}
+    return merged
+
+
 def markdown_to_html(md: str, base: Path, title: str = "LaDyBot report") -> str:
     """A small, self-contained HTML rendering of our report markdown (images embedded)."""
     import base64
@@ -320,8 +343,10 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
         from .handtask import hands_report
         from .train import VARIANTS
 
-        hands = {v: r[0] for v in VARIANTS if (r := results(f"eval-hands-{v}-"))}
+        hands = {v: aggregate_hands(r) for v in VARIANTS if (r := results(f"eval-hands-{v}-"))}
         if hands:
+            if cfg.seeds > 1:
+                parts += [f"Hand figures: mean over {cfg.seeds} seeds of the fold means; ± is the std over seeds.", ""]
             fig = next((oc.manifest["result"].get("figure") for n, oc in outcomes.items()
                         if n.startswith("eval-hands-bag-") and oc.manifest), None)
             parts += [hands_report(hands, figure=fig), ""]
