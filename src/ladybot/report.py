@@ -275,6 +275,7 @@ def markdown_to_html(md: str, base: Path, title: str = "LaDyBot report") -> str:
 
 def environment_section(cfg, outcomes: dict) -> str:
     """Versions, device, encoder, profile, seeds and wall time per stage."""
+    import os
     import platform
 
     import torch
@@ -285,7 +286,7 @@ def environment_section(cfg, outcomes: dict) -> str:
         "## Environment",
         "",
         f"- ladybot {__version__}, Python {platform.python_version()}, torch {torch.__version__}, "
-        f"numpy {np.__version__}, {platform.machine()} with {torch.get_num_threads()} torch threads",
+        f"numpy {np.__version__}, {platform.machine()}, {os.cpu_count()} cores; every job runs torch with 1 thread",
         f"- profile `{cfg.profile}`, seeds {list(range(cfg.seeds))}, encoder `{cfg.encoder}`, device `{cfg.device}`",
         "",
         "| stage | status | wall time (s) |",
