@@ -123,3 +123,27 @@ def test_ray_address_that_does_not_answer(monkeypatch):
     monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:1")
     with pytest.raises(LadybotError, match="does not answer"):
         RayBackend(1)
+
+
+def _rewrites_its_input(out, d, cfg):
+    m = json.loads((out / "a" / "manifest.json").read_text())
+    m["key"] = "something else"
+    (out / "a" / "manifest.json").write_text(json.dumps(m))
+    return {}
+
+
+def test_a_stage_whose_inputs_change_while_it_runs_is_not_marked_done(tmp_path, monkeypatch):
+    from ladybot.pipeline import execute, job_key, prepare
+
+    monkeypatch.setitem(KINDS, "fine", _fine)
+    monkeypatch.setitem(KINDS, "rewrite", _rewrites_its_input)
+    a = Job("a", "fine", {"v": 1})
+    ka = job_key(a, {})
+    prepare(tmp_path, a, ka)
+    execute(tmp_path, a, ka, {})
+    b = Job("b", "rewrite", {}, deps=("a",))
+    kb = job_key(b, {"a": ka})
+    prepare(tmp_path, b, kb)
+    with pytest.raises(LadybotError, match="inputs changed while it ran"):
+        execute(tmp_path, b, kb, {"a": ka})
+    assert not (tmp_path / "b" / "manifest.json").exists()
