@@ -77,6 +77,8 @@ class RayBackend:
             raise LadybotError("--backend ray needs Ray: pip install 'ladybot[ray]'") from None
         self.ray = ray
         address = address or os.environ.get("RAY_ADDRESS")
+        if address and address != "auto":
+            _probe(address)
         if not ray.is_initialized():
             try:
                 ray.init(address=address, num_cpus=None if address else (workers or os.cpu_count()),
@@ -99,6 +101,19 @@ class RayBackend:
                 cause = getattr(e, "cause", None) or e
                 done[job.name] = Outcome("failed", error=f"{type(cause).__name__}: {cause}".split("\n")[0], attempts=RETRIES + 1)
         return done
+
+
+def _probe(address: str, timeout_s: float = 3.0) -> None:
+    """Fail fast when nothing listens at a Ray ``host:port`` (Ray itself retries for minutes)."""
+    import socket
+
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    try:
+        with socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout_s):
+            return
+    except (OSError, ValueError) as e:
+        raise LadybotError(f"Ray cluster at {address} does not answer ({type(e).__name__}: {e})") from None
 
 
 def _ray_task(out: str, job: Job, key: str, dep_keys: dict[str, str]) -> dict:
