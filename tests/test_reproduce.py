@@ -139,11 +139,13 @@ def test_a_stage_whose_inputs_change_while_it_runs_is_not_marked_done(tmp_path, 
     monkeypatch.setitem(KINDS, "rewrite", _rewrites_its_input)
     a = Job("a", "fine", {"v": 1})
     ka = job_key(a, {})
-    prepare(tmp_path, a, ka)
+    assert prepare(tmp_path, a, ka) == "new"
     execute(tmp_path, a, ka, {})
+    assert prepare(tmp_path, a, ka) == "done"
     b = Job("b", "rewrite", {}, deps=("a",))
     kb = job_key(b, {"a": ka})
-    prepare(tmp_path, b, kb)
+    assert prepare(tmp_path, b, kb) == "new"
     with pytest.raises(LadybotError, match="inputs changed while it ran"):
         execute(tmp_path, b, kb, {"a": ka})
     assert not (tmp_path / "b" / "manifest.json").exists()
+    assert prepare(tmp_path, b, kb) == "resume"  # its partial outputs are kept for a re-run

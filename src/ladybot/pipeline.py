@@ -54,19 +54,23 @@ def read_manifest(out: Path, name: str) -> dict | None:
         return None
 
 
-def prepare(out: Path, job: Job, key: str) -> bool:
-    """True when the job is already done with ``key``; otherwise make its folder ready."""
+def prepare(out: Path, job: Job, key: str) -> str:
+    """``done`` when the job already finished with ``key``; else ready its folder and say
+    ``resume`` (an interrupted run of the same key left outputs there) or ``new``."""
     d = out / job.name
     m = read_manifest(out, job.name)
     if m is not None and m.get("key") == key:
-        return True
+        return "done"
+    state = "new"
     if d.exists():
         partial = d / ".key"
         if m is not None or not partial.is_file() or partial.read_text() != key:
             shutil.rmtree(d)  # another setup's leftovers: start clean
+        else:
+            state = "resume"
     d.mkdir(parents=True, exist_ok=True)
     write_text(d / ".key", key)
-    return False
+    return state
 
 
 def execute(out: str | Path, job: Job, key: str, dep_keys: dict[str, str]) -> dict:
@@ -134,14 +138,14 @@ def run_graph(out: Path, graph: Graph, backend, log=print) -> dict[str, Outcome]
         todo = []
         for j in ready:
             keys[j.name] = job_key(j, keys)
-            if prepare(out, j, keys[j.name]):
+            state = prepare(out, j, keys[j.name])
+            if state == "done":
                 outcomes[j.name] = Outcome("skipped", read_manifest(out, j.name))
                 log(f"[{j.name}] up to date, skipped")
             else:
                 todo.append(j)
+                log(f"[{j.name}] {'resuming an interrupted run' if state == 'resume' else 'running'}")
         if todo:
-            for j in todo:
-                log(f"[{j.name}] running")
             for name, oc in backend.run(out, todo, keys).items():
                 outcomes[name] = oc
                 msg = f"done in {oc.manifest['wall_s']:.1f} s" if oc.status == "done" else f"FAILED: {oc.error}"
