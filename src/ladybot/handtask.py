@@ -61,7 +61,7 @@ from .hands import (
 )
 from .instructions import Instruction, load_bags, read_instruction_file
 from .io import write_json
-from .runs import CONFIG, LOG, Run, load_run
+from .runs import CONFIG, LOG, Run, load_run, run_encoder
 from .train import TrainConfig, resolve_config, train
 from .windows import Windows
 
@@ -381,19 +381,6 @@ def hand_references(w: Windows, classes: Sequence[str]) -> dict[str, dict[str, f
     return out
 
 
-def _encoder_for(run: Run, encoder_path: str | None = None, encoder=None):
-    """The run's encoder (``encoder`` if given), checked by key and size; None without language."""
-    enc_cfg = run.config["encoder"]
-    if enc_cfg is None:
-        return None
-    enc = encoder or make_encoder(enc_cfg["name"],
-                                  encoder_path or run.config["train"].get("encoder_path"))
-    if enc.dim != run.spec.embed_dim or enc.key != enc_cfg["key"]:
-        raise LadybotError(f"{run.path}: trained with encoder {enc_cfg['key']} "
-                           f"({enc_cfg['dim']}-D), found {enc.key} ({enc.dim}-D)")
-    return enc
-
-
 def _open_fold(run_dir: Path, s: int, device: str) -> Run:
     d = fold_dir(run_dir, s)
     run = load_run(d, device)
@@ -472,7 +459,7 @@ def evaluate_hands(
     for s in folds:
         run = _open_fold(run_dir, s, device)
         if enc is None and run.config["encoder"] is not None:
-            enc = _encoder_for(run, encoder_path, encoder)
+            enc = run_encoder(run, encoder_path, encoder)
             embs = list(enc.encode([i.text for i in ins]))
         w, n_short = eval_windows(ds, s, wcfg)
         for i, emb in zip(ins, embs, strict=True):
@@ -698,7 +685,7 @@ def figure4(
     w = _assemble(x, target, ref, np.full(frames.size, classes.index(action)), len(classes),
                   np.zeros(frames.size), ks, Ls, wcfg.fps)
     text = instruction or load_bags("hands").canonical[action]
-    enc = _encoder_for(run, encoder=encoder)
+    enc = run_encoder(run, encoder=encoder)
     emb = None if enc is None else enc.encode([text])[0]
     p = predict(run.model, w, emb, run.device)
     pred = (w.anchor[:, 0] + p.offset).reshape(-1, 21, 3) * 1000.0

@@ -101,3 +101,24 @@ def load_run(run_dir: str | Path, device: str = "auto") -> Run:
         raise LadybotError(f"{run_dir}: checkpoint has no fitted input normaliser")
     dev = pick_device(device)
     return Run(run_dir, cfg, model.to(dev).eval(), dev)
+
+
+def run_encoder(run: Run, encoder_path: str | None = None, encoder=None):
+    """The encoder a run was trained with (``encoder`` if given), checked by size and key.
+
+    ``None`` for a run without language. A different embedding size or model fingerprint is a
+    clear error, never a silently wrong prediction.
+    """
+    enc_cfg = run.config.get("encoder")
+    if enc_cfg is None:
+        return None
+    if encoder is None:
+        from .encoders import make_encoder
+
+        encoder = make_encoder(enc_cfg["name"], encoder_path or run.config["train"].get("encoder_path"))
+    if encoder.dim != run.spec.embed_dim:
+        raise LadybotError(f"{run.path}: trained with {enc_cfg['dim']}-D {enc_cfg['name']} embeddings, "
+                           f"the encoder here gives {encoder.dim}-D")
+    if encoder.key != enc_cfg["key"]:
+        raise LadybotError(f"{run.path}: trained with encoder {enc_cfg['key']}, found {encoder.key}")
+    return encoder

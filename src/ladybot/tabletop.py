@@ -15,7 +15,7 @@ from .episodes import TARGET_CLASSES, Episodes, load_split, read_meta
 from .errors import LadybotError
 from .evaluate import circle_fit, constant_velocity, pose_errors, predict, score, switch_rate
 from .instructions import Instruction, load_bags, read_bag_file, read_instruction_file
-from .runs import Run, load_run
+from .runs import Run, load_run, run_encoder
 from .train import TrainConfig, train
 from .windows import WindowConfig, Windows, observed_to_input, tabletop_windows
 
@@ -87,16 +87,7 @@ def open_run(run_dir: str | Path, device: str = "auto", encoder_path: str | None
     if cfg.get("task", {}).get("name") != "tabletop":
         raise LadybotError(f"{run_dir}: not a table-top run (task {cfg.get('task', {}).get('name')!r})")
     wcfg = WindowConfig(**cfg["task"]["window"])
-    enc = None
-    if cfg["encoder"] is not None:
-        enc = make_encoder(cfg["encoder"]["name"], encoder_path or cfg["train"].get("encoder_path"))
-        if enc.dim != run.spec.embed_dim:
-            raise LadybotError(
-                f"{run_dir}: trained with {cfg['encoder']['dim']}-D {cfg['encoder']['name']} embeddings, "
-                f"the encoder here gives {enc.dim}-D"
-            )
-        if enc.key != cfg["encoder"]["key"]:
-            raise LadybotError(f"{run_dir}: trained with encoder {cfg['encoder']['key']}, found {enc.key}")
+    enc = run_encoder(run, encoder_path)
     return LoadedRun(run, wcfg, enc, tuple(cfg["classes"]))
 
 
