@@ -22,11 +22,11 @@ import numpy as np
 import torch
 
 import ladybot
-from ladybot.episodes import TabletopDataConfig, generate_episodes, write_dataset
-from ladybot.evaluate import predict
-from ladybot.tabletop import open_run, predict_one, train_tabletop
-from ladybot.train import resolve_config
-from ladybot.windows import WindowConfig, tabletop_windows
+from ladybot.data.episodes import TabletopDataConfig, generate_episodes, write_dataset
+from ladybot.evaluation.metrics import predict
+from ladybot.tasks.tabletop import open_run, predict_one, train_tabletop
+from ladybot.training.loop import resolve_config
+from ladybot.windows.base import WindowConfig, tabletop_windows
 
 
 def timed(fn, repeat: int = 1) -> float:

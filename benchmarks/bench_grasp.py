@@ -21,15 +21,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ladybot.controller import (
+from ladybot.sim.controller import (
     ControllerConfig,
     Phase,
     controller_step,
     grasp_command,
     lookahead_time,
 )
-from ladybot.grasp import GroundTruthPredictor, run_episode
-from ladybot.scene import Scene
+from ladybot.sim.episode import GroundTruthPredictor, run_episode
+from ladybot.sim.scene import Scene
 
 T, DT, Z = 400, 1.0 / 240.0, 0.0175
 

@@ -14,8 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from ladybot.backends import LocalBackend
-from ladybot.pipeline import ReproduceConfig, reproduce
+from ladybot.pipeline.backends import LocalBackend
+from ladybot.pipeline.engine import ReproduceConfig, reproduce
 
 
 def main() -> None:

@@ -7,7 +7,7 @@ import hashlib
 import numpy as np
 import pytest
 
-from ladybot.episodes import TabletopDataConfig, write_dataset
+from ladybot.data.episodes import TabletopDataConfig, write_dataset
 
 
 class FakeEncoder:

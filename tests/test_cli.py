@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ladybot.cli import main
-from ladybot.episodes import TabletopDataConfig, write_dataset
+from ladybot.data.episodes import TabletopDataConfig, write_dataset
 
 
 def _err(capsys) -> str:

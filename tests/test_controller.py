@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from ladybot.controller import (
+from ladybot.errors import LadybotError
+from ladybot.sim.controller import (
     DT,
     ControllerConfig,
     Phase,
@@ -19,7 +20,6 @@ from ladybot.controller import (
     lookahead_frames,
     lookahead_time,
 )
-from ladybot.errors import LadybotError
 
 
 def test_lookahead_time_is_eq6_and_clamped() -> None:

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from ladybot.encoders import CachedEncoder, RobertaEncoder, make_encoder
 from ladybot.errors import LadybotError
+from ladybot.language.encoders import CachedEncoder, RobertaEncoder, make_encoder
 
 
 def test_cache_computes_each_text_once_and_survives_a_new_instance(tmp_path, fake_encoder):

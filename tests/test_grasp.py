@@ -11,15 +11,15 @@ import math
 import numpy as np
 import pytest
 
-from ladybot.controller import ControllerConfig
 from ladybot.errors import LadybotError
-from ladybot.grasp import (
+from ladybot.sim.controller import ControllerConfig
+from ladybot.sim.episode import (
     GroundTruthPredictor,
     classify_outcome,
     run_episode,
     wilson_interval,
 )
-from ladybot.scene import Scene
+from ladybot.sim.scene import Scene
 
 T, DT, Z = 400, 1.0 / 240.0, 0.0175
 LINEAR, CIRCULAR, REST = 0, 1, 2

@@ -11,10 +11,9 @@ import pytest
 import torch
 
 from ladybot.cli import main
-from ladybot.episodes import Episodes, TabletopDataConfig, load_split, write_dataset
+from ladybot.data.episodes import Episodes, TabletopDataConfig, load_split, write_dataset
 from ladybot.errors import LadybotError
-from ladybot.grasp import GroundTruthPredictor, run_episode
-from ladybot.grasping import (
+from ladybot.experiments.grasp import (
     LaDyNetPredictor,
     check_episodes,
     figure3,
@@ -23,11 +22,12 @@ from ladybot.grasping import (
     instruction_for,
     select_sequences,
 )
-from ladybot.instructions import load_bags
-from ladybot.model import ModelSpec, build_model
-from ladybot.runs import Run
-from ladybot.tabletop import LoadedRun
-from ladybot.windows import WindowConfig
+from ladybot.language.instructions import load_bags
+from ladybot.model.ladynet import ModelSpec, build_model
+from ladybot.sim.episode import GroundTruthPredictor, run_episode
+from ladybot.tasks.tabletop import LoadedRun
+from ladybot.training.runs import Run
+from ladybot.windows.base import WindowConfig
 
 torch.set_num_threads(1)
 
@@ -122,7 +122,7 @@ def test_instruction_classes():
 
 # ------------------------------------------------------------------------------------------ tables
 def _row(cls, mode, noise, iid, s, w, f, n=10):
-    from ladybot.grasp import wilson_interval
+    from ladybot.sim.episode import wilson_interval
 
     return {"class": cls, "mode": mode, "noise": noise, "instruction_id": iid, "instruction": "t",
             "sequences": n, "success": s, "success_ci": list(wilson_interval(round(s * n), n)),

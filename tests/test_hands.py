@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ladybot import hands as h
+from ladybot.data import hands as h
 from ladybot.errors import LadybotError
 
 # --------------------------------------------------------------------------- helpers

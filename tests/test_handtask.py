@@ -8,10 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from ladybot import handtask
 from ladybot.cli import main
-from ladybot.errors import LadybotError
-from ladybot.hands import (
+from ladybot.data.hands import (
     ACTIONS,
     HandGenConfig,
     HandSequence,
@@ -19,7 +17,9 @@ from ladybot.hands import (
     load_fphab,
     window_pairs,
 )
-from ladybot.handtask import (
+from ladybot.errors import LadybotError
+from ladybot.tasks import hands as handtask
+from ladybot.tasks.hands import (
     HandWindowConfig,
     evaluate_hands,
     figure4,

@@ -1,7 +1,7 @@
 import pytest
 
 from ladybot.errors import LadybotError
-from ladybot.instructions import load_bags, read_bag_file, read_instruction_file
+from ladybot.language.instructions import load_bags, read_bag_file, read_instruction_file
 
 
 def test_tabletop_bags_match_table1():

@@ -5,11 +5,11 @@ import pytest
 import torch
 
 from ladybot.errors import LadybotError
-from ladybot.instructions import load_bags
-from ladybot.model import LaDyNetMLP, ModelSpec
-from ladybot.runs import WEIGHTS, load_run
-from ladybot.train import expand_classes, resolve_config, sample_embeddings, text_table, train
-from ladybot.windows import WindowConfig, tabletop_windows
+from ladybot.language.instructions import load_bags
+from ladybot.model.ladynet import LaDyNetMLP, ModelSpec
+from ladybot.training.loop import expand_classes, resolve_config, sample_embeddings, text_table, train
+from ladybot.training.runs import WEIGHTS, load_run
+from ladybot.windows.base import WindowConfig, tabletop_windows
 
 
 def _spec(**kw):
@@ -73,7 +73,7 @@ def test_bag_embedding_sampling_stays_in_class(fake_encoder):
 
 
 def test_expand_classes_uses_each_window_with_each_class():
-    from ladybot.episodes import TabletopDataConfig, generate_episodes
+    from ladybot.data.episodes import TabletopDataConfig, generate_episodes
 
     eps = generate_episodes(TabletopDataConfig(episodes=2))
     w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(0), WindowConfig())
@@ -95,7 +95,7 @@ def test_profiles_and_bad_options():
 
 
 def _tiny_setup(tmp_path, fake_encoder, epochs):
-    from ladybot.episodes import TabletopDataConfig, generate_episodes
+    from ladybot.data.episodes import TabletopDataConfig, generate_episodes
 
     eps = generate_episodes(TabletopDataConfig(episodes=2, seed=1))
 

@@ -1,7 +1,7 @@
 import numpy as np
 
-from ladybot import paper
-from ladybot.report import aggregate, aggregate_hands, markdown_to_html, tabletop_table
+from ladybot.report import paper
+from ladybot.report.tables import aggregate, aggregate_hands, markdown_to_html, tabletop_table
 
 
 def _result(seed: int, success: float, variant: str = "bag") -> dict:

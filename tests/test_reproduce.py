@@ -7,10 +7,10 @@ from pathlib import Path
 import pytest
 from safetensors.torch import load_file
 
-from ladybot.backends import LocalBackend
 from ladybot.cli import main
 from ladybot.errors import LadybotError
-from ladybot.pipeline import KINDS, Graph, Job, ReproduceConfig, check_out, reproduce, run_graph
+from ladybot.pipeline.backends import LocalBackend
+from ladybot.pipeline.engine import KINDS, Graph, Job, ReproduceConfig, check_out, reproduce, run_graph
 
 TINY = ReproduceConfig(only=("tabletop",), episodes=10, epochs=1)
 
@@ -44,7 +44,7 @@ def test_tiny_reproduction_local_two_workers_then_ray_give_identical_results(tmp
     reproduce(local, TINY, LocalBackend(2), log=logs.append)  # second run: nothing to do
     assert all("skipped" in m for m in logs if m.startswith("[")) and len(logs) == 7
 
-    from ladybot.backends import RayBackend
+    from ladybot.pipeline.backends import RayBackend
 
     ray_out = tmp_path / "ray"
     backend = RayBackend(2)
@@ -117,7 +117,7 @@ def test_output_folder_of_another_project_is_refused(tmp_path, capsys):
 
 
 def test_ray_address_that_does_not_answer(monkeypatch):
-    from ladybot.backends import RayBackend
+    from ladybot.pipeline.backends import RayBackend
 
     pytest.importorskip("ray")
     monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:1")
@@ -133,7 +133,7 @@ def _rewrites_its_input(out, d, cfg):
 
 
 def test_a_stage_whose_inputs_change_while_it_runs_is_not_marked_done(tmp_path, monkeypatch):
-    from ladybot.pipeline import execute, job_key, prepare
+    from ladybot.pipeline.engine import execute, job_key, prepare
 
     monkeypatch.setitem(KINDS, "fine", _fine)
     monkeypatch.setitem(KINDS, "rewrite", _rewrites_its_input)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ladybot.errors import LadybotError
-from ladybot.scene import HOME, Scene, SceneFault
+from ladybot.sim.scene import HOME, Scene, SceneFault
 
 Z = 0.0175
 

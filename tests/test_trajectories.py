@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from ladybot.episodes import TabletopDataConfig, generate_episodes, split_indices
-from ladybot.trajectories import (
+from ladybot.data.episodes import TabletopDataConfig, generate_episodes, split_indices
+from ladybot.data.trajectories import (
     Workspace,
     boxes_overlap,
     circular_trajectory,

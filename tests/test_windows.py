@@ -1,7 +1,7 @@
 import numpy as np
 
-from ladybot.episodes import TabletopDataConfig, generate_episodes
-from ladybot.windows import WindowConfig, observed_to_input, tabletop_windows
+from ladybot.data.episodes import TabletopDataConfig, generate_episodes
+from ladybot.windows.base import WindowConfig, observed_to_input, tabletop_windows
 
 
 def _eps(n=4):

@@ -13,12 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .errors import LadybotError
+from ladybot import __version__
+from ladybot.errors import LadybotError
 
 
 def _add_train_args(p: argparse.ArgumentParser) -> None:
-    from .train import VARIANTS
+    from ladybot.training.loop import VARIANTS
 
     p.add_argument("--variant", choices=VARIANTS, default="bag")
     p.add_argument("--profile", choices=("quick", "paper"), default="paper")
@@ -36,7 +36,7 @@ def _add_train_args(p: argparse.ArgumentParser) -> None:
 
 
 def _train_overrides(a: argparse.Namespace) -> dict:
-    from .train import TrainConfig
+    from ladybot.training.loop import TrainConfig
 
     names = {f.name for f in fields(TrainConfig)} - {"profile"}
     return {k: getattr(a, k) for k in names if hasattr(a, k) and getattr(a, k) is not None}
@@ -135,14 +135,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_data(a: argparse.Namespace) -> int:
     if a.task == "tabletop":
-        from .episodes import TabletopDataConfig, write_dataset
+        from ladybot.data.episodes import TabletopDataConfig, write_dataset
 
         meta = write_dataset(a.out, TabletopDataConfig(episodes=a.episodes, seed=a.seed))
         s = meta["splits"]
         print(f"wrote {a.out}: {s['train']['episodes']} train + {s['test']['episodes']} test episodes "
               f"(hash {meta['hash'][:12]})")
         return 0
-    from .hands import HandGenConfig, generate_hands
+    from ladybot.data.hands import HandGenConfig, generate_hands
 
     summary = generate_hands(HandGenConfig(subjects=a.subjects, sequences_per_action=a.sequences_per_action, seed=a.seed), a.out)
     print(summary)
@@ -152,8 +152,8 @@ def cmd_data(a: argparse.Namespace) -> int:
 def cmd_train(a: argparse.Namespace) -> int:
     if a.task == "hands":
         return cmd_train_hands(a)
-    from .tabletop import train_tabletop
-    from .train import resolve_config
+    from ladybot.tasks.tabletop import train_tabletop
+    from ladybot.training.loop import resolve_config
 
     cfg = resolve_config("tabletop", a.profile, **_train_overrides(a))
     train_tabletop(a.data, a.out, cfg, bag_file=a.bag)
@@ -162,7 +162,7 @@ def cmd_train(a: argparse.Namespace) -> int:
 
 
 def cmd_train_hands(a: argparse.Namespace) -> int:
-    from .handtask import hand_config, train_hands
+    from ladybot.tasks.hands import hand_config, train_hands
 
     if a.fold != "all" and not a.fold.isdigit():
         raise LadybotError(f"--fold must be a subject number or all, got {a.fold!r}")
@@ -174,8 +174,8 @@ def cmd_train_hands(a: argparse.Namespace) -> int:
 
 
 def cmd_eval_hands(a: argparse.Namespace) -> int:
-    from .handtask import evaluate_hands, figure4, hands_report
-    from .io import write_json, write_text
+    from ladybot.io import write_json, write_text
+    from ladybot.tasks.hands import evaluate_hands, figure4, hands_report
 
     res = evaluate_hands(a.run, a.data, a.instructions, a.paraphrases, a.device)
     fig = None
@@ -192,9 +192,9 @@ def cmd_eval_hands(a: argparse.Namespace) -> int:
 def cmd_eval(a: argparse.Namespace) -> int:
     if a.task == "hands":
         return cmd_eval_hands(a)
-    from .io import write_json, write_text
-    from .report import tabletop_report
-    from .tabletop import evaluate_tabletop
+    from ladybot.io import write_json, write_text
+    from ladybot.report.tables import tabletop_report
+    from ladybot.tasks.tabletop import evaluate_tabletop
 
     res = evaluate_tabletop(a.run, a.data, a.instructions, a.noise, a.device)
     write_json(Path(a.run) / "eval.json", res)
@@ -202,15 +202,15 @@ def cmd_eval(a: argparse.Namespace) -> int:
     if a.json:
         print(json.dumps(res, indent=2))
     else:
-        from .report import tabletop_table
+        from ladybot.report.tables import tabletop_table
 
         print(tabletop_table(res))
     return 0
 
 
 def cmd_predict(a: argparse.Namespace) -> int:
-    from .episodes import load_split
-    from .tabletop import open_run, parse_noise, predict_one
+    from ladybot.data.episodes import load_split
+    from ladybot.tasks.tabletop import open_run, parse_noise, predict_one
 
     lr = open_run(a.run, a.device)
     eps = load_split(a.data, a.split)
@@ -234,9 +234,9 @@ def cmd_predict(a: argparse.Namespace) -> int:
 def cmd_grasp(a: argparse.Namespace) -> int:
     import torch
 
-    from .episodes import TARGET_CLASSES
-    from .grasping import figure3, grasp_experiment, instruction_for, record_episode, rows_text, select_sequences
-    from .instructions import read_instruction_file
+    from ladybot.data.episodes import TARGET_CLASSES
+    from ladybot.experiments.grasp import figure3, grasp_experiment, instruction_for, record_episode, rows_text, select_sequences
+    from ladybot.language.instructions import read_instruction_file
 
     torch.set_num_threads(1)  # batch-of-1 inference in a 240 Hz loop: one thread is fastest and steadiest
     if a.sequences < 1:
@@ -277,8 +277,8 @@ def cmd_grasp(a: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
-    from .backends import make_backend
-    from .pipeline import PARTS, ReproduceConfig, reproduce
+    from ladybot.pipeline.backends import make_backend
+    from ladybot.pipeline.engine import PARTS, ReproduceConfig, reproduce
 
     only = tuple(p.strip() for p in a.only.split(",") if p.strip())
     bad = [p for p in only if p not in PARTS]

@@ -16,9 +16,9 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from .errors import LadybotError
-from .io import atomic_write
-from .model import ModelSpec, build_model
+from ladybot.errors import LadybotError
+from ladybot.io import atomic_write
+from ladybot.model.ladynet import ModelSpec, build_model
 
 CONFIG, WEIGHTS, STATE, LOG = "config.json", "model.safetensors", "train_state.pt", "log.jsonl"
 
@@ -113,7 +113,7 @@ def run_encoder(run: Run, encoder_path: str | None = None, encoder=None):
     if enc_cfg is None:
         return None
     if encoder is None:
-        from .encoders import make_encoder
+        from ladybot.language.encoders import make_encoder
 
         encoder = make_encoder(enc_cfg["name"], encoder_path or run.config["train"].get("encoder_path"))
     if encoder.dim != run.spec.embed_dim:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .errors import LadybotError
+from ladybot.errors import LadybotError
 
 
 @dataclass

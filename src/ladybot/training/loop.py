@@ -20,13 +20,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from . import __version__
-from .errors import LadybotError
-from .instructions import InstructionBags
-from .io import write_json, write_text
-from .model import ModelSpec, build_model
-from .runs import CONFIG, LOG, STATE, load_weights, pick_device, read_config, save_checkpoint
-from .windows import Windows
+from ladybot import __version__
+from ladybot.errors import LadybotError
+from ladybot.io import write_json, write_text
+from ladybot.language.instructions import InstructionBags
+from ladybot.model.ladynet import ModelSpec, build_model
+from ladybot.training.runs import CONFIG, LOG, STATE, load_weights, pick_device, read_config, save_checkpoint
+from ladybot.windows.base import Windows
 
 VARIANTS = ("bag", "no-bag", "no-language")
 

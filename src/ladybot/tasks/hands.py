@@ -40,11 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, paper
-from .encoders import make_encoder
-from .errors import LadybotError
-from .evaluate import constant_velocity, pose_errors, predict, score
-from .hands import (
+from ladybot import __version__
+from ladybot.data.hands import (
     ACTIONS,
     FPS,
     LOOKAHEAD_MAX,
@@ -59,11 +56,15 @@ from .hands import (
     load_fphab,
     window_pairs,
 )
-from .instructions import Instruction, load_bags, read_instruction_file
-from .io import write_json
-from .runs import CONFIG, LOG, Run, load_run, run_encoder
-from .train import TrainConfig, resolve_config, train
-from .windows import Windows
+from ladybot.errors import LadybotError
+from ladybot.evaluation.metrics import constant_velocity, pose_errors, predict, score
+from ladybot.io import write_json
+from ladybot.language.encoders import make_encoder
+from ladybot.language.instructions import Instruction, load_bags, read_instruction_file
+from ladybot.report import paper
+from ladybot.training.loop import TrainConfig, resolve_config, train
+from ladybot.training.runs import CONFIG, LOG, Run, load_run, run_encoder
+from ladybot.windows.base import Windows
 
 EVAL_SEED = 20_240_607
 """Seed of the fixed test look-aheads."""

@@ -1,6 +1,6 @@
 """Instruction bags (the paper's Tables 1 and 6) and user instruction files.
 
-The package data file ``data/instructions.tsv`` holds, per task and class, the canonical
+The package data file ``language/instructions.tsv`` holds, per task and class, the canonical
 instruction, the rest of the training bag and the held-out noncanonical instructions NI 1..n
 in the paper's order. A user file is TSV ``class<TAB>text`` with ``#`` comments.
 """
@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from .errors import LadybotError
+from ladybot.errors import LadybotError
 
 
 @dataclass(frozen=True)
@@ -62,8 +62,8 @@ def load_bags(task: str, path: str | Path | None = None) -> InstructionBags:
     ``path`` is a TSV ``task<TAB>class<TAB>role<TAB>text`` with role canonical/train/test.
     """
     if path is None:
-        raw = resources.files("ladybot").joinpath("data/instructions.tsv").read_text("utf-8")
-        where = "ladybot/data/instructions.tsv"
+        raw = resources.files("ladybot").joinpath("language/instructions.tsv").read_text("utf-8")
+        where = "ladybot/language/instructions.tsv"
     else:
         raw, where = _read(path), str(path)
     classes: list[str] = []

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import paper
+from ladybot.report import paper
 
 VARIANT_TABLES = {"bag": ("Table 2", paper.TABLE2), "no-bag": ("Table 4", paper.TABLE4)}
 VARIANT_TITLES = {
@@ -280,7 +280,7 @@ def environment_section(cfg, outcomes: dict) -> str:
 
     import torch
 
-    from . import __version__
+    from ladybot import __version__
 
     lines = [
         "## Environment",
@@ -301,7 +301,7 @@ def environment_section(cfg, outcomes: dict) -> str:
 
 def write_full_report(out: Path, cfg, outcomes: dict) -> str:
     """``report.md`` and ``report.html`` from the stages' manifests; returns the markdown."""
-    from .io import write_text
+    from ladybot.io import write_text
 
     def results(prefix: str) -> list[dict]:
         return [oc.manifest["result"] for n, oc in outcomes.items() if n.startswith(prefix) and oc.manifest]
@@ -313,7 +313,7 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
     if failed:
         parts += ["## Failed stages", ""] + [f"- `{n}`: {e}" for n, e in failed] + [""]
     if "tabletop" in cfg.only:
-        from .train import VARIANTS
+        from ladybot.training.loop import VARIANTS
 
         tab = {v: aggregate(r) for v in VARIANTS if (r := results(f"eval-tabletop-{v}-"))}
         if tab:
@@ -324,7 +324,7 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
                     break
             parts += [tabletop_report(tab, plots), ""]
     if "grasp" in cfg.only:
-        from .grasping import grasp_tables
+        from ladybot.experiments.grasp import grasp_tables
 
         bag, nobag = results("grasp-bag-"), results("grasp-no-bag-")
         if bag or nobag:
@@ -341,8 +341,8 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
             if fig:
                 parts += [f"![Figure 3: a grasp sequence, predicted future positions and selection confidence]({fig})", ""]
     if "hands" in cfg.only:
-        from .handtask import hands_report
-        from .train import VARIANTS
+        from ladybot.tasks.hands import hands_report
+        from ladybot.training.loop import VARIANTS
 
         hands = {v: aggregate_hands(r) for v in VARIANTS if (r := results(f"eval-hands-{v}-"))}
         if hands:

@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 import pybullet as pb
 
-from ladybot.controller import joint_reference_step
 from ladybot.errors import LadybotError
+from ladybot.sim.controller import joint_reference_step
 
 DT = 1.0 / 240.0
 BOX_SIZE = (0.089, 0.110, 0.035)

@@ -20,9 +20,9 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from . import __version__
-from .errors import LadybotError
-from .io import hash_text, write_json, write_text
+from ladybot import __version__
+from ladybot.errors import LadybotError
+from ladybot.io import hash_text, write_json, write_text
 
 MANIFEST = "manifest.json"
 MARKER = ".ladybot"
@@ -167,14 +167,14 @@ def check_out(out: Path) -> None:
 
 
 def _data_tabletop(out: Path, d: Path, cfg: dict) -> dict:
-    from .episodes import TabletopDataConfig, write_dataset
+    from ladybot.data.episodes import TabletopDataConfig, write_dataset
 
     return {"hash": write_dataset(d, TabletopDataConfig(episodes=cfg["episodes"], seed=cfg["seed"]), progress=False)["hash"]}
 
 
 def _train_tabletop(out: Path, d: Path, cfg: dict) -> dict:
-    from .tabletop import train_tabletop
-    from .train import resolve_config
+    from ladybot.tasks.tabletop import train_tabletop
+    from ladybot.training.loop import resolve_config
 
     tc = resolve_config("tabletop", cfg["profile"], **cfg["train"])
     train_tabletop(out / cfg["data"], d, tc, progress=False)
@@ -182,8 +182,8 @@ def _train_tabletop(out: Path, d: Path, cfg: dict) -> dict:
 
 
 def _eval_tabletop(out: Path, d: Path, cfg: dict) -> dict:
-    from .report import plot_predictions
-    from .tabletop import evaluate_tabletop, prediction_samples
+    from ladybot.report.tables import plot_predictions
+    from ladybot.tasks.tabletop import evaluate_tabletop, prediction_samples
 
     res = evaluate_tabletop(out / cfg["run"], out / cfg["data"], device=cfg.get("device", "auto"))
     if cfg.get("plot"):
@@ -194,10 +194,10 @@ def _eval_tabletop(out: Path, d: Path, cfg: dict) -> dict:
 
 def _data_hands(out: Path, d: Path, cfg: dict) -> dict:
     if cfg.get("fphab"):
-        from .hands import load_fphab
+        from ladybot.data.hands import load_fphab
 
         return {"source": "fphab", "path": cfg["fphab"], "summary": load_fphab(cfg["fphab"]).summary().as_dict()}
-    from .hands import HandGenConfig, generate_hands
+    from ladybot.data.hands import HandGenConfig, generate_hands
 
     tree = d / "Hand_pose_annotation_v1"
     if tree.exists():  # an interrupted generation: start it again (deterministic)
@@ -211,7 +211,7 @@ def _hand_data_path(out: Path, cfg: dict) -> Path | str:
 
 
 def _train_hands(out: Path, d: Path, cfg: dict) -> dict:
-    from .handtask import hand_config, train_hands
+    from ladybot.tasks.hands import hand_config, train_hands
 
     tc = hand_config(cfg["profile"], **{k: v for k, v in cfg["train"].items() if v is not None})
     train_hands(_hand_data_path(out, cfg), d, tc, folds="all", progress=False)
@@ -219,7 +219,7 @@ def _train_hands(out: Path, d: Path, cfg: dict) -> dict:
 
 
 def _eval_hands(out: Path, d: Path, cfg: dict) -> dict:
-    from .handtask import evaluate_hands, figure4
+    from ladybot.tasks.hands import evaluate_hands, figure4
 
     res = evaluate_hands(out / cfg["run"], _hand_data_path(out, cfg), paraphrases=True, device=cfg.get("device", "cpu"))
     if cfg.get("figure"):
@@ -229,7 +229,7 @@ def _eval_hands(out: Path, d: Path, cfg: dict) -> dict:
 
 
 def _grasp(out: Path, d: Path, cfg: dict) -> dict:
-    from .grasping import figure3, grasp_suite
+    from ladybot.experiments.grasp import figure3, grasp_suite
 
     res = grasp_suite(out / cfg["run"], out / cfg["data"], with_gt=cfg["with_gt"], sequences=cfg["sequences"],
                       seed=cfg["seed"], device=cfg.get("device", "cpu"), progress=False)
@@ -271,7 +271,7 @@ GRASP_SEQUENCES = 10  # per class and column, as in the paper (both profiles)
 
 def build_graph(cfg: ReproduceConfig) -> Graph:
     """Every stage of the reproduction as a job graph."""
-    from .train import VARIANTS
+    from ladybot.training.loop import VARIANTS
 
     g = Graph()
     for s in range(cfg.seeds):
@@ -309,7 +309,7 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
 
 def reproduce(out: str | Path, cfg: ReproduceConfig, backend, log=print) -> dict:
     """Run (or resume) the whole reproduction and write ``report.md`` and ``report.html``."""
-    from .report import write_full_report
+    from ladybot.report.tables import write_full_report
 
     out = Path(out)
     check_out(out)

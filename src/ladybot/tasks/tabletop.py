@@ -10,14 +10,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .encoders import make_encoder
-from .episodes import TARGET_CLASSES, Episodes, load_split, read_meta
-from .errors import LadybotError
-from .evaluate import circle_fit, constant_velocity, pose_errors, predict, score, switch_rate
-from .instructions import Instruction, load_bags, read_bag_file, read_instruction_file
-from .runs import Run, load_run, run_encoder
-from .train import TrainConfig, train
-from .windows import WindowConfig, Windows, observed_to_input, tabletop_windows
+from ladybot.data.episodes import TARGET_CLASSES, Episodes, load_split, read_meta
+from ladybot.errors import LadybotError
+from ladybot.evaluation.metrics import circle_fit, constant_velocity, pose_errors, predict, score, switch_rate
+from ladybot.language.encoders import make_encoder
+from ladybot.language.instructions import Instruction, load_bags, read_bag_file, read_instruction_file
+from ladybot.training.loop import TrainConfig, train
+from ladybot.training.runs import Run, load_run, run_encoder
+from ladybot.windows.base import WindowConfig, Windows, observed_to_input, tabletop_windows
 
 EVAL_SEED = 20_240_601  # fixed test windows: look-ahead, noise and box order drawn once
 NOISE_LEVELS = {"none": 0.0, "low": 0.001, "high": 0.01}

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .windows import Windows
+from ladybot.windows.base import Windows
 
 
 @dataclass

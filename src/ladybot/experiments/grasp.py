@@ -37,16 +37,16 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from . import __version__
-from .controller import ControllerConfig
-from .episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, generate_episodes, load_split, read_meta
-from .errors import LadybotError
-from .grasp import DEADLINE_FRAME, OUTCOMES, WINDOW, GroundTruthPredictor, StepInfo, run_episode, wilson_interval
-from .instructions import Instruction, load_bags
-from .paper import GRASP_COLUMNS, TABLE3, TABLE5
-from .scene import Scene
-from .tabletop import NOISE_LEVELS, LoadedRun, open_run, parse_noise
-from .windows import observed_to_input
+from ladybot import __version__
+from ladybot.data.episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, generate_episodes, load_split, read_meta
+from ladybot.errors import LadybotError
+from ladybot.language.instructions import Instruction, load_bags
+from ladybot.report.paper import GRASP_COLUMNS, TABLE3, TABLE5
+from ladybot.sim.controller import ControllerConfig
+from ladybot.sim.episode import DEADLINE_FRAME, OUTCOMES, WINDOW, GroundTruthPredictor, StepInfo, run_episode, wilson_interval
+from ladybot.sim.scene import Scene
+from ladybot.tasks.tabletop import NOISE_LEVELS, LoadedRun, open_run, parse_noise
+from ladybot.windows.base import observed_to_input
 
 N_BOXES = 3
 """Boxes in the scene (one linear, one circular, one at rest)."""

@@ -11,8 +11,8 @@ import os
 import traceback
 from pathlib import Path
 
-from .errors import LadybotError
-from .pipeline import Job, Outcome, execute, read_manifest
+from ladybot.errors import LadybotError
+from ladybot.pipeline.engine import Job, Outcome, execute, read_manifest
 
 RETRIES = 1
 

@@ -19,8 +19,8 @@ from typing import Protocol
 
 import numpy as np
 
-from .errors import LadybotError
-from .io import hash_text, write_npy
+from ladybot.errors import LadybotError
+from ladybot.io import hash_text, write_npy
 
 # No network at run time: the hub clients must only ever look at local files.
 os.environ.setdefault("HF_HUB_OFFLINE", "1")

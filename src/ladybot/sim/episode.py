@@ -27,15 +27,15 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ladybot.controller import (
+from ladybot.errors import LadybotError
+from ladybot.sim.controller import (
     ControllerConfig,
     Phase,
     grasp_command,
     lookahead_frames,
     lookahead_time,
 )
-from ladybot.errors import LadybotError
-from ladybot.scene import Scene, SceneFault
+from ladybot.sim.scene import Scene, SceneFault
 
 WINDOW = 50
 """Frames of motion in a window; the observed window holds WINDOW + 1 positions."""

@@ -23,10 +23,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from . import __version__
-from .errors import LadybotError
-from .io import hash_arrays, write_json, write_npz
-from .trajectories import (
+from ladybot import __version__
+from ladybot.data.trajectories import (
     Workspace,
     boxes_overlap,
     sample_circular,
@@ -34,6 +32,8 @@ from .trajectories import (
     sample_static,
     stratified_uniform,
 )
+from ladybot.errors import LadybotError
+from ladybot.io import hash_arrays, write_json, write_npz
 
 MOTION_CLASSES = ("linear", "circular", "rest")
 TARGET_CLASSES = ("linear", "circular")  # the classes an instruction can name

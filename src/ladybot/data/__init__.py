@@ -1,0 +1,1 @@
+"""Simulate: table-top trajectories and episodes, the F-PHAB loader and the hand generator."""

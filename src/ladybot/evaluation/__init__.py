@@ -1,0 +1,1 @@
+"""Evaluate: metrics and reference predictors on fixed test windows."""

@@ -1,0 +1,1 @@
+"""Experiments: closed-loop grasp suites over the simulator."""

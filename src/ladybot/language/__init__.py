@@ -1,0 +1,1 @@
+"""Encode words: instruction tables, user instruction files, sentence encoders and their cache."""

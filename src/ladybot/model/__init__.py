@@ -1,0 +1,1 @@
+"""Networks: LaDyNet and the architecture registry."""

@@ -1,0 +1,1 @@
+"""Predict: loaded runs and the closed-loop predictors (network, ground truth, filters)."""

@@ -1,0 +1,1 @@
+"""Report: tables beside the paper's figures, plots, the self-contained HTML."""

@@ -1,0 +1,1 @@
+"""Tasks: the Task protocol and registry, the table-top and hand tasks."""

@@ -1,0 +1,1 @@
+"""Train: configs and profiles, the language table, the resumable loop, run folders."""

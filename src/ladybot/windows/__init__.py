@@ -1,0 +1,1 @@
+"""Windows: past poses made relative, look-ahead targets, the task-neutral batch."""
