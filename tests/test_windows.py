@@ -13,10 +13,48 @@ def test_shapes_and_frame_ranges():
     w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(0), WindowConfig(), keep_observed=True)
     b = 4 * (400 - 1 - 50)
     assert w.x.shape == (b, 3, 50, 3) and w.target.shape == (b, 2, 3) and w.anchor.shape == (b, 3, 3)
-    assert w.frame.min() == 50 and w.frame.max() == 398
+    assert w.frame.min() >= 50 and w.frame.max() <= 398
     assert w.lookahead.min() >= 1 and w.lookahead.max() <= 150
     assert np.all(w.frame + w.lookahead <= 399)
     assert np.allclose(w.lookahead_s, w.lookahead / 240)
+
+
+def test_uniform_lookahead_is_uniform_for_every_window():
+    """L ~ U{1..150} whatever k: the mean is 75.5 frames and no window is capped."""
+    from ladybot.windows.base import sample_frames
+
+    ep, k, la = sample_frames(np.random.default_rng(0), 200, 400, WindowConfig())
+    assert ep.size == k.size == la.size == 200 * 349
+    assert la.min() == 1 and la.max() == 150 and np.all(k >= 50) and np.all(k + la <= 399)
+    counts = np.bincount(la, minlength=151)[1:]
+    expected = la.size / 150
+    chi2 = ((counts - expected) ** 2 / expected).sum()
+    assert chi2 < 210  # 149 degrees of freedom: p < 0.001 above ~ 210
+    assert abs(la.mean() - 75.5) < 0.3
+    # given L, k is uniform over the frames that leave room for it
+    long_ = la == 150
+    assert k[long_].max() == 249 and abs(k[long_].mean() - (50 + 249) / 2) < 5
+
+
+def test_capped_lookahead_is_the_old_protocol():
+    from ladybot.windows.base import sample_frames
+
+    ep, k, la = sample_frames(np.random.default_rng(0), 200, 400, WindowConfig(lookahead_sampling="capped"))
+    assert np.array_equal(k[:349], np.arange(50, 399))  # every k once per episode
+    capped = np.minimum(150, 399 - k) < 150
+    assert abs(capped.mean() - 0.427) < 0.001 and abs(la.mean() - 60.0) < 1.0
+
+
+def test_unknown_lookahead_sampling_and_short_episodes_are_refused():
+    import pytest
+
+    from ladybot.errors import LadybotError
+    from ladybot.windows.base import sample_frames
+
+    with pytest.raises(LadybotError, match="look-ahead sampling"):
+        WindowConfig(lookahead_sampling="triangular")
+    with pytest.raises(LadybotError, match="no room"):
+        sample_frames(np.random.default_rng(0), 1, 150, WindowConfig())
 
 
 def test_relative_encoding_and_targets_without_noise():

@@ -9,6 +9,12 @@ the input is ``p_obs[k-W+1..k] - p_obs[k-W..k-1]`` per box (observed = true + N(
 ``k >= W`` and ``k + L <= T - 1``, look-ahead ``L`` in 1..150 frames fed in seconds; the target
 is the true position at ``k + L`` minus the observed position at ``k`` of the named box; box
 order is shuffled per window.
+
+Look-ahead protocol (``WindowConfig.lookahead_sampling``): ``uniform`` (default) draws ``L``
+uniformly on ``1..max_lookahead`` for every window and then ``k`` uniformly on the frames that
+leave room for it, so ``L`` is exactly uniform (mean 75.5 frames for 150). ``capped`` is the
+older protocol: every ``k`` once, ``L ~ U{1..min(max_lookahead, T-1-k)}``; late frames get a
+shorter range, so with ``T = 400`` 42.7 % of windows are capped and the mean is about 60 frames.
 """
 
 from __future__ import annotations
@@ -66,24 +72,44 @@ class WindowConfig:
     max_lookahead: int = 150  # frames
     noise_sigma: float = 0.01  # m, standard deviation per axis and frame
     fps: float = 240.0
+    lookahead_sampling: str = "uniform"  # or "capped": see the module docstring
+
+    def __post_init__(self) -> None:
+        if self.lookahead_sampling not in LOOKAHEAD_SAMPLING:
+            raise LadybotError(f"look-ahead sampling must be one of {', '.join(LOOKAHEAD_SAMPLING)}, "
+                               f"got {self.lookahead_sampling!r}")
+
+
+LOOKAHEAD_SAMPLING = ("uniform", "capped")
 
 
 def sample_frames(
     rng: np.random.Generator, n_episodes: int, n_frames: int, cfg: WindowConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every valid current frame of every episode, each with a uniform look-ahead.
+    """Current frames and look-aheads of a split: ``n_frames - 1 - window`` windows per episode.
 
-    Returns ``episode, k, L`` each ``(n_episodes * (n_frames - 1 - window),)``: k runs over
-    ``window .. n_frames - 2`` and ``L ~ U{1 .. min(max_lookahead, n_frames - 1 - k)}``.
+    Returns ``episode, k, L`` each ``(n_episodes * (n_frames - 1 - window),)``, frames 0-based.
+    ``uniform``: ``L ~ U{1..max_lookahead}``, then ``k ~ U{window..n_frames-1-L}``.
+    ``capped``: ``k`` runs over ``window..n_frames-2`` and ``L ~ U{1..min(max_lookahead, n_frames-1-k)}``.
     """
-    ks = np.arange(cfg.window, n_frames - 1)
-    if ks.size == 0:
+    per = n_frames - 1 - cfg.window
+    if per <= 0:
         raise LadybotError(f"episodes of {n_frames} frames are too short for a {cfg.window}-frame window")
-    ep = np.repeat(np.arange(n_episodes), ks.size)
-    k = np.tile(ks, n_episodes)
-    lmax = np.minimum(cfg.max_lookahead, n_frames - 1 - k)
-    lookahead = 1 + np.floor(rng.random(k.size) * lmax).astype(np.int64)
-    return ep.astype(np.int64), k.astype(np.int64), lookahead
+    ep = np.repeat(np.arange(n_episodes, dtype=np.int64), per)
+    if cfg.lookahead_sampling == "capped":
+        k = np.tile(np.arange(cfg.window, n_frames - 1), n_episodes)
+        lmax = np.minimum(cfg.max_lookahead, n_frames - 1 - k)
+        lookahead = 1 + np.floor(rng.random(k.size) * lmax).astype(np.int64)
+        return ep, k.astype(np.int64), lookahead
+    if per < cfg.max_lookahead:
+        raise LadybotError(
+            f"episodes of {n_frames} frames leave no room for a {cfg.window}-frame window and a "
+            f"{cfg.max_lookahead}-frame look-ahead (uniform sampling needs {cfg.window + cfg.max_lookahead + 1})"
+        )
+    lookahead = 1 + np.floor(rng.random(ep.size) * cfg.max_lookahead).astype(np.int64)
+    room = n_frames - cfg.window - lookahead  # number of valid k for each L
+    k = cfg.window + np.floor(rng.random(ep.size) * room).astype(np.int64)
+    return ep, k, lookahead
 
 
 def tabletop_windows(
