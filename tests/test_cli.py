@@ -36,7 +36,10 @@ def test_eval_json_has_the_documented_keys(trained, capsys):
     assert len(out["rows"]) == 10
     assert set(out["rows"][0]) == {"class", "instruction_id", "instruction", "success", "pose_error_m", "n"}
     assert [r["instruction_id"] for r in out["rows"][:5]] == ["canonical", "NI1", "NI2", "NI3", "NI4"]
-    assert set(out["reference"]["circular"]) == {"constant_velocity_m", "model_fit_m"}
+    assert set(out["reference"]["circular"]) == {"constant_velocity_m", "model_fit_m", "window_mean_m",
+                                                  "last_position_m", "kalman_cv_m", "imm_m", "imm_language_m"}
+    assert out["config"]["filters"]["fit"]["split"] == "train"
+    assert out["config"]["filters"]["grounded"] == {"linear": "linear", "circular": "circular"}
     assert set(out["switch_rate"]) == {"canonical", "NI1", "NI2", "NI3", "NI4"}
     assert out["config"]["noise_sigma_m"] == 0.01 and out["config"]["seed"] == 0
     assert (trained / "run" / "report.md").read_text().count("| Linear | ours |") == 1

@@ -36,12 +36,17 @@ def test_unknown_encoder(tmp_path):
 def test_minilm_is_real_and_offline(tmp_path):
     enc = make_encoder("minilm", cache_dir=tmp_path)
     v = enc.encode(["Pick the objects that are pushed linearly", "Grab objects zooming in a straight line",
-                    "Pick the objects that are spinning circularly"])
-    assert v.shape == (3, 384)
+                    "Pick the objects that are spinning circularly", "The soup needs more salt"])
+    assert v.shape == (4, 384)
     assert np.allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-5)
-    # a real sentence encoder puts the two straight-line sentences closer than linear vs circular
-    assert v[0] @ v[1] > 0.3 and v[0] @ v[1] != pytest.approx(1.0)
     assert np.all(np.isfinite(v))
+    # a real sentence encoder: a paraphrase is far closer than an unrelated sentence (measured
+    # cosines 0.35 vs -0.06), and different words never give the same vector
+    assert v[0] @ v[1] > v[0] @ v[3] + 0.2 and v[0] @ v[1] != pytest.approx(1.0)
+    # but MiniLM is NOT a motion-class oracle: the sentence sharing the template and naming the
+    # other class is closer than the straight-line paraphrase (0.51 vs 0.35). The grounding has
+    # to be learned (or read off the bags), which is why the bag variant exists.
+    assert v[0] @ v[2] > v[0] @ v[1]
 
 
 def _tiny_roberta(path):

@@ -75,17 +75,20 @@ def switch_rate(windows: Windows, preds: dict[int, Prediction]) -> float:
     return float(ok.mean())
 
 
-def constant_velocity(observed: np.ndarray, lookahead: np.ndarray) -> np.ndarray:
+def constant_velocity(observed: np.ndarray, lookahead: np.ndarray, planar: bool = False) -> np.ndarray:
     """Least-squares line through each window, extrapolated ``lookahead`` frames past its end.
 
     ``observed: (B, F, 3)`` positions at frames ``-F+1..0``; ``lookahead: (B,)`` frames.
-    Returns ``(B, 3)``.
+    ``planar``: motion in the table plane only, ``z`` predicted as the window's mean (as
+    :func:`circle_fit` does). Returns ``(B, 3)``.
     """
     f = observed.shape[1]
     t = np.arange(-f + 1, 1, dtype=float)
     tc = t - t.mean()
     mean = observed.mean(axis=1)  # (B, 3)
     slope = np.einsum("f,bfd->bd", tc, observed) / (tc @ tc)
+    if planar:
+        slope[:, 2] = 0.0
     return mean + slope * (lookahead[:, None] - t.mean())
 
 

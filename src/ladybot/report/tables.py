@@ -71,20 +71,65 @@ def extra_rows_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+REFERENCE_COLUMNS = (
+    ("window_mean_m", "window mean"), ("last_position_m", "last position"),
+    ("constant_velocity_m", "constant velocity"), ("model_fit_m", "class-aware fit"),
+    ("kalman_cv_m", "CV Kalman"), ("imm_m", "IMM CV+CT"), ("imm_language_m", "language-primed IMM"),
+)
+
+
 def reference_table(results: dict[str, dict]) -> str:
-    """Constant-velocity and true-model-fit errors beside each variant's canonical error."""
+    """Reference predictors and filters (the true target) beside each variant's canonical error (m)."""
     first = next(iter(results.values()))
+    cols = [(k, name) for k, name in REFERENCE_COLUMNS if any(k in ref for ref in first["reference"].values())]
     lines = [
-        "| class | constant velocity (m) | true-model fit (m) | " + " | ".join(f"LaDyNet {v} (m)" for v in results) + " |",
-        "|---|---|---|" + "---|" * len(results),
+        "| class | " + " | ".join(f"{name} (m)" for _, name in cols) + " | "
+        + " | ".join(f"LaDyNet {v} (m)" for v in results) + " |",
+        "|---|" + "---|" * (len(cols) + len(results)),
     ]
     for c, ref in first["reference"].items():
         ours = []
         for r in results.values():
             canon = [x for x in r["rows"] if x["instruction_id"] == "canonical" and x["class"] == c]
             ours.append(f"{canon[0]['pose_error_m']:.4f}" if canon else "–")
-        lines.append(f"| {c} | {ref['constant_velocity_m']:.4f} | {ref['model_fit_m']:.4f} | " + " | ".join(ours) + " |")
+        lines.append(f"| {c} | " + " | ".join(f"{ref[k]:.4f}" if k in ref else "–" for k, _ in cols) + " | "
+                     + " | ".join(ours) + " |")
     return "\n".join(lines)
+
+
+def worse_than_references(results: dict[str, dict]) -> str:
+    """Plain words for each class where a variant's canonical pose error is above the best
+    filter or fit on the same windows (how many times worse)."""
+    first = next(iter(results.values()))
+    names = dict(REFERENCE_COLUMNS)
+    out = []
+    for c, ref in first["reference"].items():
+        cand = {k: ref[k] for k in ("model_fit_m", "kalman_cv_m", "imm_m", "imm_language_m") if k in ref}
+        if not cand:
+            continue
+        best = min(cand, key=cand.get)
+        for v, r in results.items():
+            canon = [x for x in r["rows"] if x["instruction_id"] == "canonical" and x["class"] == c]
+            if canon and canon[0]["pose_error_m"] > cand[best]:
+                e = canon[0]["pose_error_m"]
+                out.append(f"On {c} boxes LaDyNet {v} ({e:.4f} m) is worse than the {names[best]} "
+                           f"({cand[best]:.4f} m), {e / cand[best]:.1f}× its error.")
+    return " ".join(out)
+
+
+def filter_fit_text(result: dict) -> str:
+    """One paragraph: the filters' fitted parameters and where they were fitted."""
+    f = result["config"].get("filters")
+    if not f:
+        return ""
+    p = f["params"]
+    return (f"Filter parameters, fitted on {f['fit']['windows']['linear']} + {f['fit']['windows']['circular']} "
+            f"training windows (linear + circular, seed {f['fit']['seed']}, σ = {f['fit']['noise_sigma_m']} m; never "
+            f"the test split): r = {p['r']:.4f} m, q_cv = {p['q_cv']:g} m²/s³, q_ct = {p['q_ct']:g} m²/s³, "
+            f"q_ω = {p['q_omega']:g} rad²/s³, ω0 = ±{p['omega0']:.2f} rad/s (sd {p['omega_sd']:.2f}), "
+            f"p_stay = {p['p_stay']:g}, ε = {p['eps']:g}. The language-primed IMM's mode prior comes from the "
+            f"class each canonical instruction is grounded to (nearest training-bag centroid): "
+            + ", ".join(f"{k} → {v}" for k, v in f["grounded"].items()) + ".")
 
 
 def switch_table(results: dict[str, dict]) -> str:
@@ -116,13 +161,25 @@ def tabletop_report(results: dict[str, dict], plots: dict[str, str] | None = Non
     parts += [
         "### Reference points (same test windows, the true target)",
         "",
-        "Constant velocity: least-squares line through the 51 observed positions, extrapolated. "
-        "True-model fit: knows the motion class; a line for linear boxes (so it equals constant "
-        "velocity there), a circle with angular speed searched over ±[10, 11] rad/s for circular ones. "
-        "These are references, not floors: with 1 cm noise on a 1 cm circle the fit is poorly conditioned.",
+        ("Look-ahead L uniform on 1..150 frames for every window. " if first.get("lookahead_sampling") == "uniform"
+         else "Look-ahead L capped at 399 − k (the older protocol: shorter on late windows). ")
+        +         "Window mean / last position: the box is predicted to stay at the window's mean or its last "
+        "observed position. Constant velocity: least-squares line through the 51 observed positions "
+        "(all three axes), extrapolated. Class-aware fit: knows the motion class but not its "
+        "parameters; a line in the table plane for linear boxes, a circle with its angular speed "
+        "searched over ±[10, 11] rad/s for circular ones. CV Kalman: a constant-velocity Kalman filter. "
+        "IMM CV+CT: an interacting-multiple-model filter of constant velocity and coordinated turn "
+        "(two turn modes, one per direction), uniform mode prior. Language-primed IMM: the same with "
+        "the mode prior from the instruction's grounded class.",
         "",
     ]
     parts += [reference_table(results), ""]
+    worse = worse_than_references(results)
+    if worse:
+        parts += [worse, ""]
+    fit = filter_fit_text(next(iter(results.values())))
+    if fit:
+        parts += [fit, ""]
     parts += [
         "### Selection follows the words",
         "",

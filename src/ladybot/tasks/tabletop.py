@@ -15,6 +15,7 @@ from ladybot.errors import LadybotError
 from ladybot.evaluation.metrics import circle_fit, constant_velocity, pose_errors, predict, score, switch_rate
 from ladybot.language.encoders import make_encoder
 from ladybot.language.instructions import Instruction, load_bags, read_bag_file, read_instruction_file
+from ladybot.predictors import tabletop_filters
 from ladybot.training.loop import TrainConfig, train
 from ladybot.training.runs import Run, load_run, run_encoder
 from ladybot.windows.base import WindowConfig, Windows, observed_to_input, tabletop_windows
@@ -102,16 +103,21 @@ def test_windows(data_dir: str | Path, wcfg: WindowConfig, noise_sigma: float) -
 
 
 def references(w: Windows, wcfg: WindowConfig, classes: tuple[str, ...]) -> dict:
-    """Constant-velocity and true-model-fit errors on the named box, per class (metres)."""
+    """Reference errors on the named box, per class (metres): constant velocity (3-D line),
+    the class-aware fit (a planar line for linear boxes, a circle for circular ones), the
+    window's mean and its last position held."""
     out = {}
     rows = np.arange(len(w))
     for ci, c in enumerate(classes):
         obs = w.observed[rows, w.label[:, ci]]  # (B, W+1, 3)
         cv = constant_velocity(obs, w.lookahead)
-        fit = cv if c == "linear" else circle_fit(obs, w.lookahead, wcfg.fps)
+        fit = constant_velocity(obs, w.lookahead, planar=True) if c == "linear" else circle_fit(obs, w.lookahead, wcfg.fps)
+        fut = w.future[:, ci]
         out[c] = {
-            "constant_velocity_m": float(pose_errors(cv, w.future[:, ci]).mean()),
-            "model_fit_m": float(pose_errors(fit, w.future[:, ci]).mean()),
+            "constant_velocity_m": float(pose_errors(cv, fut).mean()),
+            "model_fit_m": float(pose_errors(fit, fut).mean()),
+            "window_mean_m": float(pose_errors(obs.mean(axis=1), fut).mean()),
+            "last_position_m": float(pose_errors(obs[:, -1], fut).mean()),
         }
     return out
 
@@ -146,10 +152,14 @@ def evaluate_tabletop(
         pair = {lr.classes.index(c): preds[(iid, c)] for c in lr.classes if (iid, c) in preds}
         if len(pair) == len(lr.classes):
             switch[iid] = switch_rate(w, pair)
+    reference = references(w, lr.wcfg, lr.classes)
+    filters = tabletop_filters.evaluate_filters(lr, data_dir, w, sigma, bags)
+    for c, errs in filters.pop("reference").items():
+        reference[c].update(errs)
     return {
         "rows": rows,
         "switch_rate": switch,
-        "reference": references(w, lr.wcfg, lr.classes),
+        "reference": reference,
         "config": {
             "run": str(run_dir),
             "data": str(data_dir),
@@ -161,6 +171,8 @@ def evaluate_tabletop(
             "noise_sigma_m": sigma,
             "eval_seed": EVAL_SEED,
             "test_windows": len(w),
+            "lookahead_sampling": lr.wcfg.lookahead_sampling,
+            "filters": filters,
             "ladybot_version": lr.run.config["ladybot_version"],
         },
     }

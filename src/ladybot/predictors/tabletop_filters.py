@@ -1,0 +1,137 @@
+"""The filters of :mod:`ladybot.predictors.filters` on the table-top task.
+
+- :func:`fit_on_training`: the filter parameters, fitted on windows of the TRAINING split (at
+  the noise level they will be used at), never on test windows;
+- :func:`ground_class`: the class an instruction is grounded to (the nearest class centroid
+  of the training bag's embeddings, cosine), which primes the language IMM;
+- :func:`filter_references`: each filter's pose error on the true target of fixed windows;
+- :class:`FilterPredictor`: a filter in the closed grasp loop (selection: the run's LaDyNet
+  scores; position: the filter on the box LaDyNet picks; the language IMM's prior: the
+  grounded class of the instruction).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ladybot.data.episodes import TARGET_CLASSES, load_split, read_meta
+from ladybot.evaluation.metrics import pose_errors
+from ladybot.language.instructions import InstructionBags
+from ladybot.predictors.filters import FILTERS, FilterParams, filter_predict, fit_filter_params
+from ladybot.windows.base import WindowConfig, Windows, tabletop_windows
+
+FIT_SEED = 20_251_101  # training windows the filter parameters are fitted on
+FIT_WINDOWS_PER_CLASS = 1000
+_FITS: dict[tuple, tuple[FilterParams, dict]] = {}
+
+
+def fit_on_training(
+    data_dir: str | Path, wcfg: WindowConfig, noise_sigma: float, per_class: int = FIT_WINDOWS_PER_CLASS,
+) -> tuple[FilterParams, dict]:
+    """Filter parameters fitted on ``per_class`` training windows per class (cached per process).
+
+    The windows are drawn like training windows (``FIT_SEED``) with noise ``noise_sigma`` (m).
+    Returns the parameters and the fit record (grids and training errors).
+    """
+    meta = read_meta(data_dir)
+    key = (meta["hash"], wcfg, float(noise_sigma), per_class)
+    if key not in _FITS:
+        eps = load_split(data_dir, "train")
+        rng = np.random.default_rng(FIT_SEED)
+        w = tabletop_windows(eps.positions, eps.classes, rng, wcfg, noise_sigma=noise_sigma,
+                             n_classes=len(TARGET_CLASSES), keep_observed=True)
+        obs, look, fut, cls = [], [], [], []
+        for ci, c in enumerate(TARGET_CLASSES):
+            idx = np.flatnonzero(w.valid[:, ci])
+            idx = rng.choice(idx, size=min(per_class, idx.size), replace=False)
+            obs.append(w.observed[idx, w.label[idx, ci]])
+            look.append(w.lookahead[idx])
+            fut.append(w.future[idx, ci])
+            cls += [c] * idx.size
+        circ = eps.classes == TARGET_CLASSES.index("circular")
+        omega_abs = np.abs(np.broadcast_to(eps.omega[:, None], eps.classes.shape)[circ])
+        params, record = fit_filter_params(np.concatenate(obs), np.concatenate(look), np.concatenate(fut),
+                                           np.array(cls, dtype=object), wcfg.fps, omega_abs)
+        record.update(seed=FIT_SEED, noise_sigma_m=float(noise_sigma), split="train")
+        _FITS[key] = (params, record)
+    return _FITS[key]
+
+
+def ground_class(encoder, text: str, bags: InstructionBags) -> str:
+    """The class whose training-bag embedding centroid is nearest (cosine) to ``text``'s."""
+    v = np.asarray(encoder.encode([text]), np.float64)[0]
+    best, best_sim = bags.classes[0], -np.inf
+    for c in bags.classes:
+        e = np.asarray(encoder.encode(list(bags.train[c])), np.float64)
+        centroid = e.mean(axis=0)
+        sim = float(v @ centroid / (np.linalg.norm(v) * np.linalg.norm(centroid) + 1e-12))
+        if sim > best_sim:
+            best, best_sim = c, sim
+    return best
+
+
+def filter_references(
+    w: Windows, params: FilterParams, classes: tuple[str, ...], grounded: dict[str, str],
+) -> dict[str, dict[str, float]]:
+    """Mean pose error (m) of every filter on the named box of each class, ``{cls: {f"{name}_m"}}``.
+
+    ``grounded[c]``: the class the language IMM is primed with when class ``c`` is named.
+    """
+    out: dict[str, dict[str, float]] = {}
+    rows = np.arange(len(w))
+    for ci, c in enumerate(classes):
+        m = w.valid[:, ci]
+        obs = w.observed[rows[m], w.label[m, ci]]
+        out[c] = {
+            f"{name}_m": float(pose_errors(filter_predict(name, obs, w.lookahead[m], params, grounded.get(c)),
+                                           w.future[m, ci]).mean())
+            for name in FILTERS
+        }
+    return out
+
+
+class FilterPredictor:
+    """The grasp loop's predictor: LaDyNet picks the box, a filter predicts where it will be.
+
+    ``ladynet``: a :class:`~ladybot.experiments.grasp.LaDyNetPredictor` (its scores are the
+    selection); ``name``: one of :data:`~ladybot.predictors.filters.FILTERS`; ``grounded``: the
+    instruction's grounded class (primes ``imm_language``).
+    """
+
+    def __init__(self, ladynet, name: str, params: FilterParams, grounded: str | None = None) -> None:
+        if name not in FILTERS:
+            raise ValueError(f"unknown filter {name!r} (choose from {', '.join(FILTERS)})")
+        self.ladynet, self.name, self.params, self.grounded = ladynet, name, params, grounded
+        self.fps = params.fps
+
+    def predict(self, observed: np.ndarray, lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """``observed: (N, W+1, 3)`` m, ``lookahead_s`` s -> LaDyNet scores ``(N,)``, the filter's
+        position ``(3,)`` of the top-scoring box at ``k + lookahead`` (clamped like LaDyNet's)."""
+        scores, _ = self.ladynet.predict(observed, lookahead_s)
+        choice = int(np.argmax(scores))
+        look = float(np.clip(lookahead_s, self.ladynet.min_s, self.ladynet.max_s))
+        frames = np.array([look * self.fps])
+        pos = filter_predict(self.name, np.asarray(observed, float)[choice : choice + 1], frames, self.params,
+                             self.grounded)
+        return scores, pos[0]
+
+
+def evaluate_filters(lr, data_dir: str | Path, w: Windows, noise_sigma: float, bags: InstructionBags) -> dict:
+    """Fit the filters on the training split, ground each class's canonical instruction, and
+    measure every filter on the test windows ``w`` (the named box).
+
+    ``lr``: the :class:`~ladybot.tasks.tabletop.LoadedRun` whose encoder grounds the words (the
+    default MiniLM for a run without language). Returns ``{"reference": {cls: {...}},
+    "params": {...}, "fit": {...}, "grounded": {cls: cls}}``.
+    """
+    params, record = fit_on_training(data_dir, lr.wcfg, noise_sigma)
+    encoder = lr.encoder
+    if encoder is None:
+        from ladybot.language.encoders import make_encoder
+
+        encoder = make_encoder("minilm")
+    grounded = {c: ground_class(encoder, bags.canonical[c], bags) for c in lr.classes}
+    return {"reference": filter_references(w, params, lr.classes, grounded), "params": params.to_dict(),
+            "fit": record, "grounded": grounded}
