@@ -128,3 +128,28 @@ def test_filter_predictor_tracks_the_box_ladynet_picks():
     assert np.allclose(pos, start[0] + v[0] * 0.25, atol=5e-4)
     _, far = pred.predict(observed, 5.0)  # clamped to the trained 150 frames like LaDyNet's
     assert np.allclose(far, start[0] + v[0] * 150 / FPS, atol=5e-4)
+
+
+def test_filter_predictor_is_recursive_in_the_loop_and_matches_the_batch_filter():
+    from ladybot.predictors.tabletop_filters import FilterPredictor
+
+    rng = np.random.default_rng(9)
+    circ, _, _ = _circle(b=3, f=53, seed=3)
+    circ = circ + 0.01 * rng.standard_normal(circ.shape)
+
+    class Picker:
+        min_s, max_s = 1 / FPS, 150 / FPS
+
+        def predict(self, observed, lookahead_s):
+            return np.array([0.1, 0.1, 0.8]), np.zeros(3)
+
+    params = FilterParams(p_stay=0.999, q_ct=1e-3)
+    pred = FilterPredictor(Picker(), "imm_language", params, "circular")
+    pred.predict(circ[:, 0:51], 0.2)
+    pred.predict(circ[:, 0:51], 0.3)  # the same frame again: no step
+    _, pos = pred.predict(circ[:, 1:52], 0.2)  # moved on by one frame: one step
+    assert pred.steps == 1
+    batch = imm_filter(circ[2:3, :52], np.array([0.2 * FPS]), params, prior=language_prior("circular", params.eps))[0]
+    assert np.allclose(pos[:2], batch[0, :2], atol=1e-10)
+    _, again = pred.predict(circ[:, 2:53][:, ::-1], 0.2)  # not a continuation: re-initialised
+    assert pred.steps == 1 and np.all(np.isfinite(again))

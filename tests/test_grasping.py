@@ -240,3 +240,21 @@ def test_gt_mode_needs_no_model(small_data):
         grasp_experiment(None, d, mode="model", sequences=1, progress=False)
     eps = load_split(d, "test")
     assert GroundTruthPredictor(eps.positions[0], 0).target_index == 0
+
+
+def test_filter_grasp_suite_rows_sit_beside_ladynet(trained):
+    from ladybot.experiments.grasp_filters import filter_grasp_suite, filter_grasp_table
+
+    res = filter_grasp_suite(trained / "run", trained / "data", filters=("imm_language",), noises=("none",),
+                             sequences=1, progress=False)
+    assert [(r["predictor"], r["class"], r["noise"]) for r in res["rows"]] == [
+        ("imm_language", "linear", "none"), ("imm_language", "circular", "none")]
+    assert all(r["success"] + r["wrong_pick"] + r["fail_pick"] == pytest.approx(1.0) for r in res["rows"])
+    assert res["config"]["grounded"] == {load_bags("tabletop").canonical[c]: c for c in ("linear", "circular")}
+    assert res["config"]["filter_fits"]["0"]["fit"]["split"] == "train"
+    ladynet = [{**r, "predictor": "ladynet"} for r in res["rows"]]
+    table = filter_grasp_table(ladynet, res["rows"])
+    assert table.count("| linear |") == 2 and "| linear | language-primed IMM |" in table
+    assert "| linear | LaDyNet |" in table and "| — | — |" in table  # noise low/high not run: marked, not invented
+    with pytest.raises(LadybotError, match="unknown filter"):
+        filter_grasp_suite(trained / "run", trained / "data", filters=("particle",), sequences=1, progress=False)

@@ -63,6 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--data", required=True)
     t.add_argument("--out", required=True, help="run directory (resumed if it holds the same setup)")
     t.add_argument("--bag", help="TSV class<TAB>text training bag replacing Table 1's")
+    t.add_argument("--predictor", choices=("mlp", "fitres"), default=None,
+                   help="mlp: the paper's network (default); fitres: gated line/circle fits + residual")
     _add_train_args(t)
     t = tr.add_parser("hands", help="leave-one-subject-out hand runs (one per fold)")
     t.add_argument("--data", required=True, help="F-PHAB tree (real or generated)")

@@ -220,8 +220,11 @@ def _run_rows(
     scene: Scene | None,
     progress: bool,
     gui: bool = False,
+    make_predictor: Callable[[LoadedRun, Instruction, float], object] | None = None,
 ) -> tuple[list[dict], list[dict], Scene | None, list[np.ndarray]]:
-    """Rows and per-episode records of one (mode, noise) over ``instructions``."""
+    """Rows and per-episode records of one (mode, noise) over ``instructions``.
+
+    ``make_predictor(run, instruction, sigma)``: the model-mode predictor (default LaDyNet's)."""
     label, sigma = _noise_label(noise)
     seqs = {c: select_sequences(data_dir, c, sequences, seed) for c in dict.fromkeys(i.cls for i in instructions)}
     rows, episodes, latencies = [], [], []
@@ -232,7 +235,8 @@ def _run_rows(
             eps, labels = seqs[ins.cls]
             ci = TARGET_CLASSES.index(ins.cls)
             targets = eps.box_of_class(ci)
-            predictor_model = LaDyNetPredictor(lr, ins) if mode == "model" else None
+            make = make_predictor or (lambda run, i, _sigma: LaDyNetPredictor(run, i))
+            predictor_model = make(lr, ins, sigma) if mode == "model" else None
             counts = dict.fromkeys(OUTCOMES, 0)
             for j in range(len(eps)):
                 pos = eps.positions[j]

@@ -132,8 +132,15 @@ class LaDyNetMLP(nn.Module):
 
 
 ARCHITECTURES: dict[str, type[nn.Module]] = {"mlp": LaDyNetMLP}
+PREDICTORS = ("mlp", "fitres")
+"""Built-in architectures (``ladybot train tabletop --predictor NAME``); ``fitres`` is
+:class:`ladybot.model.fitres.FitResidual`, registered on first use."""
 
 
 def build_model(spec: ModelSpec) -> nn.Module:
     """A fresh predictor for ``spec`` (unknown ``arch`` raises ``KeyError``)."""
+    if spec.arch == "fitres" and "fitres" not in ARCHITECTURES:
+        from ladybot.model.fitres import FitResidual
+
+        ARCHITECTURES["fitres"] = FitResidual
     return ARCHITECTURES[spec.arch](spec)

@@ -107,6 +107,76 @@ def _process_noise(dt: float, q_acc: np.ndarray, q_om: np.ndarray) -> np.ndarray
     return q
 
 
+class IMM:
+    """State of an IMM over ``B`` tracks: per-mode means ``s (B, M, 5)``, covariances
+    ``p (B, M, 5, 5)`` and mode probabilities ``mu (B, M)``. :meth:`step` advances one frame and
+    updates with a measurement, :meth:`extrapolate` predicts ahead (one mode: a Kalman filter)."""
+
+    def __init__(self, params: FilterParams, modes: tuple[str, ...], z0: np.ndarray, prior: np.ndarray | None = None):
+        """``z0: (B, 2)`` the first measured ``x, y`` (m); ``prior: (B, M)`` or ``(M,)`` (default uniform)."""
+        b, m = z0.shape[0], len(modes)
+        self.params, self.modes = params, modes
+        self.dt = 1.0 / params.fps
+        self.turn = np.broadcast_to(np.array([md != "cv" for md in modes]), (b, m))
+        sign = np.array([{"cv": 0.0, "ct+": 1.0, "ct-": -1.0}[md] for md in modes])
+        turn = self.turn[0]
+        self.q = _process_noise(self.dt, np.where(turn, params.q_ct, params.q_cv), np.where(turn, params.q_omega, 0.0))
+        self.r2 = max(params.r, 1e-5) ** 2
+        mu = np.full((b, m), 1.0 / m) if prior is None else np.broadcast_to(np.asarray(prior, float), (b, m)).copy()
+        self.mu = mu / mu.sum(axis=1, keepdims=True)
+        self.trans = np.full((m, m), (1 - params.p_stay) / max(m - 1, 1))
+        np.fill_diagonal(self.trans, params.p_stay if m > 1 else 1.0)
+        # initial state: the first position, zero velocity (sd v_sd), the mode's turn rate
+        self.s = np.zeros((b, m, 5))
+        self.s[..., :2] = z0[:, None]
+        self.s[..., 4] = sign * params.omega0
+        self.p = np.zeros((b, m, 5, 5))
+        self.p[..., 0, 0] = self.p[..., 1, 1] = self.r2
+        self.p[..., 2, 2] = self.p[..., 3, 3] = params.v_sd**2
+        self.p[..., 4, 4] = np.where(turn, params.omega_sd**2, 1e-6)
+        self.update(z0)
+
+    def step(self, z: np.ndarray) -> None:
+        """Mix, predict one frame, update with ``z: (B, 2)``."""
+        b, m = self.mu.shape
+        s, p, mu = self.s, self.p, self.mu
+        if m > 1:
+            c = mu @ self.trans  # (B, M) predicted mode probabilities
+            w = mu[:, :, None] * self.trans[None] / np.maximum(c[:, None, :], 1e-300)  # (B, i, j)
+            s0 = np.einsum("bij,bik->bjk", w, s)
+            d = s[:, :, None, :] - s0[:, None, :, :]  # (B, i, j, 5)
+            p = np.einsum("bij,bikl->bjkl", w, p) + np.einsum("bijk,bijl->bjkl", w[..., None] * d, d)
+            s, mu = s0, c
+        s, jac = _transition(s, np.full((b, m), self.dt), self.turn)
+        self.s, self.p, self.mu = s, jac @ p @ np.swapaxes(jac, -1, -2) + self.q, mu
+        self.update(z)
+
+    def update(self, z: np.ndarray) -> None:
+        """Kalman update of every mode with ``z: (B, 2)`` and the mode probabilities."""
+        s, p = self.s, self.p
+        nu = z[:, None, :] - s[..., :2]  # (B, M, 2)
+        sxx, sxy, syy = p[..., 0, 0] + self.r2, p[..., 0, 1], p[..., 1, 1] + self.r2
+        det = sxx * syy - sxy * sxy
+        inv = np.stack([np.stack([syy, -sxy], -1), np.stack([-sxy, sxx], -1)], -2) / det[..., None, None]
+        gain = p[..., :, :2] @ inv  # (B, M, 5, 2)
+        self.s = s + np.einsum("bmij,bmj->bmi", gain, nu)
+        p = p - gain @ p[..., :2, :]
+        self.p = 0.5 * (p + np.swapaxes(p, -1, -2))
+        if self.mu.shape[1] > 1:
+            maha = np.einsum("bmi,bmij,bmj->bm", nu, inv, nu)
+            logw = np.log(np.maximum(self.mu, 1e-300)) - 0.5 * (maha + np.log(det))
+            logw -= logw.max(axis=1, keepdims=True)
+            mu = np.exp(logw)
+            self.mu = mu / mu.sum(axis=1, keepdims=True)
+
+    def extrapolate(self, lookahead: np.ndarray) -> np.ndarray:
+        """``(B,)`` frames ahead -> the mode-probability-weighted ``x, y`` ``(B, 2)``."""
+        b, m = self.mu.shape
+        horizon = np.asarray(lookahead, float).reshape(b, 1) * self.dt
+        fut, _ = _transition(self.s, np.broadcast_to(horizon, (b, m)), self.turn)
+        return np.einsum("bm,bmi->bi", self.mu, fut[..., :2])
+
+
 def imm_filter(
     observed: np.ndarray, lookahead: np.ndarray, params: FilterParams, modes: tuple[str, ...] = MODES,
     prior: np.ndarray | None = None,
@@ -119,59 +189,15 @@ def imm_filter(
     and the final mode probabilities ``(B, M)``.
     """
     observed = np.asarray(observed, dtype=np.float64)
-    b, f, _ = observed.shape
-    m = len(modes)
-    dt = 1.0 / params.fps
-    turn = np.array([md != "cv" for md in modes])
-    sign = np.array([{"cv": 0.0, "ct+": 1.0, "ct-": -1.0}[md] for md in modes])
-    q = _process_noise(dt, np.where(turn, params.q_ct, params.q_cv), np.where(turn, params.q_omega, 0.0))
-    r2 = max(params.r, 1e-5) ** 2
-    mu = np.full((b, m), 1.0 / m) if prior is None else np.broadcast_to(np.asarray(prior, float), (b, m)).copy()
-    mu = mu / mu.sum(axis=1, keepdims=True)
-    trans = np.full((m, m), (1 - params.p_stay) / max(m - 1, 1))
-    np.fill_diagonal(trans, params.p_stay if m > 1 else 1.0)
-    z = observed[:, :, :2]
-    # initial state: first position, zero velocity (sd v_sd), the mode's turn rate
-    s = np.zeros((b, m, 5))
-    s[..., :2] = z[:, None, 0]
-    s[..., 4] = sign * params.omega0
-    p = np.zeros((b, m, 5, 5))
-    p[..., 0, 0] = p[..., 1, 1] = r2
-    p[..., 2, 2] = p[..., 3, 3] = params.v_sd**2
-    p[..., 4, 4] = np.where(turn, params.omega_sd**2, 1e-6)
-    turn_b = np.broadcast_to(turn, (b, m))
-    for t in range(f):
-        if t > 0:
-            if m > 1:  # mixing
-                c = mu @ trans  # (B, M) predicted mode probabilities
-                w = mu[:, :, None] * trans[None] / np.maximum(c[:, None, :], 1e-300)  # (B, i, j)
-                s0 = np.einsum("bij,bik->bjk", w, s)
-                d = s[:, :, None, :] - s0[:, None, :, :]  # (B, i, j, 5)
-                wd = w[..., None] * d  # (B, i, j, 5)
-                p = np.einsum("bij,bikl->bjkl", w, p) + np.einsum("bijk,bijl->bjkl", wd, d)
-                s, mu = s0, c
-            s, jac = _transition(s, np.full((b, m), dt), turn_b)
-            p = jac @ p @ np.swapaxes(jac, -1, -2) + q
-        # update with the measurement of frame t
-        nu = z[:, t, None, :] - s[..., :2]  # (B, M, 2)
-        sxx, sxy, syy = p[..., 0, 0] + r2, p[..., 0, 1], p[..., 1, 1] + r2
-        det = sxx * syy - sxy * sxy
-        inv = np.stack([np.stack([syy, -sxy], -1), np.stack([-sxy, sxx], -1)], -2) / det[..., None, None]
-        gain = p[..., :, :2] @ inv  # (B, M, 5, 2)
-        s = s + np.einsum("bmij,bmj->bmi", gain, nu)
-        p = p - gain @ p[..., :2, :]
-        p = 0.5 * (p + np.swapaxes(p, -1, -2))
-        if m > 1:
-            maha = np.einsum("bmi,bmij,bmj->bm", nu, inv, nu)
-            loglik = -0.5 * (maha + np.log(det))
-            logw = np.log(np.maximum(mu, 1e-300)) + loglik
-            logw -= logw.max(axis=1, keepdims=True)
-            mu = np.exp(logw)
-            mu /= mu.sum(axis=1, keepdims=True)
-    horizon = np.asarray(lookahead, float)[:, None] * dt  # (B, 1)
-    fut, _ = _transition(s, np.broadcast_to(horizon, (b, m)), turn_b)
-    xy = np.einsum("bm,bmi->bi", mu, fut[..., :2])
-    return np.c_[xy, observed[:, :, 2].mean(axis=1)], mu
+    f = IMM(params, modes, observed[:, 0, :2], prior)
+    for t in range(1, observed.shape[1]):
+        f.step(observed[:, t, :2])
+    return np.c_[f.extrapolate(lookahead), observed[:, :, 2].mean(axis=1)], f.mu
+
+
+def filter_modes(name: str) -> tuple[str, ...]:
+    """The modes of filter ``name``."""
+    return {"kalman_cv": ("cv",), "imm": MODES, "imm_language": MODES, "_turn_modes": ("ct+", "ct-")}[name]
 
 
 def filter_predict(

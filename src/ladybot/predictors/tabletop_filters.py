@@ -19,7 +19,15 @@ import numpy as np
 from ladybot.data.episodes import TARGET_CLASSES, load_split, read_meta
 from ladybot.evaluation.metrics import pose_errors
 from ladybot.language.instructions import InstructionBags
-from ladybot.predictors.filters import FILTERS, FilterParams, filter_predict, fit_filter_params
+from ladybot.predictors.filters import (
+    FILTERS,
+    IMM,
+    FilterParams,
+    filter_modes,
+    filter_predict,
+    fit_filter_params,
+    language_prior,
+)
 from ladybot.windows.base import WindowConfig, Windows, tabletop_windows
 
 FIT_SEED = 20_251_101  # training windows the filter parameters are fitted on
@@ -96,26 +104,51 @@ class FilterPredictor:
     """The grasp loop's predictor: LaDyNet picks the box, a filter predicts where it will be.
 
     ``ladynet``: a :class:`~ladybot.experiments.grasp.LaDyNetPredictor` (its scores are the
-    selection); ``name``: one of :data:`~ladybot.predictors.filters.FILTERS`; ``grounded``: the
-    instruction's grounded class (primes ``imm_language``).
+    selection, its look-ahead clamp is used); ``name``: one of
+    :data:`~ladybot.predictors.filters.FILTERS`; ``grounded``: the instruction's grounded class
+    (primes ``imm_language``). The filter tracks every box recursively, as a filter does in a
+    loop: the first window initialises it (the batch filter over its 51 frames); each later
+    window that is the previous one moved on by one frame costs one step; a repeated window
+    costs nothing; any other window re-initialises. So in the loop it has seen every frame since
+    the first window, more than the 51 frames of the windowed evaluation.
     """
 
     def __init__(self, ladynet, name: str, params: FilterParams, grounded: str | None = None) -> None:
         if name not in FILTERS:
             raise ValueError(f"unknown filter {name!r} (choose from {', '.join(FILTERS)})")
+        if name == "imm_language" and grounded is None:
+            raise ValueError("imm_language needs the grounded instruction class")
         self.ladynet, self.name, self.params, self.grounded = ladynet, name, params, grounded
         self.fps = params.fps
+        self.state: IMM | None = None
+        self.last: np.ndarray | None = None  # (N, 3) newest measurement fed to the state
+        self.steps = 0  # recursive steps taken (for tests and benchmarks)
+
+    def _track(self, obs: np.ndarray) -> None:
+        if self.state is not None and self.last is not None and self.last.shape == obs[:, -1].shape:
+            if np.array_equal(obs[:, -1], self.last):
+                return
+            if np.array_equal(obs[:, -2], self.last):
+                self.state.step(obs[:, -1, :2])
+                self.last = obs[:, -1].copy()
+                self.steps += 1
+                return
+        prior = language_prior(self.grounded, self.params.eps) if self.name == "imm_language" else None
+        self.state = IMM(self.params, filter_modes(self.name), obs[:, 0, :2], prior)
+        for t in range(1, obs.shape[1]):
+            self.state.step(obs[:, t, :2])
+        self.last = obs[:, -1].copy()
 
     def predict(self, observed: np.ndarray, lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
         """``observed: (N, W+1, 3)`` m, ``lookahead_s`` s -> LaDyNet scores ``(N,)``, the filter's
         position ``(3,)`` of the top-scoring box at ``k + lookahead`` (clamped like LaDyNet's)."""
         scores, _ = self.ladynet.predict(observed, lookahead_s)
         choice = int(np.argmax(scores))
+        obs = np.asarray(observed, float)
+        self._track(obs)
         look = float(np.clip(lookahead_s, self.ladynet.min_s, self.ladynet.max_s))
-        frames = np.array([look * self.fps])
-        pos = filter_predict(self.name, np.asarray(observed, float)[choice : choice + 1], frames, self.params,
-                             self.grounded)
-        return scores, pos[0]
+        xy = self.state.extrapolate(np.full(obs.shape[0], look * self.fps))[choice]
+        return scores, np.r_[xy, obs[choice, :, 2].mean()]
 
 
 def evaluate_filters(lr, data_dir: str | Path, w: Windows, noise_sigma: float, bags: InstructionBags) -> dict:

@@ -24,7 +24,7 @@ from ladybot import __version__
 from ladybot.errors import LadybotError
 from ladybot.io import write_json, write_text
 from ladybot.language.instructions import InstructionBags
-from ladybot.model.ladynet import ModelSpec, build_model
+from ladybot.model.ladynet import PREDICTORS, ModelSpec, build_model
 from ladybot.training.runs import CONFIG, LOG, STATE, load_weights, pick_device, read_config, save_checkpoint
 from ladybot.windows.base import Windows
 
@@ -48,6 +48,7 @@ class TrainConfig:
     device: str = "auto"
     threads: int = 0  # torch CPU threads; 0 keeps torch's default
     input_transform: str = "integrate"  # or "none": see ladybot.model.ModelSpec
+    predictor: str = "mlp"  # ModelSpec.arch: "mlp" (the paper's) or "fitres" (see ladybot.model.fitres)
     # Language augmentation for the bag variant (not in the paper; see README): with
     # probability text_mix a data point's embedding is a random convex mix (Dirichlet(1)) of its
     # class's bag embeddings instead of one of them; then N(0, text_noise) per dimension is
@@ -83,6 +84,8 @@ def resolve_config(task: str, profile: str = "paper", **overrides) -> TrainConfi
     cfg = replace(TrainConfig(), profile=profile, **values)
     if cfg.variant not in VARIANTS:
         raise LadybotError(f"unknown variant {cfg.variant!r} (choose from {', '.join(VARIANTS)})")
+    if cfg.predictor not in PREDICTORS:
+        raise LadybotError(f"unknown predictor {cfg.predictor!r} (choose from {', '.join(PREDICTORS)})")
     if cfg.epochs < 1 or cfg.batch_size < 1 or cfg.lr <= 0:
         raise LadybotError("epochs, batch size and learning rate must be positive")
     return cfg
@@ -186,7 +189,7 @@ def _same_setup(old: dict, new: dict) -> bool:
     """Whether an existing run was made by the same setup (the epoch count may grow)."""
     a, b = dict(old), dict(new)
     for d in (a, b):
-        d["train"] = {k: v for k, v in d["train"].items() if k not in ("epochs", "device", "threads")}
+        d["train"] = {"predictor": "mlp", **{k: v for k, v in d["train"].items() if k not in ("epochs", "device", "threads")}}
         d.pop("ladybot_version", None)
     return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
 
@@ -222,6 +225,7 @@ def train(
         window=int(probe.x.shape[2]),
         frame_dim=int(probe.x.shape[3]),
         input_transform=cfg.input_transform,
+        arch=cfg.predictor,
     )
     config = {
         "ladybot_version": __version__,
