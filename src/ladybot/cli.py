@@ -89,6 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print the results as one JSON object")
     e.add_argument("--device", default="auto")
 
+    x = sub.add_parser("export", help="a run's network as an ONNX file (needs the 'onnx' extra)")
+    x.add_argument("--run", required=True)
+    x.add_argument("--onnx", required=True, help="output file")
+
     p = sub.add_parser("predict", help="scores and future position for one window and any instruction")
     p.add_argument("--run", required=True)
     p.add_argument("--data", required=True)
@@ -296,8 +300,16 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(a: argparse.Namespace) -> int:
+    from ladybot.predictors.export import export_onnx
+
+    info = export_onnx(a.run, a.onnx)
+    print(f"wrote {info['path']} (inputs {', '.join(info['inputs'])}; outputs {', '.join(info['outputs'])})")
+    return 0
+
+
 COMMANDS = {"data": cmd_data, "train": cmd_train, "eval": cmd_eval, "predict": cmd_predict, "grasp": cmd_grasp,
-            "reproduce": cmd_reproduce}
+            "reproduce": cmd_reproduce, "export": cmd_export}
 
 
 def main(argv: list[str] | None = None) -> int:

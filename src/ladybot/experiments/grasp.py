@@ -41,6 +41,7 @@ from ladybot import __version__
 from ladybot.data.episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, generate_episodes, load_split, read_meta
 from ladybot.errors import LadybotError
 from ladybot.language.instructions import Instruction, load_bags
+from ladybot.predictors.fast import FastMLP
 from ladybot.report.paper import GRASP_COLUMNS, TABLE3, TABLE5
 from ladybot.sim.controller import ControllerConfig
 from ladybot.sim.episode import DEADLINE_FRAME, OUTCOMES, WINDOW, GroundTruthPredictor, StepInfo, run_episode, wilson_interval
@@ -95,6 +96,11 @@ class LaDyNetPredictor:
                 )
             self.embedding = torch.from_numpy(emb).to(self.device)
         self.model.eval()
+        # the paper's MLP runs per step as folded numpy with the instruction folded in once
+        self.fast: FastMLP | None = None
+        if loaded_run.run.spec.arch == "mlp":
+            self.fast = FastMLP(self.model)
+            self.fast.prime(None if self.embedding is None else self.embedding[0].cpu().numpy())
 
     def predict(self, observed: np.ndarray, lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
         """observed: (N, W+1, 3) absolute observed positions of frames k-W..k [m]; lookahead_s [s],
@@ -106,6 +112,10 @@ class LaDyNetPredictor:
                 f"observed window must be ({self.n_boxes}, {self.window + 1}, 3), got {observed.shape}"
             )
         look = float(np.clip(lookahead_s, self.min_s, self.max_s))
+        if self.fast is not None:
+            if not np.isfinite(observed).all():
+                raise LadybotError("observed positions contain NaN or infinite values")
+            return self.fast.predict(observed, look)
         x = observed_to_input(observed).reshape(1, -1)  # (1, N*W*3)
         with torch.inference_mode():
             pose = torch.from_numpy(x).to(self.device)
