@@ -153,3 +153,22 @@ def test_filter_predictor_is_recursive_in_the_loop_and_matches_the_batch_filter(
     assert np.allclose(pos[:2], batch[0, :2], atol=1e-10)
     _, again = pred.predict(circ[:, 2:53][:, ::-1], 0.2)  # not a continuation: re-initialised
     assert pred.steps == 1 and np.all(np.isfinite(again))
+
+
+def test_fit_on_training_uses_the_training_split_and_caches_on_disk(small_data, tmp_path, monkeypatch):
+    from ladybot.predictors import tabletop_filters as tf
+    from ladybot.windows.base import WindowConfig
+
+    d, _, _ = small_data
+    monkeypatch.setenv("LADYBOT_CACHE", str(tmp_path))
+    monkeypatch.setattr(tf, "_FITS", {})
+    params, record = tf.fit_on_training(d, WindowConfig(), 0.01, per_class=200)
+    assert record["split"] == "train" and record["windows"] == {"linear": 200, "circular": 200}
+    assert 0.009 < params.r < 0.011  # the training windows' noise, measured
+    files = list((tmp_path / "filters").glob("*.json"))
+    assert len(files) == 1
+    monkeypatch.setattr(tf, "_FITS", {})
+    again, _ = tf.fit_on_training(d, WindowConfig(), 0.01, per_class=200)  # read back from disk
+    assert again == params
+    other, _ = tf.fit_on_training(d, WindowConfig(), 0.001, per_class=200)  # another noise: another fit
+    assert len(list((tmp_path / "filters").glob("*.json"))) == 2 and other.r < 0.002

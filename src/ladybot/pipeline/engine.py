@@ -239,8 +239,16 @@ def _grasp(out: Path, d: Path, cfg: dict) -> dict:
     return res
 
 
+def _grasp_filters(out: Path, d: Path, cfg: dict) -> dict:
+    from ladybot.experiments.grasp_filters import filter_grasp_suite
+
+    return filter_grasp_suite(out / cfg["run"], out / cfg["data"], sequences=cfg["sequences"], seed=cfg["seed"],
+                              device=cfg.get("device", "cpu"), progress=False)
+
+
 KINDS = {
     "grasp": _grasp,
+    "grasp-filters": _grasp_filters,
     "data-tabletop": _data_tabletop,
     "train-tabletop": _train_tabletop,
     "eval-tabletop": _eval_tabletop,
@@ -293,6 +301,10 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
                         "run": tr.name, "data": data.name, "seed": s, "device": cfg.device, "with_gt": v == "bag",
                         "sequences": cfg.sequences or GRASP_SEQUENCES, "figure": v == "bag" and s == 0},
                         (tr.name, data.name)))
+                if "grasp" in cfg.only and v == "bag":  # LaDyNet selects, a filter predicts (beside Table 3)
+                    g.add(Job(f"grasp-filters-{v}-s{s}", "grasp-filters", {
+                        "run": tr.name, "data": data.name, "seed": s, "device": cfg.device,
+                        "sequences": cfg.sequences or GRASP_SEQUENCES}, (tr.name, data.name)))
         if "hands" in cfg.only:
             hdata = g.add(Job(f"data-hands-s{s}", "data-hands", {"seed": s, "fphab": cfg.fphab}))
             for v in VARIANTS:

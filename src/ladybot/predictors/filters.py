@@ -275,7 +275,7 @@ def fit_filter_params(
     if lin.any():
         params = grid("q_cv", q_grid, lin, lambda v: replace(params, q_cv=v), "kalman_cv")
     if circ.any():  # the two turn modes without mixing (a box does not reverse within a window)
-        pairs = [(a, b) for a in np.logspace(-4, 0, 5) for b in (0.01, 0.1, 1.0)]
+        pairs = [(a, b) for a in np.logspace(-4, -1, 4) for b in (0.1, 1.0)]
         params = grid("q_ct_q_omega", pairs, circ,
                       lambda v: replace(params, q_ct=float(v[0]), q_omega=float(v[1]), p_stay=1.0), "_turn_modes")
     allw = lin | circ

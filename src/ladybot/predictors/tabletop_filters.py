@@ -12,6 +12,9 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -31,20 +34,35 @@ from ladybot.predictors.filters import (
 from ladybot.windows.base import WindowConfig, Windows, tabletop_windows
 
 FIT_SEED = 20_251_101  # training windows the filter parameters are fitted on
-FIT_WINDOWS_PER_CLASS = 1000
-_FITS: dict[tuple, tuple[FilterParams, dict]] = {}
+FIT_WINDOWS_PER_CLASS = 600
+FIT_VERSION = 1  # bump when the fit procedure changes: invalidates the on-disk cache
+_FITS: dict[str, tuple[FilterParams, dict]] = {}
 
 
 def fit_on_training(
     data_dir: str | Path, wcfg: WindowConfig, noise_sigma: float, per_class: int = FIT_WINDOWS_PER_CLASS,
 ) -> tuple[FilterParams, dict]:
-    """Filter parameters fitted on ``per_class`` training windows per class (cached per process).
+    """Filter parameters fitted on ``per_class`` training windows per class.
 
     The windows are drawn like training windows (``FIT_SEED``) with noise ``noise_sigma`` (m).
-    Returns the parameters and the fit record (grids and training errors).
+    Returns the parameters and the fit record (grids and training errors). The fit is
+    deterministic, so it is cached in the process and on disk (``$LADYBOT_CACHE/filters/``),
+    keyed by the training split's content hash, the window geometry, the noise and the
+    procedure's version.
     """
+    from ladybot.io import write_json
+    from ladybot.language.encoders import default_cache_dir
+
     meta = read_meta(data_dir)
-    key = (meta["hash"], wcfg, float(noise_sigma), per_class)
+    key_text = json.dumps([FIT_VERSION, meta["hash"], asdict(wcfg), float(noise_sigma), per_class, FIT_SEED])
+    key = hashlib.sha256(key_text.encode()).hexdigest()[:20]
+    path = default_cache_dir() / "filters" / f"{key}.json"
+    if key not in _FITS and path.is_file():
+        try:
+            cached = json.loads(path.read_text())
+            _FITS[key] = (FilterParams(**cached["params"]), cached["fit"])
+        except (json.JSONDecodeError, KeyError, TypeError):
+            pass  # a damaged entry is refitted and rewritten
     if key not in _FITS:
         eps = load_split(data_dir, "train")
         rng = np.random.default_rng(FIT_SEED)
@@ -62,8 +80,9 @@ def fit_on_training(
         omega_abs = np.abs(np.broadcast_to(eps.omega[:, None], eps.classes.shape)[circ])
         params, record = fit_filter_params(np.concatenate(obs), np.concatenate(look), np.concatenate(fut),
                                            np.array(cls, dtype=object), wcfg.fps, omega_abs)
-        record.update(seed=FIT_SEED, noise_sigma_m=float(noise_sigma), split="train")
+        record.update(seed=FIT_SEED, noise_sigma_m=float(noise_sigma), split="train", version=FIT_VERSION)
         _FITS[key] = (params, record)
+        write_json(path, {"params": params.to_dict(), "fit": record})
     return _FITS[key]
 
 

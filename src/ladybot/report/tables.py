@@ -390,6 +390,12 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
                 parts += [f"Rates pooled over {cfg.seeds} seeds (each seed: its own data, model and noise draws).", ""]
             parts += [grasp_tables([r for x in bag for r in x["rows"]] or None,
                                    [r for x in nobag for r in x["rows"]] or None), ""]
+            filt = results("grasp-filters-bag-")
+            if filt:
+                from ladybot.experiments.grasp_filters import filter_grasp_table
+
+                parts += [filter_grasp_table([r for x in bag for r in x["rows"]],
+                                             [r for x in filt for r in x["rows"]]), ""]
             lat = [x["config"]["step_latency"] for x in bag + nobag if "median_ms" in x["config"].get("step_latency", {})]
             if lat:
                 parts += [f"Control step (window + LaDyNet + controller + IK), model mode: median "
