@@ -23,10 +23,11 @@ import torch
 
 import ladybot
 from ladybot.data.episodes import TabletopDataConfig, generate_episodes, write_dataset
-from ladybot.evaluation.metrics import predict
-from ladybot.tasks.tabletop import open_run, predict_one, train_tabletop
-from ladybot.training.loop import resolve_config
-from ladybot.windows.base import WindowConfig, tabletop_windows
+from ladybot.predictors.network import open_run, predict
+from ladybot.training.config import resolve_config
+from ladybot.training.loop import train
+from ladybot.windows.base import TABLETOP_WINDOW
+from ladybot.windows.tabletop import tabletop_windows
 
 
 def timed(fn, repeat: int = 1) -> float:
@@ -52,7 +53,7 @@ def main() -> None:
     res["episodes_per_s"] = cfg.episodes / t
     eps = generate_episodes(cfg)
     rng = np.random.default_rng(0)
-    tw = timed(lambda: tabletop_windows(eps.positions, eps.classes, rng, WindowConfig()), 3)
+    tw = timed(lambda: tabletop_windows(eps.positions, eps.classes, rng, TABLETOP_WINDOW), 3)
     res["windows_per_s"] = eps.positions.shape[0] * 349 / tw
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -63,7 +64,7 @@ def main() -> None:
             epochs = None if (profile == "quick" or a.paper) else 3
             tc = resolve_config("tabletop", profile, epochs=epochs, device="cpu")
             t0 = time.perf_counter()
-            train_tabletop(data, Path(tmp) / profile, tc, progress=False)
+            train("tabletop", data, Path(tmp) / profile, tc, progress=False)
             wall = time.perf_counter() - t0
             full = resolve_config("tabletop", profile).epochs
             walls[profile] = {"epochs_run": tc.epochs, "wall_s": wall,
@@ -75,17 +76,17 @@ def main() -> None:
                 res["train_samples_per_s"] = 96 * 349 * 2 / per_epoch
         res["profiles"] = walls
 
-        lr = open_run(Path(tmp) / "quick", "cpu")
+        lr = open_run(Path(tmp) / "quick", "tabletop", "cpu")
         obs = eps.positions[0, :, 100:151]
-        predict_one(lr, obs, 0.3, "Pick the objects that are pushed linearly")  # warm the cache
+        lr.predict_one(obs, 0.3, "Pick the objects that are pushed linearly")  # warm the cache
         lat = []
         for _ in range(500):
             t0 = time.perf_counter()
-            predict_one(lr, obs, 0.3, "Pick the objects that are pushed linearly")
+            lr.predict_one(obs, 0.3, "Pick the objects that are pushed linearly")
             lat.append((time.perf_counter() - t0) * 1e6)
         res["inference_us"] = {"median": float(np.median(lat)), "p99": float(np.percentile(lat, 99)),
                                "what": "predict_one: window build + cached embedding + forward, batch 1"}
-        _, w = None, tabletop_windows(eps.positions[:1], eps.classes[:1], rng, WindowConfig())
+        _, w = None, tabletop_windows(eps.positions[:1], eps.classes[:1], rng, TABLETOP_WINDOW)
         one = w.take(np.arange(1))
         emb = lr.embed(["Pick the objects that are pushed linearly"])[0]
         raw = []

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from ladybot.pipeline.backends import LocalBackend
-from ladybot.pipeline.engine import ReproduceConfig, reproduce
+from ladybot.pipeline.stages import ReproduceConfig, reproduce
 
 
 def main() -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,6 @@ from ladybot.cli import main
 from ladybot.data.episodes import Episodes, TabletopDataConfig, load_split, write_dataset
 from ladybot.errors import LadybotError
 from ladybot.experiments.grasp import (
-    LaDyNetPredictor,
     check_episodes,
     figure3,
     grasp_experiment,
@@ -24,10 +24,11 @@ from ladybot.experiments.grasp import (
 )
 from ladybot.language.instructions import load_bags
 from ladybot.model.ladynet import ModelSpec, build_model
+from ladybot.predictors.ladynet import LaDyNetPredictor
+from ladybot.predictors.network import LoadedRun
 from ladybot.sim.episode import GroundTruthPredictor, run_episode
-from ladybot.tasks.tabletop import LoadedRun
 from ladybot.training.runs import Run
-from ladybot.windows.base import WindowConfig
+from ladybot.windows.base import TABLETOP_WINDOW
 
 torch.set_num_threads(1)
 
@@ -40,7 +41,7 @@ def _fake_run(encoder, n_boxes: int = 3, window: int = 50) -> LoadedRun:
     model = build_model(spec)
     model.fitted.fill_(1.0)
     run = Run(Path("fake-run"), {"train": {}}, model.eval(), torch.device("cpu"))
-    return LoadedRun(run, WindowConfig(window=window), encoder, ("linear", "circular"))
+    return LoadedRun(run, replace(TABLETOP_WINDOW, window=window), encoder, ("linear", "circular"), "tabletop")
 
 
 def _observed(seed: int = 0) -> np.ndarray:

@@ -9,27 +9,31 @@ import pytest
 import torch
 
 from ladybot.cli import main
-from ladybot.data.hands import (
-    ACTIONS,
-    HandGenConfig,
-    HandSequence,
-    generate_hands,
-    load_fphab,
-    window_pairs,
-)
+from ladybot.data.fphab import ACTIONS, HandSequence, load_fphab
+from ladybot.data.handgen import HandGenConfig, generate_hands
 from ladybot.errors import LadybotError
-from ladybot.tasks import hands as handtask
-from ladybot.tasks.hands import (
-    HandWindowConfig,
-    evaluate_hands,
-    figure4,
-    fold_dir,
-    hand_config,
-    hand_windows,
-    hands_report,
-    train_hands,
-    usable_sequences,
-)
+from ladybot.evaluation.evaluate import evaluate
+from ladybot.report.hands import figure4, hands_report
+from ladybot.training.config import resolve_config
+from ladybot.training.loop import train
+from ladybot.windows.base import HANDS_WINDOW
+from ladybot.windows.hands import hand_windows, usable_sequences, window_pairs
+
+
+def hand_config(profile: str, **overrides):
+    return resolve_config("hands", profile, **overrides)
+
+
+def train_hands(data, run, cfg, **kw):
+    return train("hands", data, run, cfg, **kw)
+
+
+def evaluate_hands(run, data, **kw):
+    return evaluate("hands", run, data, **kw)
+
+
+def fold_dir(run, s):
+    return run / f"fold-{s}"
 
 torch.set_num_threads(1)
 
@@ -81,7 +85,7 @@ def test_window_shapes_reference_and_targets(tiny_tree):
     w2, _ = hand_windows(ds.sequences, ACTIONS, np.random.default_rng(1))
     assert not np.array_equal(w.lookahead, w2.lookahead)
     wa, _ = hand_windows(ds.sequences[:1], ACTIONS, None, mode="all")
-    assert len(wa) == window_pairs(ds.sequences[0].n_frames)[0].size
+    assert len(wa) == window_pairs(ds.sequences[0].n_frames, 20, (1, 31))[0].size
 
 
 def test_short_sequences_skipped_and_bad_joints():
@@ -90,7 +94,7 @@ def test_short_sequences_skipped_and_bad_joints():
     short = HandSequence(1, "toast_wine", "2", rng.normal(size=(50, 21, 3)))
     w, skipped = hand_windows([long_, short], ACTIONS, rng)
     assert skipped == 1 and len(w) == 40 and np.all(w.episode == 0)
-    kept, skip = usable_sequences([long_, short], HandWindowConfig())
+    kept, skip = usable_sequences([long_, short], HANDS_WINDOW)
     assert kept == [long_] and skip == [short]
     with pytest.raises(LadybotError, match="too short"):
         hand_windows([short], ACTIONS, rng)
@@ -106,14 +110,14 @@ def test_folds_never_train_on_the_test_subject(six_tree, monkeypatch):
     ds = load_fphab(six_tree)
     seen: dict[int, tuple] = {}
 
-    def fake_train(run_dir, make_windows, bags, encoder, cfg, task_config, progress=True):
+    def fake_train(run_dir, task, make_windows, bags, encoder, cfg, task_config, progress=True):
         seen[task_config["test_subject"]] = (task_config, make_windows(np.random.default_rng(0)))
         return {}
 
-    monkeypatch.setattr(handtask, "train", fake_train)
+    monkeypatch.setattr("ladybot.training.loop.train_fold", fake_train)
     cfg = hand_config("quick", variant="no-language", threads=1)
     info = train_hands(six_tree, six_tree / "runs_fake", cfg, folds="all", progress=False)
-    assert info["folds"] == [1, 2, 3, 4, 5, 6] == sorted(seen)
+    assert info["folds"] == ["1", "2", "3", "4", "5", "6"] and sorted(seen) == [1, 2, 3, 4, 5, 6]
     for s, (tcfg, w) in seen.items():
         assert s not in tcfg["train_subjects"] and len(tcfg["train_subjects"]) == 5
         train_seqs = [q for q in ds.sequences if q.subject != s]
@@ -147,8 +151,8 @@ def test_loso_end_to_end_recognises_canonical(six_tree, fake_encoder, tmp_path):
     # instruction is a fair test of reading (the bag variant is tested with MiniLM, slow)
     cfg = hand_config("quick", variant="no-bag", threads=1, device="cpu")
     info = train_hands(six_tree, run, cfg, folds=[2, 5], encoder=fake_encoder, progress=False)
-    assert info["folds"] == [2, 5]
-    assert json.loads((run / handtask.RUN_FILE).read_text())["folds"] == [2, 5]
+    assert info["folds"] == ["2", "5"]
+    assert json.loads((run / "run.json").read_text())["folds"] == ["2", "5"]
     for s in (2, 5):
         fold_cfg = json.loads((fold_dir(run, s) / "config.json").read_text())
         assert fold_cfg["task"]["test_subject"] == s
@@ -213,7 +217,7 @@ def test_cli_bad_input_exit_2(tiny_tree, tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "subject 4 is not in the hand data" in err
     code = main(["eval", "hands", "--run", str(tmp_path / "nothing"), "--data", str(tiny_tree)])
-    assert code == 2 and "not a hand run" in capsys.readouterr().err
+    assert code == 2 and "not a run directory" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -7,9 +7,15 @@ import torch
 from ladybot.errors import LadybotError
 from ladybot.language.instructions import load_bags
 from ladybot.model.ladynet import LaDyNetMLP, ModelSpec
-from ladybot.training.loop import expand_classes, resolve_config, sample_embeddings, text_table, train
+from ladybot.tasks import get_task
+from ladybot.training.config import resolve_config, with_overrides
+from ladybot.training.language import sample_embeddings, text_table
+from ladybot.training.loop import expand_classes, train_fold
 from ladybot.training.runs import WEIGHTS, load_run
-from ladybot.windows.base import WindowConfig, tabletop_windows
+from ladybot.windows.base import TABLETOP_WINDOW
+from ladybot.windows.tabletop import tabletop_windows
+
+TT = get_task("tabletop")
 
 
 def _spec(**kw):
@@ -76,7 +82,7 @@ def test_expand_classes_uses_each_window_with_each_class():
     from ladybot.data.episodes import TabletopDataConfig, generate_episodes
 
     eps = generate_episodes(TabletopDataConfig(episodes=2))
-    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(0), WindowConfig())
+    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(0), TABLETOP_WINDOW)
     w2, cls = expand_classes(w)
     assert len(w2) == 2 * len(w) and np.bincount(cls).tolist() == [len(w), len(w)]
 
@@ -84,9 +90,10 @@ def test_expand_classes_uses_each_window_with_each_class():
 def test_profiles_and_bad_options():
     assert resolve_config("tabletop", "paper") == resolve_config("tabletop")
     paper = resolve_config("tabletop", "paper")
-    assert (paper.lr, paper.batch_size, paper.epochs, paper.lam) == (1e-4, 512, 200, 50.0)
+    assert (paper.optim.lr, paper.optim.batch_size, paper.epochs, paper.model.lam) == (1e-4, 512, 200, 50.0)
     hands = resolve_config("hands", "paper")
-    assert (hands.lr, hands.epochs, hands.lam) == (1e-5, 100, 20.0)
+    assert (hands.optim.lr, hands.epochs, hands.model.lam) == (1e-5, 100, 20.0)
+    assert hands.model.input_transform == "none" and paper.model.input_transform == "integrate"
     assert resolve_config("tabletop", "quick", epochs=3).epochs == 3
     with pytest.raises(LadybotError, match="variant"):
         resolve_config("tabletop", variant="no-words")
@@ -100,7 +107,7 @@ def _tiny_setup(tmp_path, fake_encoder, epochs):
     eps = generate_episodes(TabletopDataConfig(episodes=2, seed=1))
 
     def make(rng):
-        return tabletop_windows(eps.positions, eps.classes, rng, WindowConfig())
+        return tabletop_windows(eps.positions, eps.classes, rng, TABLETOP_WINDOW)
 
     cfg = resolve_config("tabletop", "quick", epochs=epochs, batch_size=256, device="cpu", threads=1)
     return make, cfg
@@ -108,7 +115,7 @@ def _tiny_setup(tmp_path, fake_encoder, epochs):
 
 def test_checkpoint_round_trip_is_exact(tmp_path, fake_encoder):
     make, cfg = _tiny_setup(tmp_path, fake_encoder, 2)
-    train(tmp_path / "run", make, load_bags("tabletop"), fake_encoder, cfg, {"name": "tabletop"}, progress=False)
+    train_fold(tmp_path / "run", TT, make, load_bags("tabletop"), fake_encoder, cfg, {"name": "tabletop"}, progress=False)
     run = load_run(tmp_path / "run", "cpu")
     from safetensors.torch import load_file
 
@@ -119,16 +126,16 @@ def test_checkpoint_round_trip_is_exact(tmp_path, fake_encoder):
     log = [json.loads(x) for x in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in log] == [1, 2]
     conf = json.loads((tmp_path / "run" / "config.json").read_text())
-    assert conf["train"]["seed"] == 0 and conf["encoder"]["name"] == "fake" and "ladybot_version" in conf
+    assert conf["train"]["runtime"]["seed"] == 0 and conf["encoder"]["name"] == "fake" and "ladybot_version" in conf
 
 
 def test_resume_equals_uninterrupted_training(tmp_path, fake_encoder):
     make, cfg3 = _tiny_setup(tmp_path, fake_encoder, 3)
     bags = load_bags("tabletop")
-    train(tmp_path / "full", make, bags, fake_encoder, cfg3, {"name": "t"}, progress=False)
+    train_fold(tmp_path / "full", TT, make, bags, fake_encoder, cfg3, {"name": "t"}, progress=False)
     _, cfg1 = _tiny_setup(tmp_path, fake_encoder, 1)
-    train(tmp_path / "part", make, bags, fake_encoder, cfg1, {"name": "t"}, progress=False)
-    train(tmp_path / "part", make, bags, fake_encoder, cfg3, {"name": "t"}, progress=False)  # resumes at epoch 1
+    train_fold(tmp_path / "part", TT, make, bags, fake_encoder, cfg1, {"name": "t"}, progress=False)
+    train_fold(tmp_path / "part", TT, make, bags, fake_encoder, cfg3, {"name": "t"}, progress=False)  # resumes at epoch 1
     a, b = load_run(tmp_path / "full", "cpu").model.state_dict(), load_run(tmp_path / "part", "cpu").model.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     log = [json.loads(x)["epoch"] for x in (tmp_path / "part" / "log.jsonl").read_text().splitlines()]
@@ -138,16 +145,14 @@ def test_resume_equals_uninterrupted_training(tmp_path, fake_encoder):
 def test_a_run_with_another_setup_is_refused(tmp_path, fake_encoder):
     make, cfg = _tiny_setup(tmp_path, fake_encoder, 1)
     bags = load_bags("tabletop")
-    train(tmp_path / "run", make, bags, fake_encoder, cfg, {"name": "t"}, progress=False)
-    from dataclasses import replace
-
+    train_fold(tmp_path / "run", TT, make, bags, fake_encoder, cfg, {"name": "t"}, progress=False)
     with pytest.raises(LadybotError, match="another setup"):
-        train(tmp_path / "run", make, bags, fake_encoder, replace(cfg, lr=0.5), {"name": "t"}, progress=False)
+        train_fold(tmp_path / "run", TT, make, bags, fake_encoder, with_overrides(cfg, lr=0.5), {"name": "t"}, progress=False)
 
 
 def test_corrupt_and_mismatched_checkpoints_are_clear_errors(tmp_path, fake_encoder):
     make, cfg = _tiny_setup(tmp_path, fake_encoder, 1)
-    train(tmp_path / "run", make, load_bags("tabletop"), fake_encoder, cfg, {"name": "t"}, progress=False)
+    train_fold(tmp_path / "run", TT, make, load_bags("tabletop"), fake_encoder, cfg, {"name": "t"}, progress=False)
     conf_path = tmp_path / "run" / "config.json"
     conf = json.loads(conf_path.read_text())
     conf["model"]["embed_dim"] = 16  # as if trained with another encoder size

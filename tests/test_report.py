@@ -1,7 +1,9 @@
 import numpy as np
 
 from ladybot.report import paper
-from ladybot.report.tables import aggregate, aggregate_hands, markdown_to_html, tabletop_table
+from ladybot.report.aggregate import aggregate, aggregate_hands
+from ladybot.report.html import markdown_to_html
+from ladybot.report.tabletop import tabletop_table
 
 
 def _result(seed: int, success: float, variant: str = "bag") -> dict:

@@ -10,9 +10,15 @@ from safetensors.torch import load_file
 from ladybot.cli import main
 from ladybot.errors import LadybotError
 from ladybot.pipeline.backends import LocalBackend
-from ladybot.pipeline.engine import KINDS, Graph, Job, ReproduceConfig, check_out, reproduce, run_graph
+from ladybot.pipeline.engine import Graph, Job, check_out, run_graph
+from ladybot.pipeline.stages import ReproduceConfig, reproduce
 
 TINY = ReproduceConfig(only=("tabletop",), episodes=10, epochs=1)
+
+
+def _stage(name: str) -> str:
+    """A stage function of this module, by import path (workers import it by name)."""
+    return f"{__name__}:{name}"
 
 
 def _results(out: Path) -> dict:
@@ -77,16 +83,13 @@ def _fine(out, d, cfg):
     return {"v": cfg["v"]}
 
 
-def test_a_dying_worker_is_retried_once_then_reported_and_the_rest_go_on(tmp_path, monkeypatch):
-    monkeypatch.setitem(KINDS, "flaky", _flaky)
-    monkeypatch.setitem(KINDS, "broken", _broken)
-    monkeypatch.setitem(KINDS, "fine", _fine)
+def test_a_dying_worker_is_retried_once_then_reported_and_the_rest_go_on(tmp_path):
     g = Graph()
-    g.add(Job("a", "flaky", {}))
-    g.add(Job("b", "broken", {}))
-    g.add(Job("c", "fine", {"v": 1}, deps=("b",)))
-    g.add(Job("d", "fine", {"v": 2}, deps=("a",)))
-    # spawned workers import ladybot fresh, so register the test kinds through a fork context
+    g.add(Job("a", _stage("_flaky"), {}))
+    g.add(Job("b", _stage("_broken"), {}))
+    g.add(Job("c", _stage("_fine"), {"v": 1}, deps=("b",)))
+    g.add(Job("d", _stage("_fine"), {"v": 2}, deps=("a",)))
+    # forked workers share this test module as imported by pytest
     backend = LocalBackend(2)
     import multiprocessing as mp
 
@@ -100,8 +103,8 @@ def test_a_dying_worker_is_retried_once_then_reported_and_the_rest_go_on(tmp_pat
 
     # a changed config redoes that stage only
     g2 = Graph()
-    g2.add(Job("a", "flaky", {}))
-    g2.add(Job("d", "fine", {"v": 3}, deps=("a",)))
+    g2.add(Job("a", _stage("_flaky"), {}))
+    g2.add(Job("d", _stage("_fine"), {"v": 3}, deps=("a",)))
     oc2 = run_graph(tmp_path, g2, backend, log=lambda m: None)
     assert oc2["a"].status == "skipped" and oc2["d"].status == "done"
     assert (tmp_path / "d" / "x.txt").read_text() == "3"
@@ -132,17 +135,15 @@ def _rewrites_its_input(out, d, cfg):
     return {}
 
 
-def test_a_stage_whose_inputs_change_while_it_runs_is_not_marked_done(tmp_path, monkeypatch):
+def test_a_stage_whose_inputs_change_while_it_runs_is_not_marked_done(tmp_path):
     from ladybot.pipeline.engine import execute, job_key, prepare
 
-    monkeypatch.setitem(KINDS, "fine", _fine)
-    monkeypatch.setitem(KINDS, "rewrite", _rewrites_its_input)
-    a = Job("a", "fine", {"v": 1})
+    a = Job("a", _stage("_fine"), {"v": 1})
     ka = job_key(a, {})
     assert prepare(tmp_path, a, ka) == "new"
     execute(tmp_path, a, ka, {})
     assert prepare(tmp_path, a, ka) == "done"
-    b = Job("b", "rewrite", {}, deps=("a",))
+    b = Job("b", _stage("_rewrites_its_input"), {}, deps=("a",))
     kb = job_key(b, {"a": ka})
     assert prepare(tmp_path, b, kb) == "new"
     with pytest.raises(LadybotError, match="inputs changed while it ran"):

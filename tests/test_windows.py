@@ -1,7 +1,10 @@
+from dataclasses import replace
+
 import numpy as np
 
 from ladybot.data.episodes import TabletopDataConfig, generate_episodes
-from ladybot.windows.base import WindowConfig, observed_to_input, tabletop_windows
+from ladybot.windows.base import TABLETOP_WINDOW
+from ladybot.windows.tabletop import observed_to_input, tabletop_windows
 
 
 def _eps(n=4):
@@ -10,7 +13,7 @@ def _eps(n=4):
 
 def test_shapes_and_frame_ranges():
     eps = _eps()
-    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(0), WindowConfig(), keep_observed=True)
+    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(0), TABLETOP_WINDOW, keep_observed=True)
     b = 4 * (400 - 1 - 50)
     assert w.x.shape == (b, 3, 50, 3) and w.target.shape == (b, 2, 3) and w.anchor.shape == (b, 3, 3)
     assert w.frame.min() == 50 and w.frame.max() == 398
@@ -21,7 +24,7 @@ def test_shapes_and_frame_ranges():
 
 def test_relative_encoding_and_targets_without_noise():
     eps = _eps()
-    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(1), WindowConfig(noise_sigma=0.0),
+    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(1), replace(TABLETOP_WINDOW, noise_sigma=0.0),
                          keep_observed=True)
     rows = np.arange(len(w))
     for i in (0, 777, len(w) - 1):
@@ -38,7 +41,7 @@ def test_relative_encoding_and_targets_without_noise():
 
 def test_noise_is_on_observed_positions_target_uses_true_future():
     eps = _eps(2)
-    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(2), WindowConfig(noise_sigma=0.01),
+    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(2), replace(TABLETOP_WINDOW, noise_sigma=0.01),
                          keep_observed=True)
     rows = np.arange(len(w))
     box = eps.box_of_class(0)[w.episode]  # (B,)
@@ -53,7 +56,7 @@ def test_noise_is_on_observed_positions_target_uses_true_future():
 
 def test_label_cannot_be_read_off_input_order():
     eps = _eps(8)
-    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(3), WindowConfig())
+    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(3), TABLETOP_WINDOW)
     for c in (0, 1):
         share = np.bincount(w.label[:, c], minlength=3) / len(w)
         assert np.all(np.abs(share - 1 / 3) < 0.03)
@@ -61,7 +64,7 @@ def test_label_cannot_be_read_off_input_order():
 
 def test_fresh_draws_differ_fixed_seed_repeats():
     eps = _eps(2)
-    cfg = WindowConfig()
+    cfg = TABLETOP_WINDOW
     a = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(5), cfg)
     b = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(5), cfg)
     c = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(6), cfg)

@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -17,11 +16,12 @@ from ladybot import __version__
 from ladybot.errors import LadybotError
 
 
-def _add_train_args(p: argparse.ArgumentParser) -> None:
-    from ladybot.training.loop import VARIANTS
+def _add_train_args(p: argparse.ArgumentParser, task) -> None:
+    from ladybot.training.config import VARIANTS
 
     p.add_argument("--variant", choices=VARIANTS, default="bag")
-    p.add_argument("--profile", choices=("quick", "paper"), default="paper")
+    p.add_argument("--profile", choices=tuple(task.profiles), default="paper")
+    p.add_argument("--arch", help="network architecture (default mlp, the paper's 2 x 256)")
     p.add_argument("--encoder", default="minilm", help="minilm (default, offline) or roberta")
     p.add_argument("--encoder-path", help="local folder of the roberta weights")
     p.add_argument("--epochs", type=int)
@@ -36,56 +36,38 @@ def _add_train_args(p: argparse.ArgumentParser) -> None:
 
 
 def _train_overrides(a: argparse.Namespace) -> dict:
-    from ladybot.training.loop import TrainConfig
+    """The training flags given, by field name (every flag is one field of a training config)."""
+    from ladybot.training.config import FLAT_FIELDS
 
-    names = {f.name for f in fields(TrainConfig)} - {"profile"}
-    return {k: getattr(a, k) for k in names if hasattr(a, k) and getattr(a, k) is not None}
+    return {k: getattr(a, k) for k in FLAT_FIELDS if getattr(a, k, None) is not None}
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ladybot.tasks import TASKS
+
     ap = argparse.ArgumentParser(prog="ladybot", description="Language-guided dynamics (LaDyBot).")
     ap.add_argument("--version", action="version", version=f"ladybot {__version__}")
     sub = ap.add_subparsers(dest="cmd", required=True)
 
     data = sub.add_parser("data", help="generate data sets").add_subparsers(dest="task", required=True)
-    d = data.add_parser("tabletop", help="moving-box episodes")
-    d.add_argument("--out", required=True)
-    d.add_argument("--episodes", type=int, default=120)
-    d.add_argument("--seed", type=int, default=0)
-    d = data.add_parser("hands", help="generated hand sequences in the F-PHAB layout")
-    d.add_argument("--out", required=True)
-    d.add_argument("--subjects", type=int, default=6)
-    d.add_argument("--sequences-per-action", type=int, default=20)
-    d.add_argument("--seed", type=int, default=0)
-
     tr = sub.add_parser("train", help="train LaDyNet").add_subparsers(dest="task", required=True)
-    t = tr.add_parser("tabletop")
-    t.add_argument("--data", required=True)
-    t.add_argument("--out", required=True, help="run directory (resumed if it holds the same setup)")
-    t.add_argument("--bag", help="TSV class<TAB>text training bag replacing Table 1's")
-    _add_train_args(t)
-    t = tr.add_parser("hands", help="leave-one-subject-out hand runs (one per fold)")
-    t.add_argument("--data", required=True, help="F-PHAB tree (real or generated)")
-    t.add_argument("--out", required=True, help="run directory (folds resumed if same setup)")
-    t.add_argument("--fold", default="all", help="test subject 1..6, or all (default)")
-    _add_train_args(t)
-
     ev = sub.add_parser("eval", help="evaluate a run").add_subparsers(dest="task", required=True)
-    e = ev.add_parser("hands", help="each fold's model on its held-out subject (Table 7)")
-    e.add_argument("--run", required=True)
-    e.add_argument("--data", required=True)
-    e.add_argument("--instructions", help="TSV class<TAB>text; default: canonical and NI 1..3")
-    e.add_argument("--paraphrases", action="store_true", help="add paraphrases in neither table")
-    e.add_argument("--figure", help="also write Figure 4 to this PNG")
-    e.add_argument("--json", action="store_true", help="print the results as one JSON object")
-    e.add_argument("--device", default="auto")
-    e = ev.add_parser("tabletop")
-    e.add_argument("--run", required=True)
-    e.add_argument("--data", required=True)
-    e.add_argument("--instructions", help="TSV class<TAB>text; default: canonical and NI 1..4")
-    e.add_argument("--noise", help="none, low, high or sigma in metres (default: the training noise)")
-    e.add_argument("--json", action="store_true", help="print the results as one JSON object")
-    e.add_argument("--device", default="auto")
+    for name, task in TASKS.items():
+        d = data.add_parser(name, help=task.title)
+        d.add_argument("--out", required=True)
+        task.add_cli_args("data", d)
+        t = tr.add_parser(name, help=task.title)
+        t.add_argument("--data", required=True)
+        t.add_argument("--out", required=True, help="run directory (resumed if it holds the same setup)")
+        task.add_cli_args("train", t)
+        _add_train_args(t, task)
+        e = ev.add_parser(name, help=task.title)
+        e.add_argument("--run", required=True)
+        e.add_argument("--data", required=True)
+        e.add_argument("--instructions", help="TSV class<TAB>text; default: the task's evaluation set")
+        e.add_argument("--json", action="store_true", help="print the results as one JSON object")
+        e.add_argument("--device", default="auto")
+        task.add_cli_args("eval", e)
 
     p = sub.add_parser("predict", help="scores and future position for one window and any instruction")
     p.add_argument("--run", required=True)
@@ -134,96 +116,57 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_data(a: argparse.Namespace) -> int:
-    if a.task == "tabletop":
-        from ladybot.data.episodes import TabletopDataConfig, write_dataset
+    from ladybot.tasks import get_task
 
-        meta = write_dataset(a.out, TabletopDataConfig(episodes=a.episodes, seed=a.seed))
-        s = meta["splits"]
-        print(f"wrote {a.out}: {s['train']['episodes']} train + {s['test']['episodes']} test episodes "
-              f"(hash {meta['hash'][:12]})")
-        return 0
-    from ladybot.data.hands import HandGenConfig, generate_hands
-
-    summary = generate_hands(HandGenConfig(subjects=a.subjects, sequences_per_action=a.sequences_per_action, seed=a.seed), a.out)
-    print(summary)
+    print(get_task(a.task).cli_data(a))
     return 0
 
 
 def cmd_train(a: argparse.Namespace) -> int:
-    if a.task == "hands":
-        return cmd_train_hands(a)
-    from ladybot.tasks.tabletop import train_tabletop
-    from ladybot.training.loop import resolve_config
+    from ladybot.tasks import get_task
+    from ladybot.training.config import resolve_config
+    from ladybot.training.loop import train
 
-    cfg = resolve_config("tabletop", a.profile, **_train_overrides(a))
-    train_tabletop(a.data, a.out, cfg, bag_file=a.bag)
-    print(f"trained {a.out} ({cfg.variant}, profile {cfg.profile}, {cfg.epochs} epochs)")
-    return 0
-
-
-def cmd_train_hands(a: argparse.Namespace) -> int:
-    from ladybot.tasks.hands import hand_config, train_hands
-
-    if a.fold != "all" and not a.fold.isdigit():
-        raise LadybotError(f"--fold must be a subject number or all, got {a.fold!r}")
-    cfg = hand_config(a.profile, **_train_overrides(a))
-    info = train_hands(a.data, a.out, cfg, folds=a.fold if a.fold == "all" else int(a.fold))
-    print(f"trained {a.out} ({cfg.variant}, profile {cfg.profile}, {cfg.epochs} epochs; "
-          f"folds {', '.join(map(str, info['folds']))})")
-    return 0
-
-
-def cmd_eval_hands(a: argparse.Namespace) -> int:
-    from ladybot.io import write_json, write_text
-    from ladybot.tasks.hands import evaluate_hands, figure4, hands_report
-
-    res = evaluate_hands(a.run, a.data, a.instructions, a.paraphrases, a.device)
-    fig = None
-    if a.figure:
-        res["figure4"] = figure4(a.run, a.data, a.figure, device=a.device)
-        fig = str(Path(a.figure).resolve())
-    report = hands_report({res["config"]["variant"]: res}, figure=fig)
-    write_json(Path(a.run) / "eval.json", res)
-    write_text(Path(a.run) / "report.md", "# LaDyBot hand-action evaluation\n\n" + report)
-    print(json.dumps(res, indent=2) if a.json else report)
+    task = get_task(a.task)
+    cfg = resolve_config(task.name, a.profile, **_train_overrides(a))
+    index = train(task, a.data, a.out, cfg, **task.cli_train_options(a))
+    folds = f"; folds {', '.join(index['folds'])}" if index["folds"] else ""
+    print(f"trained {a.out} ({cfg.variant}, profile {cfg.profile}, {cfg.epochs} epochs{folds})")
     return 0
 
 
 def cmd_eval(a: argparse.Namespace) -> int:
-    if a.task == "hands":
-        return cmd_eval_hands(a)
+    from ladybot.evaluation.evaluate import evaluate
     from ladybot.io import write_json, write_text
-    from ladybot.report.tables import tabletop_report
-    from ladybot.tasks.tabletop import evaluate_tabletop
+    from ladybot.tasks import get_task
 
-    res = evaluate_tabletop(a.run, a.data, a.instructions, a.noise, a.device)
+    task = get_task(a.task)
+    res = evaluate(task, a.run, a.data, a.instructions, device=a.device, **task.cli_eval_options(a))
+    figure = task.cli_eval_figure(a, res)
+    report = task.report_section({res["config"]["variant"]: res}, figure)
     write_json(Path(a.run) / "eval.json", res)
-    write_text(Path(a.run) / "report.md", "# LaDyBot table-top evaluation\n\n" + tabletop_report({res["config"]["variant"]: res}))
-    if a.json:
-        print(json.dumps(res, indent=2))
-    else:
-        from ladybot.report.tables import tabletop_table
-
-        print(tabletop_table(res))
+    write_text(Path(a.run) / "report.md", f"# LaDyBot evaluation: {task.title}\n\n" + report)
+    print(json.dumps(res, indent=2) if a.json else task.summary_text(res, report))
     return 0
 
 
 def cmd_predict(a: argparse.Namespace) -> int:
     from ladybot.data.episodes import load_split
-    from ladybot.tasks.tabletop import open_run, parse_noise, predict_one
+    from ladybot.predictors.network import open_run
+    from ladybot.windows.base import parse_noise
 
-    lr = open_run(a.run, a.device)
+    lr = open_run(a.run, "tabletop", a.device)
     eps = load_split(a.data, a.split)
     if not 0 <= a.episode < len(eps):
         raise LadybotError(f"episode {a.episode} out of range (split {a.split} has {len(eps)})")
-    w, t = lr.wcfg.window, eps.positions.shape[2]
+    w, t = lr.spec.window, eps.positions.shape[2]
     if not w <= a.frame <= t - 1:
         raise LadybotError(f"frame must be in {w}..{t - 1}, got {a.frame}")
     obs = eps.positions[a.episode, :, a.frame - w : a.frame + 1]
     sigma = parse_noise(a.noise, 0.0)
     obs = obs + sigma * np.random.default_rng(a.seed).standard_normal(obs.shape)
-    out = predict_one(lr, obs, a.lookahead, a.instruction)
-    lf = round(a.lookahead * lr.wcfg.fps)
+    out = lr.predict_one(obs, a.lookahead, a.instruction)
+    lf = round(a.lookahead * lr.spec.fps)
     if a.frame + lf < t:
         out["true_position_of_choice"] = eps.positions[a.episode, out["choice"], a.frame + lf].tolist()
     out["box_classes"] = [["linear", "circular", "rest"][c] for c in eps.classes[a.episode]]
@@ -278,12 +221,12 @@ def cmd_grasp(a: argparse.Namespace) -> int:
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
     from ladybot.pipeline.backends import make_backend
-    from ladybot.pipeline.engine import PARTS, ReproduceConfig, reproduce
+    from ladybot.pipeline.stages import ReproduceConfig, parts, reproduce
 
     only = tuple(p.strip() for p in a.only.split(",") if p.strip())
-    bad = [p for p in only if p not in PARTS]
+    bad = [p for p in only if p not in parts()]
     if bad or not only:
-        raise LadybotError(f"--only takes a comma-separated subset of {', '.join(PARTS)}, got {a.only!r}")
+        raise LadybotError(f"--only takes a comma-separated subset of {', '.join(parts())}, got {a.only!r}")
     if a.seeds < 1:
         raise LadybotError("--seeds must be at least 1")
     cfg = ReproduceConfig(profile=a.profile, seeds=a.seeds, only=only, encoder=a.encoder, device=a.device,

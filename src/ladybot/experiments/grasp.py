@@ -1,12 +1,9 @@
 """Grasp experiments: LaDyNet in the closed loop, Tables 3 and 5, Figure 3.
 
 The episode loop itself (predictor -> eq. 6/7 controller -> IK -> motors -> physics) lives in
-``ladybot.grasp``; this module supplies the LaDyNet predictor for it and runs the paper's
-experiments on top:
+:mod:`ladybot.sim.episode`; the LaDyNet closed-loop predictor in
+:mod:`ladybot.predictors.ladynet`. This module runs the paper's experiments on top:
 
-- :class:`LaDyNetPredictor`: the grasp :class:`~ladybot.grasp.Predictor` backed by a trained
-  table-top run and one instruction. The instruction is embedded once, at construction, and the
-  cached embedding is reused at every control step; each step is one batch-of-1 forward pass.
 - :func:`grasp_experiment`: one mode (``model`` or ``gt``), one noise level, a list of
   instructions; ``sequences`` unseen sequences per instruction, rows with success, wrong-pick
   and fail-pick rates and the Wilson 95 % interval of the success rate.
@@ -34,22 +31,21 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from ladybot import __version__
-from ladybot.data.episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, generate_episodes, load_split, read_meta
+from ladybot.data.episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, generate_episodes, load_split
 from ladybot.errors import LadybotError
 from ladybot.language.instructions import Instruction, load_bags
+from ladybot.predictors.ladynet import N_BOXES, LaDyNetPredictor, check_run
+from ladybot.predictors.network import LoadedRun, open_run
 from ladybot.report.paper import GRASP_COLUMNS, TABLE3, TABLE5
 from ladybot.sim.controller import ControllerConfig
-from ladybot.sim.episode import DEADLINE_FRAME, OUTCOMES, WINDOW, GroundTruthPredictor, StepInfo, run_episode, wilson_interval
+from ladybot.sim.episode import DEADLINE_FRAME, OUTCOMES, GroundTruthPredictor, StepInfo, run_episode, wilson_interval
 from ladybot.sim.scene import Scene
-from ladybot.tasks.tabletop import NOISE_LEVELS, LoadedRun, open_run, parse_noise
-from ladybot.windows.base import observed_to_input
+from ladybot.tasks.tabletop import TabletopTask
+from ladybot.windows.base import NOISE_LEVELS, parse_noise
 
-N_BOXES = 3
-"""Boxes in the scene (one linear, one circular, one at rest)."""
 FRESH_SEED_BASE = 1_000_003
 """Data-generator seed offset for sequences beyond the test split (see the module docstring)."""
 MODES = ("model", "gt")
@@ -60,78 +56,7 @@ MARKER_RADIUS = 0.012
 GRASP_NI = ("NI1", "NI2", "NI3", "NI4")
 
 
-# --------------------------------------------------------------------------- predictor
-class LaDyNetPredictor:
-    """The grasp loop's predictor backed by a trained table-top run and one instruction.
-
-    loaded_run: from :func:`ladybot.tabletop.open_run`; instruction: the text (or an
-    :class:`~ladybot.instructions.Instruction`), embedded once here and cached (``embed_calls``
-    counts the encoder calls: 1, or 0 for a run without language); n_boxes: boxes in the scene.
-    Refuses a run trained for another number of boxes or another window.
-    """
-
-    def __init__(self, loaded_run: LoadedRun, instruction: str | Instruction, n_boxes: int = N_BOXES) -> None:
-        text = instruction.text if isinstance(instruction, Instruction) else instruction
-        if not isinstance(text, str) or not text.strip():
-            raise LadybotError("empty instruction")
-        check_run(loaded_run, n_boxes)
-        self.loaded_run = loaded_run
-        self.instruction = " ".join(text.split())
-        self.n_boxes = n_boxes
-        self.window = loaded_run.wcfg.window
-        self.model = loaded_run.run.model
-        self.device = loaded_run.run.device
-        self.min_s = 1.0 / loaded_run.wcfg.fps
-        self.max_s = loaded_run.wcfg.max_lookahead / loaded_run.wcfg.fps
-        self.embed_calls = 0
-        self.embedding: torch.Tensor | None = None  # (1, E) cached instruction embedding
-        if loaded_run.run.spec.embed_dim:
-            emb = loaded_run.embed([self.instruction])[0]
-            self.embed_calls += 1
-            emb = np.asarray(emb, np.float32).reshape(1, -1)
-            if emb.shape[1] != loaded_run.run.spec.embed_dim:
-                raise LadybotError(
-                    f"encoder gives {emb.shape[1]}-D embeddings, the run takes {loaded_run.run.spec.embed_dim}-D"
-                )
-            self.embedding = torch.from_numpy(emb).to(self.device)
-        self.model.eval()
-
-    def predict(self, observed: np.ndarray, lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """observed: (N, W+1, 3) absolute observed positions of frames k-W..k [m]; lookahead_s [s],
-        clamped to the trained range [1, max_lookahead] frames. Returns softmax scores (N,) and the
-        top-scoring box's predicted absolute position (3,) = its observed position at k + offset."""
-        observed = np.asarray(observed, dtype=np.float64)
-        if observed.shape != (self.n_boxes, self.window + 1, 3):
-            raise LadybotError(
-                f"observed window must be ({self.n_boxes}, {self.window + 1}, 3), got {observed.shape}"
-            )
-        look = float(np.clip(lookahead_s, self.min_s, self.max_s))
-        x = observed_to_input(observed).reshape(1, -1)  # (1, N*W*3)
-        with torch.inference_mode():
-            pose = torch.from_numpy(x).to(self.device)
-            la = torch.tensor([look], dtype=torch.float32, device=self.device)
-            logits, off = self.model.predict(pose, la, self.embedding)
-            probs = torch.softmax(logits, dim=1)[0].cpu().numpy().astype(np.float64)
-            offset = off[0].cpu().numpy().astype(np.float64)
-        choice = int(np.argmax(probs))
-        return probs, observed[choice, -1] + offset
-
-
-def check_run(lr: LoadedRun, n_boxes: int = N_BOXES) -> None:
-    """Refuse a run that does not fit the grasp scene: another number of boxes or window."""
-    spec = lr.run.spec
-    if lr.wcfg.window != WINDOW:
-        raise LadybotError(f"{lr.run.path}: trained on {lr.wcfg.window}-frame windows, the grasp loop uses {WINDOW}")
-    if spec.n_select != n_boxes or spec.pose_features != n_boxes * lr.wcfg.window * 3:
-        trained = spec.pose_features // (3 * max(lr.wcfg.window, 1))
-        raise LadybotError(
-            f"{lr.run.path}: trained for {trained} boxes ({spec.n_select} selection outputs), "
-            f"the grasp scene has {n_boxes}"
-        )
-    if tuple(lr.classes) != TARGET_CLASSES:
-        raise LadybotError(f"{lr.run.path}: trained for classes {lr.classes}, the grasp scene names {TARGET_CLASSES}")
-
-
+# --------------------------------------------------------------------------- data
 def check_episodes(eps: Episodes, where: str) -> None:
     """Refuse episodes that do not fit the scene: (E, 3, T >= DEADLINE_FRAME + 1, 3), one box per class."""
     p = eps.positions
@@ -199,13 +124,11 @@ def default_instructions() -> list[Instruction]:
 
 
 def _check_data(lr: LoadedRun | None, data_dir: str | Path) -> dict:
-    meta = read_meta(data_dir)
-    if lr is not None and meta["hash"] != lr.run.config["task"]["data_hash"]:
-        raise LadybotError(
-            f"{data_dir}: data content hash {meta['hash'][:12]} differs from the data the run was trained on "
-            f"({lr.run.config['task']['data_hash'][:12]}); its test split may hold the run's training episodes"
-        )
-    return meta
+    task = TabletopTask()
+    data = task.load(data_dir)
+    if lr is not None:
+        task.check_hash(data, lr.config["task"]["data_hash"], data_dir)
+    return data.meta
 
 
 def _run_rows(
@@ -292,7 +215,7 @@ def _config(lr: LoadedRun | None, run_dir, data_dir, meta: dict, seed: int, sequ
     }
     if lr is not None:
         tc = lr.run.config["train"]
-        out.update(variant=tc.get("variant"), profile=tc.get("profile"), train_seed=tc.get("seed"),
+        out.update(variant=tc["language"]["variant"], profile=tc["profile"], train_seed=tc["runtime"]["seed"],
                    encoder=lr.run.config.get("encoder"))
     return out
 
@@ -359,7 +282,7 @@ def grasp_experiment(
     ccfg = config or ControllerConfig()
     lr = None
     if run_dir is not None:
-        lr = open_run(run_dir, device)
+        lr = open_run(run_dir, "tabletop", device)
         check_run(lr)
     elif mode == "model":
         raise LadybotError("model mode needs a run")
@@ -389,7 +312,7 @@ def grasp_suite(
     every episode. Returns ``{"rows", "episodes", "config"}`` with ``config["step_latency"]``
     over the model-mode steps."""
     ccfg = config or ControllerConfig()
-    lr = open_run(run_dir, device)
+    lr = open_run(run_dir, "tabletop", device)
     check_run(lr)
     meta = _check_data(lr, data_dir)
     bags = load_bags("tabletop")
@@ -515,7 +438,7 @@ def _traced_episode(
         ins = instruction
     lr = None
     if run_dir is not None:
-        lr = open_run(run_dir, device)
+        lr = open_run(run_dir, "tabletop", device)
         check_run(lr)
     _check_data(lr if mode == "model" else None, data_dir)
     if mode == "model":
@@ -649,7 +572,7 @@ def figure3(
 
 
 __all__ = [
-    "LaDyNetPredictor", "check_run", "instruction_for", "check_episodes", "select_sequences", "default_instructions",
+    "instruction_for", "check_episodes", "select_sequences", "default_instructions",
     "grasp_experiment", "grasp_suite", "grasp_column", "grasp_tables", "rows_text", "figure3",
     "record_episode", "record_gif",
 ]

@@ -1,218 +1,177 @@
-"""The table-top task composed from its stages: data -> windows -> train -> evaluate -> predict.
+"""The table-top task: three moving boxes, the instruction names one by its motion.
 
-The CLI and the report call these functions; each stage's own logic lives in its module.
+Data: a folder written by ``ladybot data tabletop`` (:mod:`ladybot.data.episodes`), one
+train/test split by episode. Windows: :mod:`ladybot.windows.tabletop` (increments of every box,
+box order shuffled; the selection head scores the boxes). Test windows are fixed: every valid
+current frame of every test episode, look-ahead, noise and box order drawn once from
+:data:`EVAL_SEED`. References: constant velocity and the true motion model's fit.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ladybot.data.episodes import TARGET_CLASSES, Episodes, load_split, read_meta
-from ladybot.errors import LadybotError
-from ladybot.evaluation.metrics import circle_fit, constant_velocity, pose_errors, predict, score, switch_rate
-from ladybot.language.encoders import make_encoder
-from ladybot.language.instructions import Instruction, load_bags, read_bag_file, read_instruction_file
-from ladybot.training.loop import TrainConfig, train
-from ladybot.training.runs import Run, load_run, run_encoder
-from ladybot.windows.base import WindowConfig, Windows, observed_to_input, tabletop_windows
+from ladybot.evaluation.metrics import pose_errors, switch_rate
+from ladybot.evaluation.references import circle_fit, constant_velocity
+from ladybot.tasks.base import Fold, FoldEval, TaskBase
+from ladybot.windows.base import TABLETOP_WINDOW, Windows, WindowSpec
+from ladybot.windows.tabletop import tabletop_windows
 
-EVAL_SEED = 20_240_601  # fixed test windows: look-ahead, noise and box order drawn once
-NOISE_LEVELS = {"none": 0.0, "low": 0.001, "high": 0.01}
-
-
-def parse_noise(value: str | float | None, default: float) -> float:
-    """``none``/``low``/``high`` or a standard deviation in metres."""
-    if value is None:
-        return default
-    if isinstance(value, str) and value in NOISE_LEVELS:
-        return NOISE_LEVELS[value]
-    try:
-        sigma = float(value)
-    except ValueError:
-        raise LadybotError(f"noise must be none, low, high or a sigma in metres, got {value!r}") from None
-    if not np.isfinite(sigma) or sigma < 0:
-        raise LadybotError(f"noise sigma must be a finite number >= 0, got {value!r}")
-    return sigma
-
-
-def task_config(data_dir: str | Path, wcfg: WindowConfig) -> dict:
-    meta = read_meta(data_dir)
-    if abs(meta["fps"] - wcfg.fps) > 1e-9:
-        raise LadybotError(f"{data_dir}: data at {meta['fps']} fps, windows expect {wcfg.fps}")
-    return {"name": "tabletop", "data_dir": str(data_dir), "data_hash": meta["hash"], "window": asdict(wcfg)}
-
-
-def train_tabletop(
-    data_dir: str | Path, run_dir: str | Path, cfg: TrainConfig, bag_file: str | Path | None = None,
-    wcfg: WindowConfig | None = None, progress: bool = True,
-) -> dict:
-    """Train LaDyNet on a data folder's training split; returns the run config."""
-    wcfg = wcfg or WindowConfig()
-    tcfg = task_config(data_dir, wcfg)
-    eps = load_split(data_dir, "train")
-    bags = load_bags("tabletop")
-    if bag_file is not None:
-        bags = read_bag_file(bag_file, bags)
-        tcfg["bag_file"] = str(bag_file)
-    encoder = make_encoder(cfg.encoder, cfg.encoder_path)
-
-    def make_windows(rng: np.random.Generator) -> Windows:
-        return tabletop_windows(eps.positions, eps.classes, rng, wcfg, n_classes=len(TARGET_CLASSES))
-
-    return train(run_dir, make_windows, bags, encoder, cfg, tcfg, progress=progress)
+EVAL_SEED = 20_240_601
+"""Fixed test windows: look-ahead, noise and box order drawn once from this seed."""
 
 
 @dataclass
-class LoadedRun:
-    """A run with its encoder and window geometry, ready to predict."""
+class TabletopData:
+    """A table-top data folder: its ``meta.json`` and its splits, read on first use."""
 
-    run: Run
-    wcfg: WindowConfig
-    encoder: object | None
-    classes: tuple[str, ...]
+    path: Path
+    meta: dict
+    _splits: dict
 
-    def embed(self, texts: list[str]) -> list[np.ndarray | None]:
-        if self.encoder is None:
-            return [None] * len(texts)
-        return list(self.encoder.encode(texts))
+    @property
+    def hash(self) -> str:
+        return self.meta["hash"]
 
-
-def open_run(run_dir: str | Path, device: str = "auto", encoder_path: str | None = None) -> LoadedRun:
-    """Load a table-top run and the encoder it was trained with (checked by key and size)."""
-    run = load_run(run_dir, device)
-    cfg = run.config
-    if cfg.get("task", {}).get("name") != "tabletop":
-        raise LadybotError(f"{run_dir}: not a table-top run (task {cfg.get('task', {}).get('name')!r})")
-    wcfg = WindowConfig(**cfg["task"]["window"])
-    enc = run_encoder(run, encoder_path)
-    return LoadedRun(run, wcfg, enc, tuple(cfg["classes"]))
+    def split(self, name: str) -> Episodes:
+        if name not in self._splits:
+            self._splits[name] = load_split(self.path, name)
+        return self._splits[name]
 
 
-def test_windows(data_dir: str | Path, wcfg: WindowConfig, noise_sigma: float) -> tuple[Episodes, Windows]:
-    """The fixed evaluation windows of the test split."""
-    eps = load_split(data_dir, "test")
-    w = tabletop_windows(
-        eps.positions, eps.classes, np.random.default_rng(EVAL_SEED), wcfg, noise_sigma=noise_sigma,
-        n_classes=len(TARGET_CLASSES), keep_observed=True,
-    )
-    return eps, w
+class TabletopTask(TaskBase):
+    """Pick the box the words name among a linear, a circular and a resting box."""
 
+    name = "tabletop"
+    title = "Table-top: moving boxes"
+    classes = TARGET_CLASSES
+    window = TABLETOP_WINDOW
+    eval_seed = EVAL_SEED
+    profiles = {"paper": {}, "quick": {"epochs": 15, "lr": 1e-3}}
+    model_defaults = {"input_transform": "integrate", "lam": 50.0}
 
-def references(w: Windows, wcfg: WindowConfig, classes: tuple[str, ...]) -> dict:
-    """Constant-velocity and true-model-fit errors on the named box, per class (metres)."""
-    out = {}
-    rows = np.arange(len(w))
-    for ci, c in enumerate(classes):
-        obs = w.observed[rows, w.label[:, ci]]  # (B, W+1, 3)
-        cv = constant_velocity(obs, w.lookahead)
-        fit = cv if c == "linear" else circle_fit(obs, w.lookahead, wcfg.fps)
-        out[c] = {
-            "constant_velocity_m": float(pose_errors(cv, w.future[:, ci]).mean()),
-            "model_fit_m": float(pose_errors(fit, w.future[:, ci]).mean()),
-        }
-    return out
+    def load(self, data: str | Path) -> TabletopData:
+        meta = read_meta(data)
+        if abs(meta["fps"] - self.window.fps) > 1e-9:
+            from ladybot.errors import LadybotError
 
+            raise LadybotError(f"{data}: data at {meta['fps']} fps, windows expect {self.window.fps}")
+        return TabletopData(Path(data), meta, {})
 
-def evaluate_tabletop(
-    run_dir: str | Path, data_dir: str | Path, instructions: str | Path | None = None,
-    noise: str | float | None = None, device: str = "auto", encoder_path: str | None = None,
-) -> dict:
-    """Tables 2/4 figures of a run on the test split (see ``ladybot eval tabletop --json``)."""
-    lr = open_run(run_dir, device, encoder_path)
-    meta = read_meta(data_dir)
-    if meta["hash"] != lr.run.config["task"]["data_hash"]:
-        raise LadybotError(
-            f"{data_dir}: data content hash {meta['hash'][:12]} differs from the data the run was "
-            f"trained on ({lr.run.config['task']['data_hash'][:12]})"
-        )
-    sigma = parse_noise(noise, lr.wcfg.noise_sigma)
-    bags = load_bags("tabletop")
-    _, w = test_windows(data_dir, lr.wcfg, sigma)
-    ins: list[Instruction] = (
-        read_instruction_file(instructions, lr.classes) if instructions else bags.evaluation_set()
-    )
-    embs = lr.embed([i.text for i in ins])
-    rows, preds = [], {}
-    for i, emb in zip(ins, embs):
-        ci = lr.classes.index(i.cls)
-        p = predict(lr.run.model, w, emb, lr.run.device)
-        preds[(i.id, i.cls)] = p
-        rows.append({"class": i.cls, "instruction_id": i.id, "instruction": i.text, **score(w, ci, p)})
-    switch = {}
-    for iid in dict.fromkeys(i.id for i in ins):
-        pair = {lr.classes.index(c): preds[(iid, c)] for c in lr.classes if (iid, c) in preds}
-        if len(pair) == len(lr.classes):
-            switch[iid] = switch_rate(w, pair)
-    return {
-        "rows": rows,
-        "switch_rate": switch,
-        "reference": references(w, lr.wcfg, lr.classes),
-        "config": {
-            "run": str(run_dir),
-            "data": str(data_dir),
-            "data_hash": meta["hash"],
-            "variant": lr.run.config["train"]["variant"],
-            "profile": lr.run.config["train"]["profile"],
-            "seed": lr.run.config["train"]["seed"],
-            "encoder": lr.run.config["encoder"],
-            "noise_sigma_m": sigma,
-            "eval_seed": EVAL_SEED,
-            "test_windows": len(w),
-            "ladybot_version": lr.run.config["ladybot_version"],
-        },
-    }
+    def data_summary(self, dataset: TabletopData) -> dict:
+        return {s: v["episodes"] for s, v in dataset.meta["splits"].items()}
 
+    def train_windows(self, dataset: TabletopData, fold: Fold, rng: np.random.Generator, spec: WindowSpec) -> Windows:
+        eps = dataset.split("train")
+        return tabletop_windows(eps.positions, eps.classes, rng, spec, n_classes=len(self.classes))
 
-def predict_one(lr: LoadedRun, observed: np.ndarray, lookahead_s: float, instruction: str) -> dict:
-    """Scores, chosen box and its predicted absolute position for one window.
+    def eval_windows(self, dataset: TabletopData, fold: Fold, spec: WindowSpec, sigma: float) -> tuple[Windows, dict]:
+        eps = dataset.split("test")
+        w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(self.eval_seed), spec,
+                             noise_sigma=sigma, n_classes=len(self.classes), keep_observed=True)
+        return w, {"test_windows": len(w)}
 
-    ``observed: (N, W+1, 3)`` observed absolute positions of frames ``k-W..k`` (metres).
-    """
-    if not instruction or not instruction.strip():
-        raise LadybotError("empty instruction")
-    x = observed_to_input(np.asarray(observed, dtype=np.float64))
-    n, w, _ = x.shape
-    spec = lr.run.spec
-    if n * w * 3 != spec.pose_features:
-        n_boxes = spec.pose_features // 3 // spec.window
-        raise LadybotError(f"window {observed.shape} does not fit the run (it takes {n_boxes} boxes x {spec.window + 1} frames)")
-    max_s = lr.wcfg.max_lookahead / lr.wcfg.fps
-    if not 0 < lookahead_s <= max_s + 1e-9:
-        raise LadybotError(f"look-ahead must be in (0, {max_s:.3f}] s (the trained range), got {lookahead_s}")
-    win = Windows(
-        x=x[None], lookahead_s=np.array([lookahead_s], np.float32), valid=np.ones((1, 1), bool),
-        label=np.zeros((1, 1), np.int64), target=np.zeros((1, 1, 3), np.float32),
-        future=np.zeros((1, 1, 3)), anchor=observed[None, :, -1], episode=np.zeros(1, np.int64),
-        frame=np.zeros(1, np.int64), lookahead=np.zeros(1, np.int64),
-    )
-    emb = lr.embed([instruction.strip()])[0]
-    p = predict(lr.run.model, win, emb, lr.run.device)
-    choice = int(p.choice[0])
-    return {
-        "instruction": instruction,
-        "scores": p.probs[0].tolist(),
-        "choice": choice,
-        "position": (observed[choice, -1] + p.offset[0]).tolist(),
-        "lookahead_s": float(lookahead_s),
-    }
+    def references(self, windows: Windows, spec: WindowSpec) -> dict:
+        """Constant-velocity and true-model-fit errors on the named box, per class (metres)."""
+        w = windows
+        out = {}
+        rows = np.arange(len(w))
+        for ci, c in enumerate(self.classes):
+            obs = w.observed[rows, w.label[:, ci]]  # (B, W+1, 3)
+            cv = constant_velocity(obs, w.lookahead)
+            fit = cv if c == "linear" else circle_fit(obs, w.lookahead, spec.fps)
+            out[c] = {
+                "constant_velocity_m": float(pose_errors(cv, w.future[:, ci]).mean()),
+                "model_fit_m": float(pose_errors(fit, w.future[:, ci]).mean()),
+            }
+        return out
+
+    def summarise(self, evals: list[FoldEval], context: dict) -> dict:
+        """Rows, switch rate per instruction id (each window scored under every class's
+        instruction of that id), references and the run's context."""
+        e = evals[0]
+        switch = {}
+        for iid in dict.fromkeys(r["instruction_id"] for r in e.rows):
+            pair = {self.classes.index(c): e.predictions[(iid, c)] for c in self.classes if (iid, c) in e.predictions}
+            if len(pair) == len(self.classes):
+                switch[iid] = switch_rate(e.windows, pair)
+        return {"rows": e.rows, "switch_rate": switch, "reference": e.references,
+                "config": {**context, "test_windows": e.meta["test_windows"]}}
+
+    def add_cli_args(self, command: str, parser) -> None:
+        if command == "data":
+            parser.add_argument("--episodes", type=int, default=120)
+            parser.add_argument("--seed", type=int, default=0)
+        elif command == "train":
+            parser.add_argument("--bag", help="TSV class<TAB>text training bag replacing Table 1's")
+        elif command == "eval":
+            parser.add_argument("--noise", help="none, low, high or sigma in metres (default: the training noise)")
+
+    def cli_data(self, args) -> str:
+        from ladybot.data.episodes import TabletopDataConfig, write_dataset
+
+        meta = write_dataset(args.out, TabletopDataConfig(episodes=args.episodes, seed=args.seed))
+        s = meta["splits"]
+        return (f"wrote {args.out}: {s['train']['episodes']} train + {s['test']['episodes']} test episodes "
+                f"(hash {meta['hash'][:12]})")
+
+    def cli_train_options(self, args) -> dict:
+        return {"bag_file": args.bag}
+
+    def cli_eval_options(self, args) -> dict:
+        return {"noise": args.noise}
+
+    def summary_text(self, result: dict, report: str) -> str:
+        from ladybot.report.tabletop import tabletop_table
+
+        return tabletop_table(result)
+
+    def reproduce_data_options(self, cfg) -> dict:
+        return {"episodes": cfg.episodes}
+
+    def generate(self, out_dir: Path, seed: int, options: dict) -> dict:
+        from ladybot.data.episodes import TabletopDataConfig, write_dataset
+
+        cfg = TabletopDataConfig(episodes=options.get("episodes", 120), seed=seed)
+        return {"hash": write_dataset(out_dir, cfg, progress=False)["hash"]}
+
+    def eval_figure(self, run_dir: Path, data: str | Path, out_png: Path, device: str) -> str | None:
+        from ladybot.report.plots import plot_predictions
+
+        plot_predictions(prediction_samples(run_dir, data, device=device), out_png)
+        return "Predicted vs true future positions (bag model)"
+
+    def aggregate(self, results: list[dict]) -> dict:
+        from ladybot.report.aggregate import aggregate
+
+        return aggregate(results)
+
+    def report_section(self, results_by_variant: dict[str, dict], figure: str | None = None) -> str:
+        from ladybot.report.tabletop import tabletop_report
+
+        plots = {"Predicted vs true future positions (bag model)": figure} if figure else None
+        return tabletop_report(results_by_variant, plots)
 
 
 def prediction_samples(
     run_dir: str | Path, data_dir: str | Path, per_class: int = 4, device: str = "auto", seed: int = 0
 ) -> list[dict]:
     """A few test windows per class with the named box's window, true and predicted future."""
-    lr = open_run(run_dir, device)
-    bags = load_bags("tabletop")
-    _, w = test_windows(data_dir, lr.wcfg, lr.wcfg.noise_sigma)
+    from ladybot.predictors.network import open_run
+
+    task = TabletopTask()
+    lr = open_run(run_dir, task.name, device)
+    bags = task.bags()
+    w, _ = task.eval_windows(task.load(data_dir), Fold(None), lr.spec, lr.spec.noise_sigma)
     rng = np.random.default_rng(seed)
-    pick = rng.choice(len(w), size=per_class, replace=False)
-    sub = w.take(pick)
+    sub = w.take(rng.choice(len(w), size=per_class, replace=False))
     out = []
     for ci, c in enumerate(lr.classes):
-        p = predict(lr.run.model, sub, lr.embed([bags.canonical[c]])[0], lr.run.device)
+        p = lr.predict(sub, lr.embed([bags.canonical[c]])[0])
         pred_abs = sub.anchor_for(p.choice) + p.offset
         for j in range(len(sub)):
             out.append({

@@ -1,19 +1,17 @@
-"""Training: profiles, variants, the language table and the (resumable) training loop.
+"""Training: one ``train(task, ...)`` for every task, and the resumable loop of one fold.
 
-The loop only sees :class:`~ladybot.windows.Windows` and a model whose ``forward`` returns
-``(loss, info)``; tasks differ only in how their windows are made.
-
-Variants: ``bag`` (per data point an instruction of the named class drawn from the training
-bag), ``no-bag`` (canonical instruction only: the paper's baseline), ``no-language`` (poses and
-look-ahead only).
+:func:`train` loads the task's data (validated, hashed), picks the folds and trains one run per
+fold with :func:`train_fold`. The loop only sees :class:`~ladybot.windows.base.Windows` and a
+model whose ``forward`` returns ``(loss, info)``: tasks differ only in how their windows are
+made, which the task object says.
 """
 
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields, replace
+from collections.abc import Callable, Sequence
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -25,92 +23,11 @@ from ladybot.errors import LadybotError
 from ladybot.io import write_json, write_text
 from ladybot.language.instructions import InstructionBags
 from ladybot.model.ladynet import ModelSpec, build_model
-from ladybot.training.runs import CONFIG, LOG, STATE, load_weights, pick_device, read_config, save_checkpoint
-from ladybot.windows.base import Windows
-
-VARIANTS = ("bag", "no-bag", "no-language")
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Training hyper-parameters; defaults are the paper's table-top profile."""
-
-    variant: str = "bag"
-    profile: str = "paper"
-    encoder: str = "minilm"
-    encoder_path: str | None = None
-    epochs: int = 200
-    batch_size: int = 512
-    lr: float = 1e-4
-    lam: float = 50.0
-    hidden: tuple[int, ...] = (256, 256)
-    seed: int = 0
-    device: str = "auto"
-    threads: int = 0  # torch CPU threads; 0 keeps torch's default
-    input_transform: str = "integrate"  # or "none": see ladybot.model.ModelSpec
-    # Language augmentation for the bag variant (not in the paper; see README): with
-    # probability text_mix a data point's embedding is a random convex mix (Dirichlet(1)) of its
-    # class's bag embeddings instead of one of them; then N(0, text_noise) per dimension is
-    # added and the vector re-normalised. It widens each class's region in embedding space so
-    # that unseen paraphrases land inside it.
-    text_mix: float = 0.5
-    text_noise: float = 0.05
-
-
-PROFILES: dict[str, dict[str, dict]] = {
-    "tabletop": {
-        "paper": {},
-        "quick": {"epochs": 15, "lr": 1e-3},
-    },
-    "hands": {
-        "paper": {"lam": 20.0, "lr": 1e-5, "epochs": 100},
-        "quick": {"lam": 20.0, "lr": 1e-3, "epochs": 15},
-    },
-}
-
-
-def resolve_config(task: str, profile: str = "paper", **overrides) -> TrainConfig:
-    """The profile's values with ``overrides`` (``None`` values are ignored) on top."""
-    if task not in PROFILES:
-        raise LadybotError(f"unknown task {task!r}")
-    if profile not in PROFILES[task]:
-        raise LadybotError(f"unknown profile {profile!r} (choose from {', '.join(PROFILES[task])})")
-    known = {f.name for f in fields(TrainConfig)}
-    bad = set(overrides) - known
-    if bad:
-        raise LadybotError(f"unknown training option(s): {', '.join(sorted(bad))}")
-    values = {**PROFILES[task][profile], **{k: v for k, v in overrides.items() if v is not None}}
-    cfg = replace(TrainConfig(), profile=profile, **values)
-    if cfg.variant not in VARIANTS:
-        raise LadybotError(f"unknown variant {cfg.variant!r} (choose from {', '.join(VARIANTS)})")
-    if cfg.epochs < 1 or cfg.batch_size < 1 or cfg.lr <= 0:
-        raise LadybotError("epochs, batch size and learning rate must be positive")
-    return cfg
-
-
-@dataclass
-class TextTable:
-    """The training texts of a variant and their embeddings.
-
-    ``texts[c]`` are class ``c``'s training instructions (canonical first); ``embeddings[c]``
-    is ``(len(texts[c]), E)``. Empty for ``no-language``.
-    """
-
-    classes: tuple[str, ...]
-    texts: dict[str, tuple[str, ...]]
-    embeddings: dict[str, np.ndarray]
-
-    @property
-    def dim(self) -> int:
-        return 0 if not self.embeddings else next(iter(self.embeddings.values())).shape[1]
-
-
-def text_table(variant: str, bags: InstructionBags, encoder) -> TextTable:
-    """Which instructions a variant trains on, embedded by ``encoder``."""
-    if variant == "no-language":
-        return TextTable(bags.classes, {c: () for c in bags.classes}, {})
-    texts = {c: (bags.train[c] if variant == "bag" else (bags.canonical[c],)) for c in bags.classes}
-    return TextTable(bags.classes, texts, {c: encoder.encode(list(t)) for c, t in texts.items()})
+from ladybot.tasks.base import Fold, Task, get_task
+from ladybot.training.config import TrainConfig, setup_key
+from ladybot.training.language import TextTable, sample_embeddings, text_table
+from ladybot.training.runs import CONFIG, LOG, RUN_INDEX, STATE, load_weights, pick_device, read_config, save_checkpoint
+from ladybot.windows.base import Windows, WindowSpec
 
 
 def choose_classes(windows: Windows, rng: np.random.Generator) -> np.ndarray:
@@ -131,30 +48,6 @@ def expand_classes(windows: Windows) -> tuple[Windows, np.ndarray]:
     return windows.take(rows), cls
 
 
-def sample_embeddings(
-    table: TextTable, cls: np.ndarray, rng: np.random.Generator, mix: float, noise: float
-) -> np.ndarray | None:
-    """``(B, E)`` training embeddings for windows naming classes ``cls: (B,)``."""
-    if not table.embeddings:
-        return None
-    out = np.empty((cls.size, table.dim), np.float32)
-    for ci, c in enumerate(table.classes):
-        rows = np.flatnonzero(cls == ci)
-        emb = table.embeddings[c]  # (K, E)
-        weights = np.zeros((rows.size, emb.shape[0]))
-        weights[np.arange(rows.size), rng.integers(0, emb.shape[0], rows.size)] = 1.0
-        if mix > 0 and emb.shape[0] > 1:
-            mixed = rng.random(rows.size) < mix
-            g = rng.gamma(1.0, size=(int(mixed.sum()), emb.shape[0]))
-            weights[mixed] = g / g.sum(axis=1, keepdims=True)
-        out[rows] = (weights @ emb).astype(np.float32)
-    if noise > 0:
-        out += noise * rng.standard_normal(out.shape).astype(np.float32)
-    if mix > 0 or noise > 0:
-        out /= np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
-    return out
-
-
 def to_batch(
     windows: Windows, cls: np.ndarray, embedding: np.ndarray | None, device: torch.device
 ) -> dict[str, torch.Tensor]:
@@ -171,6 +64,23 @@ def to_batch(
     return batch
 
 
+def model_spec(task: Task, probe: Windows, cfg: TrainConfig, embed_dim: int) -> ModelSpec:
+    """The network sizes for ``task``'s windows; the task says what the selection head scores."""
+    m = cfg.model
+    return ModelSpec(
+        pose_features=int(np.prod(probe.x.shape[1:])),
+        embed_dim=embed_dim,
+        n_select=task.n_select(probe),
+        out_dim=int(probe.target.shape[2]),
+        hidden=tuple(m.hidden),
+        arch=m.arch,
+        lam=m.lam,
+        window=int(probe.x.shape[2]),
+        frame_dim=int(probe.x.shape[3]),
+        input_transform=m.input_transform,
+    )
+
+
 def _epoch_data(
     make_windows: Callable[[np.random.Generator], Windows], table: TextTable, cfg: TrainConfig, epoch: int,
     device: torch.device,
@@ -178,7 +88,8 @@ def _epoch_data(
     rng = np.random.default_rng([cfg.seed, 1, epoch])
     w = make_windows(rng)
     w, cls = expand_classes(w)
-    mix, noise = (cfg.text_mix, cfg.text_noise) if cfg.variant == "bag" else (0.0, 0.0)
+    lang = cfg.language
+    mix, noise = (lang.text_mix, lang.text_noise) if lang.variant == "bag" else (0.0, 0.0)
     return to_batch(w, cls, sample_embeddings(table, cls, rng, mix, noise), device)
 
 
@@ -186,13 +97,88 @@ def _same_setup(old: dict, new: dict) -> bool:
     """Whether an existing run was made by the same setup (the epoch count may grow)."""
     a, b = dict(old), dict(new)
     for d in (a, b):
-        d["train"] = {k: v for k, v in d["train"].items() if k not in ("epochs", "device", "threads")}
+        d["train"] = setup_key(d["train"])
         d.pop("ladybot_version", None)
     return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
 
 
 def train(
+    task: str | Task,
+    data: str | Path,
     run_dir: str | Path,
+    cfg: TrainConfig,
+    *,
+    folds: str | int | Sequence[int] = "all",
+    bag_file: str | Path | None = None,
+    encoder=None,
+    spec: WindowSpec | None = None,
+    progress: bool = True,
+) -> dict:
+    """Train (or resume) ``task`` on ``data``: one run per fold; returns the run index.
+
+    folds: ``"all"`` or the folds to train (a task with one split has only ``"all"``).
+    encoder: defaults to the one ``cfg.language`` names (none for ``no-language``). A task with
+    several folds gets ``RUN/run.json`` listing them; each fold is an ordinary resumable run.
+    """
+    task = get_task(task)
+    spec = spec or task.window
+    if cfg.model.input_transform == "integrate" and task.model_defaults.get("input_transform") == "none":
+        raise LadybotError(f"{task.name} windows are positions relative to a reference, not increments: "
+                           "train with input_transform='none' (the task's default)")
+    dataset = task.load(data)
+    chosen = task.folds(dataset, folds)
+    lang = cfg.language
+    if encoder is None and lang.variant != "no-language":
+        from ladybot.language.encoders import make_encoder
+
+        encoder = make_encoder(lang.encoder, lang.encoder_path)
+    bags = task.bags(bag_file)
+    if tuple(bags.classes) != tuple(task.classes):
+        raise LadybotError(f"{task.name} instruction classes {bags.classes} differ from {task.classes}")
+    run_dir = Path(run_dir)
+    index = {
+        "task": task.name,
+        "ladybot_version": __version__,
+        "data_dir": str(data),
+        "data_hash": task.data_hash(dataset),
+        "classes": list(task.classes),
+        "window": asdict(spec),
+        "train": cfg.to_dict(),
+        "data_summary": task.data_summary(dataset),
+        "folds": [],
+    }
+    multi = chosen[0].name is not None
+    if multi and (run_dir / RUN_INDEX).exists():
+        old = read_config(run_dir, RUN_INDEX)
+        same = (old.get("task") == task.name and old.get("data_hash") == index["data_hash"]
+                and old.get("window") == index["window"] and setup_key(old.get("train", {})) == setup_key(index["train"]))
+        if not same:
+            raise LadybotError(f"{run_dir}: holds a {old.get('task')} run with other data, windows or "
+                               "hyper-parameters; choose a new --out or delete it")
+        index["folds"] = list(old.get("folds", []))
+    for fold in chosen:
+        task_config = {"name": task.name, "data_dir": str(data), "data_hash": index["data_hash"],
+                       "window": index["window"], **fold.record}
+        if bag_file is not None:
+            task_config["bag_file"] = str(bag_file)
+
+        def make_windows(rng: np.random.Generator, fold: Fold = fold) -> Windows:
+            return task.train_windows(dataset, fold, rng, spec)
+
+        train_fold(task.fold_dir(run_dir, fold), task, make_windows, bags, encoder, cfg, task_config, progress=progress)
+        if multi:
+            index["folds"] = sorted(set(index["folds"]) | {fold.name}, key=_fold_order)
+            write_json(run_dir / RUN_INDEX, index)
+    return index
+
+
+def _fold_order(name: str) -> tuple:
+    return (0, int(name)) if str(name).isdigit() else (1, str(name))
+
+
+def train_fold(
+    run_dir: str | Path,
+    task: Task,
     make_windows: Callable[[np.random.Generator], Windows],
     bags: InstructionBags,
     encoder,
@@ -200,42 +186,33 @@ def train(
     task_config: dict,
     progress: bool = True,
 ) -> dict:
-    """Train (or resume) a run; returns the run's config dict.
+    """Train (or resume) one run; returns the run's config dict.
 
     ``make_windows(rng)`` returns one epoch's training windows with fresh noise, look-ahead
-    and order. ``task_config`` (data hash, window geometry, ...) is stored in ``config.json``
-    and must match when resuming. Every finished epoch is checkpointed atomically.
+    and order. ``task_config`` (data hash, window geometry, fold, ...) is stored in
+    ``config.json`` and must match when resuming. Every finished epoch is checkpointed atomically.
     """
     run_dir = Path(run_dir)
-    device = pick_device(cfg.device)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    table = text_table(cfg.variant, bags, encoder)
+    device = pick_device(cfg.runtime.device)
+    if cfg.runtime.threads:
+        torch.set_num_threads(cfg.runtime.threads)
+    variant = cfg.language.variant
+    table = text_table(variant, bags, encoder)
     probe = make_windows(np.random.default_rng([cfg.seed, 0]))
-    spec = ModelSpec(
-        pose_features=int(np.prod(probe.x.shape[1:])),
-        embed_dim=table.dim,
-        n_select=int(probe.x.shape[1]) if probe.anchor.shape[1] > 1 else probe.n_classes,
-        out_dim=int(probe.target.shape[2]),
-        hidden=tuple(cfg.hidden),
-        lam=cfg.lam,
-        window=int(probe.x.shape[2]),
-        frame_dim=int(probe.x.shape[3]),
-        input_transform=cfg.input_transform,
-    )
+    spec = model_spec(task, probe, cfg, table.dim)
     config = {
         "ladybot_version": __version__,
         "task": task_config,
-        "train": asdict(cfg),
+        "train": cfg.to_dict(),
         "model": spec.to_dict(),
-        "encoder": None if cfg.variant == "no-language" else {"name": encoder.name, "key": encoder.key, "dim": encoder.dim},
+        "encoder": None if variant == "no-language" else {"name": encoder.name, "key": encoder.key, "dim": encoder.dim},
         "classes": list(bags.classes),
         "canonical": bags.canonical,
         "texts": {c: list(t) for c, t in table.texts.items()},
     }
     torch.manual_seed(cfg.seed)
     model = build_model(spec).to(device)
-    optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    optimiser = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr)
     start = 0
     if (run_dir / CONFIG).exists():
         old = read_config(run_dir)
@@ -260,10 +237,10 @@ def train(
     write_json(run_dir / CONFIG, config)
     log_lines = _read_log(run_dir)[:start]
     write_text(run_dir / LOG, "".join(json.dumps(r) + "\n" for r in log_lines))
-    if start >= cfg.epochs:
+    epochs, batch_size = cfg.optim.epochs, cfg.optim.batch_size
+    if start >= epochs:
         return config
-    bar = tqdm(range(start, cfg.epochs), desc=f"train {cfg.variant}", disable=not progress,
-               initial=start, total=cfg.epochs)
+    bar = tqdm(range(start, epochs), desc=f"train {variant}", disable=not progress, initial=start, total=epochs)
     for epoch in bar:
         t0 = time.perf_counter()
         data = _epoch_data(make_windows, table, cfg, epoch, device)
@@ -272,8 +249,8 @@ def train(
         model.train()
         sums: dict[str, float] = {}
         steps = 0
-        for i in range(0, n, cfg.batch_size):
-            idx = order[i : i + cfg.batch_size]
+        for i in range(0, n, batch_size):
+            idx = order[i : i + batch_size]
             loss, info = model({k: v[idx] for k, v in data.items()})
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
@@ -301,3 +278,9 @@ def _read_log(run_dir: Path) -> list[dict]:
         except json.JSONDecodeError:
             break  # a line cut by an interruption: everything after it is redone
     return rows
+
+
+def epochs_done(run_dir: Path) -> int:
+    """Finished epochs of a run (lines of its log)."""
+    p = Path(run_dir) / LOG
+    return len(p.read_text().splitlines()) if p.is_file() else 0

@@ -21,6 +21,8 @@ from ladybot.io import atomic_write
 from ladybot.model.ladynet import ModelSpec, build_model
 
 CONFIG, WEIGHTS, STATE, LOG = "config.json", "model.safetensors", "train_state.pt", "log.jsonl"
+RUN_INDEX = "run.json"
+"""A task with several folds: the run-level index (data hash, windows, training config, trained folds)."""
 
 
 def pick_device(name: str = "auto") -> torch.device:
@@ -42,10 +44,11 @@ def save_checkpoint(run_dir: Path, model: torch.nn.Module, optimiser: torch.opti
     atomic_write(run_dir / STATE, lambda p: torch.save(state, p))
 
 
-def read_config(run_dir: str | Path) -> dict:
-    path = Path(run_dir) / CONFIG
+def read_config(run_dir: str | Path, name: str = CONFIG) -> dict:
+    """``RUN/config.json`` (or another JSON file of the run, e.g. :data:`RUN_INDEX`)."""
+    path = Path(run_dir) / name
     if not path.is_file():
-        raise LadybotError(f"{run_dir}: not a run directory (no {CONFIG}); train one with 'ladybot train'")
+        raise LadybotError(f"{run_dir}: not a run directory (no {name}); train one with 'ladybot train'")
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as e:
@@ -101,24 +104,3 @@ def load_run(run_dir: str | Path, device: str = "auto") -> Run:
         raise LadybotError(f"{run_dir}: checkpoint has no fitted input normaliser")
     dev = pick_device(device)
     return Run(run_dir, cfg, model.to(dev).eval(), dev)
-
-
-def run_encoder(run: Run, encoder_path: str | None = None, encoder=None):
-    """The encoder a run was trained with (``encoder`` if given), checked by size and key.
-
-    ``None`` for a run without language. A different embedding size or model fingerprint is a
-    clear error, never a silently wrong prediction.
-    """
-    enc_cfg = run.config.get("encoder")
-    if enc_cfg is None:
-        return None
-    if encoder is None:
-        from ladybot.language.encoders import make_encoder
-
-        encoder = make_encoder(enc_cfg["name"], encoder_path or run.config["train"].get("encoder_path"))
-    if encoder.dim != run.spec.embed_dim:
-        raise LadybotError(f"{run.path}: trained with {enc_cfg['dim']}-D {enc_cfg['name']} embeddings, "
-                           f"the encoder here gives {encoder.dim}-D")
-    if encoder.key != enc_cfg["key"]:
-        raise LadybotError(f"{run.path}: trained with encoder {enc_cfg['key']}, found {encoder.key}")
-    return encoder

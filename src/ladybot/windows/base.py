@@ -1,14 +1,10 @@
-"""Windows of past poses and look-ahead targets, built vectorised from episode arrays.
+"""The task-neutral window batch and the one window spec every task fills in.
 
 A :class:`Windows` batch is task-neutral, so the table-top and the hand task share the model,
 the trainer and the metrics. ``B`` windows, ``N`` input slots (boxes, or 1 hand), ``W`` frames,
 ``D`` pose components (3 for a box, 63 for a hand), ``C`` classes an instruction can name.
-
-Table-top reading (``decisions.md``, "Windows and targets"), frames 0-based, current frame k:
-the input is ``p_obs[k-W+1..k] - p_obs[k-W..k-1]`` per box (observed = true + N(0, sigma)),
-``k >= W`` and ``k + L <= T - 1``, look-ahead ``L`` in 1..150 frames fed in seconds; the target
-is the true position at ``k + L`` minus the observed position at ``k`` of the named box; box
-order is shuffled per window.
+How a task cuts its windows lives beside it: :mod:`ladybot.windows.tabletop`,
+:mod:`ladybot.windows.hands`.
 """
 
 from __future__ import annotations
@@ -59,86 +55,58 @@ class Windows:
 
 
 @dataclass(frozen=True)
-class WindowConfig:
-    """Window geometry and noise; defaults are the table-top reading of the paper."""
+class WindowSpec:
+    """Window geometry and noise of a task (frames at ``fps``); the presets below are the paper's.
 
-    window: int = 50
-    max_lookahead: int = 150  # frames
-    noise_sigma: float = 0.01  # m, standard deviation per axis and frame
-    fps: float = 240.0
-
-
-def sample_frames(
-    rng: np.random.Generator, n_episodes: int, n_frames: int, cfg: WindowConfig
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every valid current frame of every episode, each with a uniform look-ahead.
-
-    Returns ``episode, k, L`` each ``(n_episodes * (n_frames - 1 - window),)``: k runs over
-    ``window .. n_frames - 2`` and ``L ~ U{1 .. min(max_lookahead, n_frames - 1 - k)}``.
+    window: input frames per slot (``W``); lookahead_min/max: look-ahead range ``L`` in frames,
+    inclusive; noise_sigma: training pose noise [m, standard deviation per axis and frame];
+    train_stride: training windows at every ``train_stride``-th current frame (random phase).
     """
-    ks = np.arange(cfg.window, n_frames - 1)
-    if ks.size == 0:
-        raise LadybotError(f"episodes of {n_frames} frames are too short for a {cfg.window}-frame window")
-    ep = np.repeat(np.arange(n_episodes), ks.size)
-    k = np.tile(ks, n_episodes)
-    lmax = np.minimum(cfg.max_lookahead, n_frames - 1 - k)
-    lookahead = 1 + np.floor(rng.random(k.size) * lmax).astype(np.int64)
-    return ep.astype(np.int64), k.astype(np.int64), lookahead
+
+    window: int
+    lookahead_min: int
+    lookahead_max: int
+    fps: float
+    noise_sigma: float = 0.0
+    train_stride: int = 1
+
+    def __post_init__(self) -> None:
+        if self.window < 1 or self.lookahead_min < 1 or self.lookahead_max < self.lookahead_min:
+            raise LadybotError(f"bad window geometry: {self}")
+        if self.train_stride < 1 or not self.fps > 0 or not self.noise_sigma >= 0:
+            raise LadybotError(f"bad window settings: {self}")
+
+    @property
+    def max_lookahead_s(self) -> float:
+        """The longest trained look-ahead [s]."""
+        return self.lookahead_max / self.fps
+
+    @property
+    def min_lookahead_s(self) -> float:
+        """The shortest trained look-ahead [s]."""
+        return self.lookahead_min / self.fps
 
 
-def tabletop_windows(
-    positions: np.ndarray,
-    box_classes: np.ndarray,
-    rng: np.random.Generator,
-    cfg: WindowConfig,
-    noise_sigma: float | None = None,
-    n_classes: int = 2,
-    keep_observed: bool = False,
-) -> Windows:
-    """All windows of a split with fresh noise, look-ahead and box order from ``rng``.
-
-    ``positions: (E, N, T, 3)`` true positions; ``box_classes: (E, N)`` motion class of each
-    box (classes ``0..n_classes-1`` can be named; others, e.g. "at rest", are distractors).
-    """
-    sigma = cfg.noise_sigma if noise_sigma is None else noise_sigma
-    e_count, n, t, d = positions.shape
-    ep, k, lookahead = sample_frames(rng, e_count, t, cfg)
-    b, w = k.size, cfg.window
-    pos_t = np.transpose(positions, (0, 2, 1, 3))  # (E, T, N, 3)
-    frames = k[:, None] + np.arange(-w, 1)[None, :]  # (B, W+1)
-    obs = pos_t[ep[:, None], frames] + sigma * rng.standard_normal((b, w + 1, n, d))  # (B, W+1, N, 3)
-    fut = pos_t[ep, k + lookahead]  # (B, N, 3)
-    perm = np.argsort(rng.random((b, n)), axis=1)  # input slot j shows box perm[:, j]
-    rows = np.arange(b)[:, None]
-    obs = np.take_along_axis(obs, perm[:, None, :, None], axis=2)
-    fut = np.take_along_axis(fut, perm[:, :, None], axis=1)
-    cls_in_slot = np.take_along_axis(box_classes[ep].astype(np.int64), perm, axis=1)  # (B, N)
-    label = np.stack([np.argmax(cls_in_slot == c, axis=1) for c in range(n_classes)], axis=1)
-    valid = np.stack([(cls_in_slot == c).any(axis=1) for c in range(n_classes)], axis=1)
-    current = obs[:, -1]  # (B, N, 3) observed at k
-    future = fut[rows, label]  # (B, C, 3)
-    target = future - current[rows, label]
-    obs_boxes = obs.transpose(0, 2, 1, 3)  # (B, N, W+1, 3)
-    x = np.diff(obs_boxes, axis=2).astype(np.float32)  # (B, N, W, 3)
-    return Windows(
-        x=x,
-        lookahead_s=(lookahead / cfg.fps).astype(np.float32),
-        valid=valid,
-        label=label,
-        target=target.astype(np.float32),
-        future=future,
-        anchor=current,
-        episode=ep,
-        frame=k,
-        lookahead=lookahead,
-        observed=obs_boxes if keep_observed else None,
-    )
+TABLETOP_WINDOW = WindowSpec(window=50, lookahead_min=1, lookahead_max=150, fps=240.0, noise_sigma=0.01)
+"""Table-top: 50 increments (51 observed frames, 0.21 s at 240 Hz), L in 1..150 frames, sigma 1 cm."""
+HANDS_WINDOW = WindowSpec(window=20, lookahead_min=1, lookahead_max=31, fps=30.0)
+"""Hands: 20 poses (2/3 s at 30 fps), L in 1..31 frames, no added noise."""
 
 
-def observed_to_input(observed: np.ndarray) -> np.ndarray:
-    """``observed: (N, W+1, 3)`` absolute positions -> ``(N, W, 3)`` frame-to-frame increments."""
-    if observed.ndim != 3 or observed.shape[-1] != 3 or observed.shape[1] < 2:
-        raise LadybotError(f"observed positions must be (N, W+1, 3), got {observed.shape}")
-    if not np.all(np.isfinite(observed)):
-        raise LadybotError("observed positions contain NaN or infinite values")
-    return np.diff(observed, axis=1).astype(np.float32)
+NOISE_LEVELS = {"none": 0.0, "low": 0.001, "high": 0.01}
+"""The paper's pose-noise conditions: standard deviation per axis and frame [m]."""
+
+
+def parse_noise(value: str | float | None, default: float) -> float:
+    """``none``/``low``/``high`` or a standard deviation in metres."""
+    if value is None:
+        return default
+    if isinstance(value, str) and value in NOISE_LEVELS:
+        return NOISE_LEVELS[value]
+    try:
+        sigma = float(value)
+    except ValueError:
+        raise LadybotError(f"noise must be none, low, high or a sigma in metres, got {value!r}") from None
+    if not np.isfinite(sigma) or sigma < 0:
+        raise LadybotError(f"noise sigma must be a finite number >= 0, got {value!r}")
+    return sigma

@@ -1,0 +1,115 @@
+"""One ``evaluate(task, ...)`` for every task: each trained fold on its own test windows.
+
+For every fold of a run: open the fold's run (task and fold checked), cut the task's fixed
+evaluation windows, score every instruction (selection success, pose error) and the task's
+reference predictors; the task then summarises the folds (a single fold for the table-top,
+means ± std over leave-one-subject-out folds for hands).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ladybot import __version__
+from ladybot.errors import LadybotError
+from ladybot.evaluation.metrics import score
+from ladybot.language.instructions import Instruction
+from ladybot.predictors.network import LoadedRun, open_run
+from ladybot.tasks.base import Fold, FoldEval, Task, get_task
+from ladybot.training.loop import epochs_done
+from ladybot.training.runs import CONFIG, RUN_INDEX, read_config
+from ladybot.windows.base import WindowSpec, parse_noise
+
+
+def run_index(task: Task, run_dir: str | Path) -> dict:
+    """The run's index: ``run.json`` of a multi-fold run, or what a single run's config says."""
+    run_dir = Path(run_dir)
+    if (run_dir / RUN_INDEX).is_file():
+        index = read_config(run_dir, RUN_INDEX)
+    else:
+        cfg = read_config(run_dir)
+        t = cfg.get("task", {})
+        index = {"task": t.get("name"), "data_hash": t.get("data_hash"), "window": t.get("window"),
+                 "train": cfg.get("train"), "data_summary": None, "folds": None}
+    if index.get("task") != task.name:
+        raise LadybotError(f"{run_dir}: not a {task.name} run (task {index.get('task')!r})")
+    return index
+
+
+def trained_folds(task: Task, run_dir: str | Path, dataset, index: dict) -> list[Fold]:
+    """The folds of ``index`` whose run exists (all of a single-fold task's one)."""
+    if index.get("folds") is None:
+        return [Fold(None)]
+    folds = [f for f in task.folds(dataset, list(index["folds"])) if (task.fold_dir(run_dir, f) / CONFIG).is_file()]
+    if not folds:
+        raise LadybotError(f"{run_dir}: no trained fold")
+    return folds
+
+
+def evaluate(
+    task: str | Task,
+    run_dir: str | Path,
+    data: str | Path,
+    instructions: str | Path | list[Instruction] | None = None,
+    noise: str | float | None = None,
+    device: str = "auto",
+    encoder_path: str | None = None,
+    encoder=None,
+    **options,
+) -> dict:
+    """The run's figures on its held-out data (``ladybot eval TASK --json`` prints this).
+
+    instructions: a TSV ``class<TAB>text`` (ids ``file:LINE``), a list, or ``None`` for the
+    task's evaluation set; noise: ``none``/``low``/``high`` or a sigma in metres (default: the
+    training noise); options: task-specific (hands: ``paraphrases``).
+    """
+    task = get_task(task)
+    run_dir = Path(run_dir)
+    index = run_index(task, run_dir)
+    dataset = task.load(data)
+    task.check_hash(dataset, index["data_hash"], data)
+    folds = trained_folds(task, run_dir, dataset, index)
+    spec = WindowSpec(**index["window"])
+    sigma = parse_noise(noise, spec.noise_sigma)
+    ins = task.eval_instructions(instructions, **options)
+    for i in ins:
+        if i.cls not in task.classes:
+            raise LadybotError(f"instruction {i.id}: unknown class {i.cls!r} (expected one of {', '.join(task.classes)})")
+    evals: list[FoldEval] = []
+    embs = None
+    first: LoadedRun | None = None
+    for fold in folds:
+        fdir = task.fold_dir(run_dir, fold)
+        lr = open_run(fdir, task.name, device, encoder_path, encoder if first is None else first.encoder,
+                      fold_record=fold.record)
+        first = first or lr
+        if embs is None:
+            embs = lr.embed([i.text for i in ins])
+        w, meta = task.eval_windows(dataset, fold, spec, sigma)
+        rows, preds = [], {}
+        for i, emb in zip(ins, embs, strict=True):
+            p = lr.predict(w, emb)
+            preds[(i.id, i.cls)] = p
+            rows.append({"class": i.cls, "instruction_id": i.id, "instruction": i.text,
+                         **score(w, task.classes.index(i.cls), p)})
+        evals.append(FoldEval(fold, w, rows, preds, task.references(w, spec), {**meta, "epochs": epochs_done(fdir)}))
+    train = first.config["train"]
+    context = {
+        "run": str(run_dir),
+        "data": str(data),
+        "data_hash": index["data_hash"],
+        "variant": train["language"]["variant"],
+        "profile": train["profile"],
+        "seed": train["runtime"]["seed"],
+        "encoder": first.config["encoder"],
+        "noise_sigma_m": sigma,
+        "eval_seed": task.eval_seed,
+        "window": index["window"],
+        "train": train,
+        "data_summary": index.get("data_summary"),
+        "ladybot_version": __version__,
+    }
+    out = task.summarise(evals, dict(context))
+    out["config"].pop("train", None)
+    out["config"].pop("data_summary", None)
+    return out

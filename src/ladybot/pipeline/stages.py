@@ -1,0 +1,208 @@
+"""The paper's stages and the reproduction's job graph (``ladybot reproduce``).
+
+Each stage is a function ``(out, stage_dir, config) -> result`` that the generic engine
+(:mod:`ladybot.pipeline.engine`) calls by import path; its config is one of the typed stage
+configs below, stored as plain JSON in the job. Data, training and evaluation stages go through
+the task registry, so a registered task is reproduced without touching this module; the grasp
+suite is the closed-loop experiment of the table-top task.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from ladybot.io import write_json
+from ladybot.pipeline.engine import Graph, Job, check_out, run_graph
+
+GRASP_SEQUENCES = 10
+"""Grasp sequences per class and column, as in the paper (both profiles)."""
+
+
+def _stage(name: str) -> str:
+    return f"{__name__}:{name}"
+
+
+# --------------------------------------------------------------------------- typed stage configs
+
+
+@dataclass(frozen=True)
+class DataStage:
+    """Generate (or point at) one task's data set for one seed."""
+
+    task: str
+    seed: int
+    options: dict = field(default_factory=dict)  # table-top: episodes; hands: fphab (a user's copy)
+
+
+@dataclass(frozen=True)
+class TrainStage:
+    """Train one variant of one task; ``train`` holds flat training overrides (CLI names)."""
+
+    task: str
+    variant: str
+    seed: int
+    profile: str
+    data: str  # the data job's name
+    data_path: str | None = None  # a user's data folder instead of the data job's
+    train: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class EvalStage:
+    """Evaluate a trained run on its task's test data; ``figure``: also draw the task's figure."""
+
+    task: str
+    variant: str
+    seed: int
+    run: str
+    data: str
+    data_path: str | None = None
+    device: str = "cpu"
+    figure: bool = False
+    options: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class GraspStage:
+    """The paper's grasp columns for one table-top model (Tables 3 and 5)."""
+
+    variant: str
+    seed: int
+    run: str
+    data: str
+    with_gt: bool
+    sequences: int
+    device: str = "cpu"
+    figure: bool = False
+    task: str = "tabletop"
+
+
+def _data_path(out: Path, cfg: TrainStage | EvalStage) -> Path | str:
+    return cfg.data_path if cfg.data_path else out / cfg.data
+
+
+# --------------------------------------------------------------------------- stage functions
+
+
+def data(out: Path, d: Path, config: dict) -> dict:
+    from ladybot.tasks import get_task
+
+    cfg = DataStage(**config)
+    return get_task(cfg.task).generate(d, cfg.seed, cfg.options)
+
+
+def train(out: Path, d: Path, config: dict) -> dict:
+    from ladybot.tasks import get_task
+    from ladybot.training.config import resolve_config
+    from ladybot.training.loop import train as train_task
+
+    cfg = TrainStage(**config)
+    tc = resolve_config(cfg.task, cfg.profile, **cfg.train)
+    train_task(get_task(cfg.task), _data_path(out, cfg), d, tc, progress=False)
+    return {"epochs": tc.epochs}
+
+
+def evaluate(out: Path, d: Path, config: dict) -> dict:
+    from ladybot.evaluation.evaluate import evaluate as evaluate_task
+    from ladybot.tasks import get_task
+
+    cfg = EvalStage(**config)
+    task = get_task(cfg.task)
+    res = evaluate_task(task, out / cfg.run, _data_path(out, cfg), device=cfg.device, **cfg.options)
+    if cfg.figure:
+        title = task.eval_figure(out / cfg.run, _data_path(out, cfg), d / "figure.png", cfg.device)
+        if title:
+            res["figure"] = {"path": f"{d.name}/figure.png", "title": title}
+    return res
+
+
+def grasp(out: Path, d: Path, config: dict) -> dict:
+    from ladybot.experiments.grasp import figure3, grasp_suite
+
+    cfg = GraspStage(**config)
+    res = grasp_suite(out / cfg.run, out / cfg.data, with_gt=cfg.with_gt, sequences=cfg.sequences,
+                      seed=cfg.seed, device=cfg.device, progress=False)
+    if cfg.figure:
+        figure3(out / cfg.run, out / cfg.data, d / "figure3.png", device=cfg.device)
+        res["figure"] = f"{d.name}/figure3.png"
+    return res
+
+
+# --------------------------------------------------------------------------- the reproduction
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """``ladybot reproduce``: which parts, profile, seeds, encoder, device."""
+
+    profile: str = "quick"
+    seeds: int = 1
+    only: tuple[str, ...] = ("tabletop", "grasp", "hands")
+    encoder: str = "minilm"
+    device: str = "cpu"
+    episodes: int = 120
+    epochs: int | None = None  # override the profile's epochs (tiny test reproductions)
+    sequences: int | None = None  # grasp sequences per class (default: the profile's)
+    fphab: str | None = None  # a user's F-PHAB copy instead of generated hand data
+
+
+EXPERIMENTS = ("grasp",)
+"""Parts that are experiments on a task's models rather than tasks of their own."""
+
+
+def parts() -> tuple[str, ...]:
+    """What ``--only`` accepts: every registered task, then the experiments."""
+    from ladybot.tasks import TASKS
+
+    return (*TASKS, *EXPERIMENTS)
+
+
+def build_graph(cfg: ReproduceConfig) -> Graph:
+    """Every stage of the reproduction as a job graph: per seed and task, the data, each
+    variant's training and evaluation; per seed, the grasp suites of the table-top models."""
+    from ladybot.tasks import TASKS
+    from ladybot.training.config import VARIANTS
+
+    g = Graph()
+    for s in range(cfg.seeds):
+        for name, task in TASKS.items():
+            grasp_here = name == "tabletop" and "grasp" in cfg.only
+            if name not in cfg.only and not grasp_here:
+                continue
+            options = task.reproduce_data_options(cfg)
+            data_job = g.add(Job(f"data-{name}-s{s}", _stage("data"), asdict(DataStage(name, s, options))))
+            user = task.user_data(options)
+            for v in VARIANTS:
+                if name not in cfg.only and v == "no-language":
+                    continue  # the grasp tables use the bag and no-bag models only
+                tr = g.add(Job(f"train-{name}-{v}-s{s}", _stage("train"), asdict(TrainStage(
+                    name, v, s, cfg.profile, data_job.name, user,
+                    {"variant": v, "seed": s, "encoder": cfg.encoder, "device": cfg.device, "epochs": cfg.epochs})),
+                    (data_job.name,)))
+                if name in cfg.only:
+                    g.add(Job(f"eval-{name}-{v}-s{s}", _stage("evaluate"), asdict(EvalStage(
+                        name, v, s, tr.name, data_job.name, user, cfg.device, figure=v == "bag" and s == 0,
+                        options=task.reproduce_eval_options)), (tr.name, data_job.name)))
+                if grasp_here and v != "no-language":
+                    g.add(Job(f"grasp-{v}-s{s}", _stage("grasp"), asdict(GraspStage(
+                        v, s, tr.name, data_job.name, with_gt=v == "bag", sequences=cfg.sequences or GRASP_SEQUENCES,
+                        device=cfg.device, figure=v == "bag" and s == 0)), (tr.name, data_job.name)))
+    return g
+
+
+def reproduce(out: str | Path, cfg: ReproduceConfig, backend, log=print) -> dict:
+    """Run (or resume) the whole reproduction and write ``report.md`` and ``report.html``."""
+    from ladybot.report.full import write_full_report
+
+    out = Path(out)
+    check_out(out)
+    t0 = time.perf_counter()
+    graph = build_graph(cfg)
+    outcomes = run_graph(out, graph, backend, log)
+    summary = {name: {"status": oc.status, "error": oc.error,
+                      "wall_s": (oc.manifest or {}).get("wall_s")} for name, oc in outcomes.items()}
+    write_json(out / "stages.json", {"config": asdict(cfg), "stages": summary,
+                                     "wall_s": time.perf_counter() - t0})
+    return write_full_report(out, cfg, outcomes)

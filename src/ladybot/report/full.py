@@ -1,0 +1,96 @@
+"""The whole reproduction's report: every task's section, the grasp tables, the environment."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ladybot.report.html import markdown_to_html
+
+
+def environment_section(cfg, outcomes: dict) -> str:
+    """Versions, device, encoder, profile, seeds and wall time per stage."""
+    import os
+    import platform
+
+    import torch
+
+    from ladybot import __version__
+
+    lines = [
+        "## Environment",
+        "",
+        f"- ladybot {__version__}, Python {platform.python_version()}, torch {torch.__version__}, "
+        f"numpy {np.__version__}, {platform.machine()}, {os.cpu_count()} cores; every job runs torch with 1 thread",
+        f"- profile `{cfg.profile}`, seeds {list(range(cfg.seeds))}, encoder `{cfg.encoder}`, device `{cfg.device}`",
+        "",
+        "| stage | status | wall time (s) |",
+        "|---|---|---|",
+    ]
+    for name, oc in outcomes.items():
+        wall = (oc.manifest or {}).get("wall_s")
+        status = oc.status if oc.status != "failed" else f"FAILED: {oc.error}"
+        lines.append(f"| {name} | {status} | {wall:.1f} |" if wall is not None else f"| {name} | {status} | – |")
+    return "\n".join(lines)
+
+
+def write_full_report(out: Path, cfg, outcomes: dict) -> str:
+    """``report.md`` and ``report.html`` from the stages' manifests; returns the markdown."""
+    from ladybot.io import write_text
+    from ladybot.tasks import TASKS
+    from ladybot.training.config import VARIANTS
+
+    def results(function: str, task: str, variant: str | None = None) -> list[dict]:
+        """Results of the stages that ran ``function`` for ``task`` (and ``variant``), in graph order."""
+        return [oc.manifest["result"] for oc in outcomes.values()
+                if oc.manifest and oc.manifest.get("function", "").endswith(f":{function}")
+                and oc.manifest["config"].get("task") == task
+                and (variant is None or oc.manifest["config"].get("variant") == variant)]
+
+    parts = ["# LaDyBot report", "",
+             f"Profile `{cfg.profile}`, {cfg.seeds} seed(s), encoder `{cfg.encoder}`. Every number below was "
+             "read from the stages' outputs in this folder; the paper's figures are the reference rows.", ""]
+    failed = [(n, oc.error) for n, oc in outcomes.items() if oc.status == "failed"]
+    if failed:
+        parts += ["## Failed stages", ""] + [f"- `{n}`: {e}" for n, e in failed] + [""]
+    for name, task in TASKS.items():
+        if name not in cfg.only:
+            continue
+        by_variant = {v: task.aggregate(r) for v in VARIANTS if (r := results("evaluate", name, v))}
+        if not by_variant:
+            continue
+        figure = next((r["figure"]["path"] for r in results("evaluate", name) if r.get("figure")), None)
+        if cfg.seeds > 1:
+            parts += [f"{task.title}: figures are means over {cfg.seeds} seeds; ± is the standard deviation over "
+                      "seeds (each seed: its own data, model and noise draws).", ""]
+        parts += [task.report_section(by_variant, figure), ""]
+    if "grasp" in cfg.only:
+        from ladybot.experiments.grasp import grasp_tables
+
+        bag, nobag = results("grasp", "tabletop", "bag"), results("grasp", "tabletop", "no-bag")
+        if bag or nobag:
+            parts += ["## Closed loop: grasping moving boxes in PyBullet", ""]
+            if cfg.seeds > 1:
+                parts += [f"Rates pooled over {cfg.seeds} seeds (each seed: its own data, model and noise draws).", ""]
+            parts += [grasp_tables([r for x in bag for r in x["rows"]] or None,
+                                   [r for x in nobag for r in x["rows"]] or None), ""]
+            lat = [x["config"]["step_latency"] for x in bag + nobag if "median_ms" in x["config"].get("step_latency", {})]
+            if lat:
+                parts += [f"Control step (window + LaDyNet + controller + IK), model mode: median "
+                          f"{lat[0]['median_ms']:.2f} ms, p99 {lat[0]['p99_ms']:.2f} ms (240 Hz leaves 4.17 ms).", ""]
+            fig = next((x.get("figure") for x in bag if x.get("figure")), None)
+            if fig:
+                parts += [f"![Figure 3: a grasp sequence, predicted future positions and selection confidence]({fig})", ""]
+    for section in EXTRA_SECTIONS:
+        text = section(out, cfg, outcomes)
+        if text:
+            parts += [text, ""]
+    parts += [environment_section(cfg, outcomes), ""]
+    md = "\n".join(parts)
+    write_text(out / "report.md", md)
+    write_text(out / "report.html", markdown_to_html(md, out))
+    return md
+
+
+EXTRA_SECTIONS: list = []  # (out, cfg, outcomes) -> markdown; grasp and hand sections register here

@@ -1,0 +1,167 @@
+"""Training configs, split by concern, and the profile presets every task fills in.
+
+A :class:`TrainConfig` is four small frozen dataclasses: :class:`ModelConfig` (the network),
+:class:`OptimConfig` (the optimiser and its schedule), :class:`LanguageConfig` (which words the
+model sees and how they are augmented), :class:`RuntimeConfig` (seed, device, threads: how it
+runs, never what it learns, apart from the seed). Each field name is unique across the four,
+so a CLI flag ``--batch-size`` maps to exactly one field (``optim.batch_size``) and
+:func:`resolve_config` takes flat overrides. A task supplies its profiles (``paper``, ``quick``)
+and its model defaults (input transform, loss weight) through the registry.
+
+Variants: ``bag`` (per data point an instruction of the named class drawn from the training
+bag), ``no-bag`` (canonical instruction only: the paper's baseline), ``no-language`` (poses and
+look-ahead only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from ladybot.errors import LadybotError
+
+VARIANTS = ("bag", "no-bag", "no-language")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The network: architecture name (``model.ARCHITECTURES``), trunk widths, input transform,
+    loss weight ``lam`` (loss = lam * MSE + CE)."""
+
+    arch: str = "mlp"
+    hidden: tuple[int, ...] = (256, 256)
+    # "integrate": increments -> positions relative to the window's last frame before the
+    # normaliser (see ladybot.model.ladynet.ModelSpec); "none": the input as it is.
+    input_transform: str = "integrate"
+    lam: float = 50.0
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """Adam with a constant learning rate; ``epochs`` full passes over fresh training windows."""
+
+    epochs: int = 200
+    batch_size: int = 512
+    lr: float = 1e-4
+
+
+@dataclass(frozen=True)
+class LanguageConfig:
+    """Which instructions the model trains on, and the encoder that embeds them.
+
+    text_mix / text_noise: language augmentation of the bag variant (not in the paper; see
+    README): with probability ``text_mix`` a data point's embedding is a random convex mix
+    (Dirichlet(1)) of its class's bag embeddings instead of one of them; then N(0, text_noise)
+    per dimension is added and the vector re-normalised.
+    """
+
+    variant: str = "bag"
+    encoder: str = "minilm"
+    encoder_path: str | None = None
+    text_mix: float = 0.5
+    text_noise: float = 0.05
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """How a run executes: the seed (data draws, initialisation, batch order), the device and
+    the torch CPU threads (0 keeps torch's default)."""
+
+    seed: int = 0
+    device: str = "auto"
+    threads: int = 0
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run needs; the defaults are the paper's table-top profile."""
+
+    profile: str = "paper"
+    model: ModelConfig = field(default_factory=ModelConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    language: LanguageConfig = field(default_factory=LanguageConfig)
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+
+    @property
+    def variant(self) -> str:
+        return self.language.variant
+
+    @property
+    def epochs(self) -> int:
+        return self.optim.epochs
+
+    @property
+    def seed(self) -> int:
+        return self.runtime.seed
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        m = dict(d["model"])
+        m["hidden"] = tuple(m["hidden"])
+        return cls(d["profile"], ModelConfig(**m), OptimConfig(**d["optim"]), LanguageConfig(**d["language"]),
+                   RuntimeConfig(**d["runtime"]))
+
+
+SECTIONS: dict[str, type] = {"model": ModelConfig, "optim": OptimConfig, "language": LanguageConfig,
+                             "runtime": RuntimeConfig}
+FLAT_FIELDS: dict[str, str] = {f.name: sec for sec, cls in SECTIONS.items() for f in fields(cls)}
+"""Flat option name -> the section that holds it (every CLI training flag is one of these)."""
+
+RUN_ONLY = ("optim.epochs", "runtime.device", "runtime.threads")
+"""Settings a resumed run may change: more epochs, another device, other threads."""
+
+
+def build_config(profile: str, values: dict[str, Any]) -> TrainConfig:
+    """A :class:`TrainConfig` from flat ``values`` (unknown names are a clear error)."""
+    bad = set(values) - set(FLAT_FIELDS)
+    if bad:
+        raise LadybotError(f"unknown training option(s): {', '.join(sorted(bad))}")
+    parts = {sec: {k: v for k, v in values.items() if FLAT_FIELDS[k] == sec} for sec in SECTIONS}
+    if "hidden" in parts["model"]:
+        parts["model"]["hidden"] = tuple(parts["model"]["hidden"])
+    cfg = TrainConfig(profile, **{sec: cls(**parts[sec]) for sec, cls in SECTIONS.items()})
+    _check(cfg)
+    return cfg
+
+
+def resolve_config(task: str = "tabletop", profile: str = "paper", **overrides) -> TrainConfig:
+    """Task ``task``'s model defaults, then its ``profile``, then ``overrides`` (``None`` ignored)."""
+    from ladybot.tasks import get_task
+
+    t = get_task(task)
+    if profile not in t.profiles:
+        raise LadybotError(f"unknown profile {profile!r} (choose from {', '.join(t.profiles)})")
+    values = {**t.model_defaults, **t.profiles[profile], **{k: v for k, v in overrides.items() if v is not None}}
+    return build_config(profile, values)
+
+
+def with_overrides(cfg: TrainConfig, **overrides) -> TrainConfig:
+    """``cfg`` with flat overrides on top (``None`` ignored)."""
+    flat = {k: v for sec in SECTIONS for k, v in asdict(getattr(cfg, sec)).items()}
+    return build_config(cfg.profile, {**flat, **{k: v for k, v in overrides.items() if v is not None}})
+
+
+def setup_key(train: dict) -> dict:
+    """The part of a stored ``train`` config that must match to resume (JSON-normalised)."""
+    import json
+
+    d = json.loads(json.dumps(train))
+    for dotted in RUN_ONLY:
+        sec, name = dotted.split(".")
+        d.get(sec, {}).pop(name, None)
+    return d
+
+
+def _check(cfg: TrainConfig) -> None:
+    if cfg.language.variant not in VARIANTS:
+        raise LadybotError(f"unknown variant {cfg.language.variant!r} (choose from {', '.join(VARIANTS)})")
+    o = cfg.optim
+    if o.epochs < 1 or o.batch_size < 1 or not (np.isfinite(o.lr) and o.lr > 0):
+        raise LadybotError("epochs, batch size and learning rate must be positive")
+    if cfg.model.input_transform not in ("integrate", "none"):
+        raise LadybotError(f"unknown input transform {cfg.model.input_transform!r} (integrate or none)")
