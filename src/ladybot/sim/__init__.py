@@ -1,0 +1,1 @@
+"""Simulation: world, arm, gripper, boxes, controller, closed-loop episode."""
