@@ -483,5 +483,7 @@ class UR5Kinematics:
         """Joint positions (6,) [rad] within the limits putting the tool point at ``position`` (3,)
         [m] with ``orientation`` (quaternion (4,) x, y, z, w, e.g. scene.TOOL_DOWN, or rotation
         (3, 3)), nearest ``q_ref`` (6,) [rad]; None when out of reach or outside the limits."""
+        if not all(map(math.isfinite, np.asarray(position, dtype=float).tolist())):
+            return None
         R06, p06 = self._flange_target(position, orientation)
         return _solve_nearest(R06.tolist(), p06.tolist(), np.asarray(q_ref, dtype=float).tolist(), *self._limits)
