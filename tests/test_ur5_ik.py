@@ -123,7 +123,7 @@ def test_round_trip_every_branch() -> None:
     sols, valid = all_solutions(T)
     assert sols.shape == (2000, 8, 6) and valid.shape == (2000, 8)
     assert np.isfinite(sols).all() and valid.any(axis=1).all()
-    assert np.all(sols >= -math.pi) and np.all(sols < math.pi)
+    assert np.all(np.abs(sols) <= math.pi)
     dp, dr = _pose_error(forward_kinematics(sols[valid]), np.repeat(T, valid.sum(axis=1), axis=0))
     assert dp < 1e-9 and dr < 1e-9, (dp, dr)
     # the original configuration is one of the branches

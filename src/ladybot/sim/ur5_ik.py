@@ -128,7 +128,7 @@ def all_solutions(T: np.ndarray, q6_free: float | np.ndarray = 0.0) -> tuple[np.
 
     Vectorised over targets and branches. T: (4, 4) or (B, 4, 4). q6_free: q6 [rad] (scalar or
     (B,)) used where the wrist is singular (sin q5 = 0: q6 is then free and joint 4 takes up
-    the rest). Returns q (8, 6) or (B, 8, 6) [rad], every angle in [-pi, pi), and valid (8,) or
+    the rest). Returns q (8, 6) or (B, 8, 6) [rad], every angle in [-pi, pi], and valid (8,) or
     (B, 8) bool: False for a branch with no solution (out of reach), whose q row is zeros.
     Branch index: 4 * shoulder + 2 * wrist + elbow.
     """
@@ -136,8 +136,9 @@ def all_solutions(T: np.ndarray, q6_free: float | np.ndarray = 0.0) -> tuple[np.
     if T.shape[-2:] != (4, 4) or T.ndim not in (2, 3):
         raise ValueError(f"T must be (4, 4) or (B, 4, 4), got {T.shape}")
     q, ok = _branches_batch(T.reshape(-1, 4, 4), np.asarray(q6_free, dtype=float).reshape(-1))
-    q = np.moveaxis((q + math.pi) % _TWO_PI - math.pi, 0, -1)
-    q = np.ascontiguousarray(np.where(ok[..., None], q, 0.0))
+    for j in (0, 1, 3, 5):  # joints 3 and 5 come from arctan2, already in [-pi, pi]
+        q[j] -= _TWO_PI * np.rint(q[j] * (1.0 / _TWO_PI))
+    q = np.ascontiguousarray(np.where(ok[..., None], np.moveaxis(q, 0, -1), 0.0))  # zeros where no solution
     return (q[0], ok[0]) if T.ndim == 2 else (q, ok)
 
 
