@@ -1,4 +1,4 @@
-"""Closed-form inverse kinematics of the UR5 (pure numpy).
+"""Closed-form inverse kinematics of the UR5 (numpy and the standard library only).
 
 The arm is described by Universal Robots' published DH parameters: frame 0 at the base with
 z0 up along joint 1, frame 6 at the tool flange with z6 along joint 6. The module-level
@@ -8,6 +8,11 @@ suction-cup tip (``tool_T``), and the joint limits.
 
 Units: metres, radians. Poses are (4, 4) homogeneous matrices; quaternions are (x, y, z, w)
 as in PyBullet. The 8 analytic branches are indexed ``4 * shoulder + 2 * wrist + elbow``.
+
+:func:`all_solutions` is numpy-vectorised over targets and branches (batches);
+:func:`inverse_kinematics` and :meth:`UR5Kinematics.ik` (one target, nearest in-limit branch)
+run the same equations on plain floats, which for a single target is several times faster
+than numpy's per-call overhead (see benchmarks/bench_ik.py); the tests check both agree.
 """
 
 from __future__ import annotations
