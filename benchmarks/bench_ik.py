@@ -34,7 +34,7 @@ import numpy as np
 import pybullet as pb
 
 import ladybot
-from ladybot.scene import HOME, TOOL_DOWN, WORKSPACE_X, WORKSPACE_Y, Scene
+from ladybot.sim.scene import HOME, TOOL_DOWN, WORKSPACE_X, WORKSPACE_Y, Scene
 from ladybot.sim.ur5_ik import UR5Kinematics, all_solutions, inverse_kinematics, nearest_solution
 
 

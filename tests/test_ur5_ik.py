@@ -13,7 +13,7 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from ladybot.scene import HOME, TOOL_DOWN, _arm_info, _load_ur5, _ur5_with_cup_urdf, robot_data_share
+from ladybot.sim.scene import HOME, TOOL_DOWN, _arm_info, _load_ur5, _ur5_with_cup_urdf, robot_data_share
 from ladybot.sim.ur5_ik import (
     A2,
     A3,
