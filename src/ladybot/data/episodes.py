@@ -45,7 +45,7 @@ ARRAY_KEYS = (
 
 @dataclass(frozen=True)
 class TabletopDataConfig:
-    """Episode generation; defaults are the paper's (and ``decisions.md``'s) values."""
+    """Episode generation; defaults are the paper's values (``docs/episodes.md``)."""
 
     episodes: int = 120
     seed: int = 0

@@ -391,7 +391,7 @@ def generate_hands(config: HandGenConfig, out_dir: str | Path) -> HandSummary:
             d.mkdir(parents=True, exist_ok=True)
             (d / SKELETON_FILE).write_text("", encoding="utf-8")
             n_empty += 1
-    meta = {"generated_by": "ladybot.hands.generate_hands", "not_fphab": True,
+    meta = {"generated_by": "ladybot.data.handgen.generate_hands", "not_fphab": True,
             "config": asdict(config)}
     (out / "ladybot_hands.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
     return HandSummary(

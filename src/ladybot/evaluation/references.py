@@ -27,7 +27,7 @@ def circle_fit(
     observed: np.ndarray, lookahead: np.ndarray, fps: float, omega_range: tuple[float, float] = (10.0, 11.0),
     n_omega: int = 41,
 ) -> np.ndarray:
-    """Fit uniform circular motion to each window and extrapolate (``decisions.md``).
+    """Fit uniform circular motion to each window and extrapolate (``docs/metrics.md``).
 
     For each signed angular speed on a grid over ``±omega_range`` the model
     ``x = cx + a cos(wt) - b sin(wt)``, ``y = cy + b cos(wt) + a sin(wt)`` is linear in

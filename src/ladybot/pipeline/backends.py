@@ -1,6 +1,6 @@
 """Where jobs run: ``local`` (a pool of worker processes) or ``ray`` (a Ray cluster).
 
-Both run :func:`ladybot.pipeline.execute` in another process, retry a job once when its
+Both run :func:`ladybot.pipeline.engine.execute` in another process, retry a job once when its
 worker fails or dies, and report the rest as failed without stopping the others.
 """
 

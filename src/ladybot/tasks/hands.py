@@ -1,6 +1,6 @@
 """The hand-action task: which action the words mean, and where the hand will be.
 
-Windows (``decisions.md``, "Hand actions"). For a sequence of ``T`` frames and current frame
+Windows (``docs/windows.md``, "Hands"). For a sequence of ``T`` frames and current frame
 ``k`` (0-based), the input is the 20 poses ``joints[k-19..k]`` relative to the reference
 ``ref = joints[k, wrist]`` (metres), shape ``(N=1, W=20, D=63)``; the look-ahead is ``L`` frames
 (1..31, fed as ``L / 30`` s); the target is ``joints[k+L] - ref`` (63,). ``k >= 19`` and

@@ -1,0 +1,56 @@
+"""Results unchanged: a fixed tiny run gives exactly the figures recorded in ``tests/fixtures/golden``.
+
+The golden files were written by the code before the architecture refactor, with the commands
+below (CPU, one thread, fixed seeds). A refactor must reproduce them to the last bit; a change
+that is meant to move a number regenerates the file in a commit that says why.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from ladybot.cli import main
+
+GOLDEN = Path(__file__).parent / "fixtures" / "golden"
+VOLATILE = {"config", "step_latency", "step_latency_median_s", "wall_s", "figure", "figure4"}
+"""Keys that hold paths, versions or timings: everything else must be equal."""
+
+
+def _numbers(obj):
+    if isinstance(obj, dict):
+        return {k: _numbers(v) for k, v in obj.items() if k not in VOLATILE}
+    if isinstance(obj, list):
+        return [_numbers(v) for v in obj]
+    return obj
+
+
+def _run_json(capsys, argv: list[str]) -> dict:
+    capsys.readouterr()
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+@pytest.mark.slow
+def test_tabletop_eval_and_grasp_unchanged(tmp_path, capsys):
+    d, r = str(tmp_path / "d"), str(tmp_path / "r")
+    assert main(["data", "tabletop", "--out", d, "--episodes", "10", "--seed", "3"]) == 0
+    assert main(["train", "tabletop", "--data", d, "--out", r, "--profile", "quick", "--epochs", "2", "--seed", "1",
+                 "--device", "cpu", "--threads", "1"]) == 0
+    ev = _run_json(capsys, ["eval", "tabletop", "--run", r, "--data", d, "--json", "--device", "cpu"])
+    assert _numbers(ev) == _numbers(json.loads((GOLDEN / "eval.json").read_text()))
+    for mode, name in (("model", "grasp.json"), ("gt", "grasp_gt.json")):
+        got = _run_json(capsys, ["grasp", "--run", r, "--data", d, "--sequences", "2", "--mode", mode, "--json"])
+        assert _numbers(got) == _numbers(json.loads((GOLDEN / name).read_text())), mode
+
+
+@pytest.mark.slow
+def test_hands_eval_unchanged(tmp_path, capsys):
+    h, r = str(tmp_path / "h"), str(tmp_path / "hr")
+    assert main(["data", "hands", "--out", h, "--subjects", "2", "--sequences-per-action", "3", "--seed", "2"]) == 0
+    assert main(["train", "hands", "--data", h, "--out", r, "--profile", "quick", "--epochs", "1", "--seed", "1",
+                 "--device", "cpu", "--threads", "1"]) == 0
+    got = _run_json(capsys, ["eval", "hands", "--run", r, "--data", h, "--json", "--device", "cpu"])
+    assert _numbers(got) == _numbers(json.loads((GOLDEN / "hands.json").read_text()))
