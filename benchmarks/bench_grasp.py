@@ -30,8 +30,10 @@ from ladybot.sim.controller import (
 )
 from ladybot.sim.episode import GroundTruthPredictor, run_episode
 from ladybot.sim.scene import Scene
+from ladybot.sim.world import BOX_HALF_HEIGHT, DT
 
-T, DT, Z = 400, 1.0 / 240.0, 0.0175
+T = 400
+Z = BOX_HALF_HEIGHT
 
 
 def _episode(seed: int) -> np.ndarray:
@@ -96,7 +98,7 @@ def bench(episodes: int) -> dict:
     ik = []
     for a in ee[:500]:
         tic = time.perf_counter()
-        scene.command_position(a)
+        scene.arm.command_position(a)
         ik.append(time.perf_counter() - tic)
     scene.reset()
     phys = []

@@ -20,8 +20,10 @@ from ladybot.sim.episode import (
     wilson_interval,
 )
 from ladybot.sim.scene import Scene
+from ladybot.sim.world import BOX_HALF_HEIGHT, DT
 
-T, DT, Z = 400, 1.0 / 240.0, 0.0175
+T = 400
+Z = BOX_HALF_HEIGHT
 LINEAR, CIRCULAR, REST = 0, 1, 2
 
 

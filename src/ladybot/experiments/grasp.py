@@ -45,6 +45,7 @@ from ladybot.report.paper import GRASP_COLUMNS, TABLE3, TABLE5
 from ladybot.sim.controller import ControllerConfig
 from ladybot.sim.episode import DEADLINE_FRAME, OUTCOMES, WINDOW, GroundTruthPredictor, StepInfo, run_episode, wilson_interval
 from ladybot.sim.scene import Scene
+from ladybot.sim.world import FPS
 from ladybot.tasks.tabletop import NOISE_LEVELS, LoadedRun, open_run, parse_noise
 from ladybot.windows.base import observed_to_input
 
@@ -574,7 +575,7 @@ def record_episode(
 ) -> dict:
     """GIF of one test-split episode rendered headless every ``every``-th frame at ``size`` (W, H)."""
     t = _traced_episode(run_dir, data_dir, episode, instruction, mode, noise, seed, device, (), every, size, size)
-    path = record_gif(t["gif"], out, fps=240.0 / every / 4)  # 4x slower than real time
+    path = record_gif(t["gif"], out, fps=FPS / every / 4)  # 4x slower than real time
     r = t["result"]
     return {"path": path, "frames": len(t["gif"]), "outcome": r.outcome, "reason": r.reason}
 
@@ -644,7 +645,7 @@ def figure3(
     out = {"path": str(out_png), "episode": episode, "instruction": ins.text, "outcome": r.outcome,
            "reason": r.reason, "grasp_frame": r.grasp_frame, "steps": [s for s in snap if s in t["snaps"]]}
     if record:
-        out["record"] = record_gif(t["gif"], record, fps=240.0 / record_every / 4)
+        out["record"] = record_gif(t["gif"], record, fps=FPS / record_every / 4)
     return out
 
 

@@ -1,7 +1,7 @@
 """The paper's look-ahead feedback controller (eq. 6 and 7) and the approach-from-above logic.
 
-Everything here is pure numpy: state in, command out. The scene (``ladybot.scene``) turns the
-commanded end-effector position into joint targets; the grasp loop (``ladybot.grasp``) wires
+Everything here is pure numpy: state in, command out. The arm (``ladybot.sim.arm``) turns the
+commanded end-effector position into joint targets; the episode loop (``ladybot.sim.episode``) wires
 prediction, controller and scene together.
 
 Eq. 6, look-ahead time::
@@ -20,7 +20,7 @@ Eq. 7, feedback step::
 step. Far from the target (``beta / t_L < 1``) the command leads the cup by ``beta / alpha``
 metres whatever the distance; within that distance the command is the aim point itself
 (fraction 1). The command is a position set-point for the arm (IK, then a speed- and
-acceleration-limited joint reference the motors track, see ``ladybot.scene``), so the lead
+acceleration-limited joint reference the motors track, see ``ladybot.sim.arm``), so the lead
 decides how hard the arm is driven: a lead under the joints' braking distance
 (about 0.1 m at 180 deg/s and 40 rad/s^2) slows the arm down.
 
@@ -64,12 +64,7 @@ from enum import Enum
 import numpy as np
 
 from ladybot.errors import LadybotError
-
-DT = 1.0 / 240.0
-"""Control and simulation period [s]."""
-
-BOX_HALF_HEIGHT = 0.0175
-"""Half the pudding box's height [m] (0.035 m lying on its largest face)."""
+from ladybot.sim.world import BOX_HALF_HEIGHT, DT
 
 
 @dataclass(frozen=True)

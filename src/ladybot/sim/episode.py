@@ -35,7 +35,8 @@ from ladybot.sim.controller import (
     lookahead_frames,
     lookahead_time,
 )
-from ladybot.sim.scene import Scene, SceneFault
+from ladybot.sim.scene import Command as SceneCommand
+from ladybot.sim.scene import Scene
 
 WINDOW = 50
 """Frames of motion in a window; the observed window holds WINDOW + 1 positions."""
@@ -262,66 +263,63 @@ def _simulate(
     max_speed = 0.0
     t0 = time.perf_counter()
     frame_aware = isinstance(predictor, FrameAware)
-    try:
-        while True:
-            k = scene.frame
-            scores = future = None
-            if k >= WINDOW and phase is Phase.APPROACH:
-                if k > deadline:
-                    fault = f"no box grasped by frame {deadline}"
-                    break
-                tic = time.perf_counter()
-                window = observed_all[:, k - WINDOW : k + 1]
-                p_ee = scene.cup_position()
-                if frame_aware:
-                    predictor.set_frame(k)
-                if chosen is None:
-                    s0, _ = _check_prediction(
-                        *predictor.predict(window, config.max_lookahead_frames * config.dt), n
-                    )
-                    chosen = int(np.argmax(s0))
-                t_l = lookahead_time(
-                    p_ee, window[chosen, -1], config.alpha,
-                    config.min_lookahead_frames, config.max_lookahead_frames, config.dt,
+    obs = scene.observe()
+    while True:
+        k = obs.frame
+        scores = future = None
+        command = SceneCommand()
+        if k >= WINDOW and phase is Phase.APPROACH:
+            if k > deadline:
+                fault = f"no box grasped by frame {deadline}"
+                break
+            tic = time.perf_counter()
+            window = observed_all[:, k - WINDOW : k + 1]
+            p_ee = obs.cup
+            if frame_aware:
+                predictor.set_frame(k)
+            if chosen is None:
+                s0, _ = _check_prediction(
+                    *predictor.predict(window, config.max_lookahead_frames * config.dt), n
                 )
-                scores, future = _check_prediction(*predictor.predict(window, t_l), n)
-                chosen = int(np.argmax(scores))
-                touching = bool(scene.touching_boxes())
-                cmd = grasp_command(phase, p_ee, future, t_l, touching, None, config, prev_cmd)
-                prev_cmd = cmd.position
-                if cmd.suction:
-                    attached = scene.suction_on()
-                    if attached is not None:
-                        phase, lift_from, grasp_frame = Phase.LIFT, p_ee, k
-                if phase is Phase.APPROACH:
-                    scene.command_position(cmd.position)
-                lat_log.append(time.perf_counter() - tic)
-                frames.append(k)
-                scores_log.append(scores)
-                pred_log.append(future)
-                chosen_log.append(chosen)
-                ee_log.append(p_ee)
-                la_log.append(lookahead_frames(t_l, config.dt))
-            if phase is Phase.LIFT:
-                if lift_steps >= config.lift_frames:
-                    break
-                p_ee = scene.cup_position()
-                cmd = grasp_command(phase, p_ee, lift_from, 1.0, True, lift_from, config)
-                scene.command_position(cmd.position)
-                lift_steps += 1
-            scene.step()
-            _, dq = scene.joint_state()
-            max_speed = max(max_speed, float(np.max(np.abs(dq))))
-            if on_step is not None:
-                on_step(scene, StepInfo(k, phase, scores, future))
-    except SceneFault as exc:
-        fault = str(exc)
-    held = scene.held
+                chosen = int(np.argmax(s0))
+            t_l = lookahead_time(
+                p_ee, window[chosen, -1], config.alpha,
+                config.min_lookahead_frames, config.max_lookahead_frames, config.dt,
+            )
+            scores, future = _check_prediction(*predictor.predict(window, t_l), n)
+            chosen = int(np.argmax(scores))
+            cmd = grasp_command(phase, p_ee, future, t_l, bool(obs.touching), None, config, prev_cmd)
+            prev_cmd = cmd.position
+            if cmd.suction:  # the cup touches a box: suction on attaches it, the lift starts now
+                phase, lift_from, grasp_frame = Phase.LIFT, p_ee, k
+            else:
+                command = SceneCommand(cmd.position, False)
+            lat_log.append(time.perf_counter() - tic)
+            frames.append(k)
+            scores_log.append(scores)
+            pred_log.append(future)
+            chosen_log.append(chosen)
+            ee_log.append(p_ee)
+            la_log.append(lookahead_frames(t_l, config.dt))
+        if phase is Phase.LIFT:
+            if lift_steps >= config.lift_frames:
+                break
+            cmd = grasp_command(phase, obs.cup, lift_from, 1.0, True, lift_from, config)
+            command = SceneCommand(cmd.position, True)
+            lift_steps += 1
+        obs, terminated, _, info = scene.step(command)
+        if terminated:
+            fault = info["fault"]
+            break
+        max_speed = max(max_speed, float(np.max(np.abs(obs.dq))))
+        if on_step is not None:
+            on_step(scene, StepInfo(k, phase, scores, future))
+    held = obs.held
     outcome, reason = classify_outcome(
-        held, scene.box_positions(), scene.cup_position(), target_index,
+        held, obs.boxes, obs.cup, target_index,
         min_height=config.box_half_height + 0.5 * config.lift_height, fault=fault,
     )
-    sim_frames = scene.frame
+    sim_frames = obs.frame
     return EpisodeResult(
         outcome=outcome,
         reason=reason,
