@@ -96,10 +96,10 @@ def main() -> None:
     paths["fast_numpy"] = latency(lambda: fast.predict(observed, look))
     paths["fast_numpy_prime"] = latency(lambda: fast.prime(emb_np), n=500)
 
-    from ladybot.experiments.grasp import LaDyNetPredictor
-    from ladybot.tasks.tabletop import LoadedRun
+    from ladybot.predictors.ladynet import LaDyNetPredictor
+    from ladybot.predictors.network import LoadedRun
     from ladybot.training.runs import Run
-    from ladybot.windows.base import WindowConfig
+    from ladybot.windows.base import TABLETOP_WINDOW
 
     class _Enc:
         name, key, dim = "bench", "bench-0", spec.embed_dim
@@ -107,8 +107,8 @@ def main() -> None:
         def encode(self, texts):
             return np.repeat(emb_np[None], len(texts), 0)
 
-    lr = LoadedRun(Run(Path("bench"), {"train": {}}, model, torch.device("cpu")), WindowConfig(), _Enc(),
-                   ("linear", "circular"))
+    lr = LoadedRun(Run(Path("bench"), {"train": {}}, model, torch.device("cpu")), TABLETOP_WINDOW, _Enc(),
+                   ("linear", "circular"), "tabletop")
     adapter = LaDyNetPredictor(lr, "pick the sliding box")
     paths["grasp_adapter"] = latency(lambda: adapter.predict(observed, look))
 

@@ -157,18 +157,32 @@ def test_filter_predictor_is_recursive_in_the_loop_and_matches_the_batch_filter(
 
 def test_fit_on_training_uses_the_training_split_and_caches_on_disk(small_data, tmp_path, monkeypatch):
     from ladybot.predictors import tabletop_filters as tf
-    from ladybot.windows.base import WindowConfig
+    from ladybot.windows.base import TABLETOP_WINDOW
 
     d, _, _ = small_data
     monkeypatch.setenv("LADYBOT_CACHE", str(tmp_path))
     monkeypatch.setattr(tf, "_FITS", {})
-    params, record = tf.fit_on_training(d, WindowConfig(), 0.01, per_class=200)
+    params, record = tf.fit_on_training(d, TABLETOP_WINDOW, 0.01, per_class=200)
     assert record["split"] == "train" and record["windows"] == {"linear": 200, "circular": 200}
     assert 0.009 < params.r < 0.011  # the training windows' noise, measured
     files = list((tmp_path / "filters").glob("*.json"))
     assert len(files) == 1
     monkeypatch.setattr(tf, "_FITS", {})
-    again, _ = tf.fit_on_training(d, WindowConfig(), 0.01, per_class=200)  # read back from disk
+    again, _ = tf.fit_on_training(d, TABLETOP_WINDOW, 0.01, per_class=200)  # read back from disk
     assert again == params
-    other, _ = tf.fit_on_training(d, WindowConfig(), 0.001, per_class=200)  # another noise: another fit
+    other, _ = tf.fit_on_training(d, TABLETOP_WINDOW, 0.001, per_class=200)  # another noise: another fit
     assert len(list((tmp_path / "filters").glob("*.json"))) == 2 and other.r < 0.002
+
+
+def test_filters_are_registered_closed_loop_predictors():
+    import ladybot.predictors.tabletop_filters  # noqa: F401
+    from ladybot.predictors.base import PREDICTORS, make_predictor
+    from ladybot.predictors.tabletop_filters import FilterPredictor
+
+    with pytest.raises(Exception, match="unknown predictor"):
+        make_predictor("particle", None, "x")  # (imports every built-in predictor first)
+    assert {"ladynet", "kalman_cv", "imm", "imm_language"} <= set(PREDICTORS)
+    pred = FilterPredictor(object(), "imm", FilterParams())
+    pred.state, pred.last = "something", np.zeros((3, 3))
+    pred.reset()
+    assert pred.state is None and pred.last is None

@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from ladybot.evaluation.metrics import Prediction, circle_fit, constant_velocity, pose_errors, predict, score, switch_rate
+from ladybot.evaluation.metrics import pose_errors, score, switch_rate
+from ladybot.evaluation.references import circle_fit, constant_velocity
+from ladybot.predictors.network import Prediction, predict
 from ladybot.windows.base import Windows
 
 
@@ -97,17 +99,22 @@ def test_predict_batches_softmaxes_and_picks_the_argmax():
     assert np.allclose(p.offset, np.repeat(np.arange(5)[:, None] / 10, 3, 1), atol=1e-7)
 
 
-def test_fixed_test_windows_are_identical_across_variants_and_runs(small_data, tmp_path):
-    from ladybot.tasks.tabletop import open_run, test_windows, train_tabletop
-    from ladybot.training.loop import resolve_config
+def test_fixed_test_windows_are_identical_across_variants_and_runs(small_data, tmp_path, fake_encoder):
+    from ladybot.predictors.network import open_run
+    from ladybot.tasks.base import Fold
+    from ladybot.tasks.tabletop import TabletopTask
+    from ladybot.training.config import resolve_config
+    from ladybot.training.loop import train
 
     d, _, _ = small_data
+    task = TabletopTask()
     windows = []
     for variant in ("bag", "no-language"):
         cfg = resolve_config("tabletop", "quick", variant=variant, epochs=1, device="cpu", threads=1)
-        train_tabletop(d, tmp_path / variant, cfg, progress=False)
-        lr = open_run(tmp_path / variant, "cpu")
-        windows += [test_windows(d, lr.wcfg, 0.01)[1], test_windows(d, lr.wcfg, 0.01)[1]]
+        train(task, d, tmp_path / variant, cfg, encoder=fake_encoder, progress=False)
+        lr = open_run(tmp_path / variant, "tabletop", "cpu", encoder=fake_encoder)
+        for _ in range(2):  # two evaluations of the same run, each from a fresh load of the data
+            windows.append(task.eval_windows(task.load(d), Fold(None), lr.spec, 0.01)[0])
     first = windows[0]
     for w in windows[1:]:
         for name in ("x", "lookahead", "frame", "episode", "label", "future", "anchor", "observed"):

@@ -15,12 +15,13 @@ from pathlib import Path
 
 from ladybot.data.episodes import TARGET_CLASSES
 from ladybot.errors import LadybotError
-from ladybot.experiments.grasp import LaDyNetPredictor, _check_data, _config, _latency_summary, _run_rows, check_run
+from ladybot.experiments.grasp import _check_data, _config, _latency_summary, _run_rows
 from ladybot.language.instructions import Instruction, load_bags
 from ladybot.predictors.filters import FILTERS
+from ladybot.predictors.ladynet import LaDyNetPredictor, check_run
+from ladybot.predictors.network import open_run
 from ladybot.predictors.tabletop_filters import FilterPredictor, fit_on_training, ground_class
 from ladybot.sim.controller import ControllerConfig
-from ladybot.tasks.tabletop import open_run
 
 GRASP_FILTERS = ("imm", "imm_language")
 """Filters of the default suite (the CV Kalman filter can be asked for)."""
@@ -44,7 +45,7 @@ def filter_grasp_suite(
     if bad:
         raise LadybotError(f"unknown filter(s) {', '.join(bad)} (choose from {', '.join(FILTERS)})")
     ccfg = config or ControllerConfig()
-    lr = open_run(run_dir, device)
+    lr = open_run(run_dir, "tabletop", device)
     check_run(lr)
     meta = _check_data(lr, data_dir)
     bags = load_bags("tabletop")
@@ -61,7 +62,7 @@ def filter_grasp_suite(
         for name in filters:
             for noise in noises:
                 def make(run, ins, sigma, name=name):
-                    params, record = fit_on_training(data_dir, run.wcfg, sigma)
+                    params, record = fit_on_training(data_dir, run.spec, sigma)
                     fits[f"{sigma:g}"] = {"params": params.to_dict(), "fit": record}
                     return FilterPredictor(LaDyNetPredictor(run, ins), name, params, grounded[ins.text])
 

@@ -22,6 +22,7 @@ import numpy as np
 from ladybot.data.episodes import TARGET_CLASSES, load_split, read_meta
 from ladybot.evaluation.metrics import pose_errors
 from ladybot.language.instructions import InstructionBags
+from ladybot.predictors.base import register_predictor
 from ladybot.predictors.filters import (
     FILTERS,
     IMM,
@@ -31,7 +32,8 @@ from ladybot.predictors.filters import (
     fit_filter_params,
     language_prior,
 )
-from ladybot.windows.base import WindowConfig, Windows, tabletop_windows
+from ladybot.windows.base import Windows, WindowSpec
+from ladybot.windows.tabletop import tabletop_windows
 
 FIT_SEED = 20_251_101  # training windows the filter parameters are fitted on
 FIT_WINDOWS_PER_CLASS = 600
@@ -40,7 +42,7 @@ _FITS: dict[str, tuple[FilterParams, dict]] = {}
 
 
 def fit_on_training(
-    data_dir: str | Path, wcfg: WindowConfig, noise_sigma: float, per_class: int = FIT_WINDOWS_PER_CLASS,
+    data_dir: str | Path, wcfg: WindowSpec, noise_sigma: float, per_class: int = FIT_WINDOWS_PER_CLASS,
 ) -> tuple[FilterParams, dict]:
     """Filter parameters fitted on ``per_class`` training windows per class.
 
@@ -143,6 +145,12 @@ class FilterPredictor:
         self.last: np.ndarray | None = None  # (N, 3) newest measurement fed to the state
         self.steps = 0  # recursive steps taken (for tests and benchmarks)
 
+    def reset(self) -> None:
+        """Forget the tracks (a new episode starts from its first window)."""
+        self.state, self.last = None, None
+        if hasattr(self.ladynet, "reset"):
+            self.ladynet.reset()
+
     def _track(self, obs: np.ndarray) -> None:
         if self.state is not None and self.last is not None and self.last.shape == obs[:, -1].shape:
             if np.array_equal(obs[:, -1], self.last):
@@ -170,20 +178,39 @@ class FilterPredictor:
         return scores, np.r_[xy, obs[choice, :, 2].mean()]
 
 
-def evaluate_filters(lr, data_dir: str | Path, w: Windows, noise_sigma: float, bags: InstructionBags) -> dict:
-    """Fit the filters on the training split, ground each class's canonical instruction, and
-    measure every filter on the test windows ``w`` (the named box).
+def evaluate_filters(
+    data_dir: str | Path, w: Windows, spec: WindowSpec, noise_sigma: float, classes: tuple[str, ...],
+) -> dict:
+    """Fit the filters on the training split and measure them on the test windows ``w`` (the
+    named box, like the other references). The language IMM is primed with the class each
+    row names (the evaluation set gives it; in the grasp loop it is grounded from the words).
 
-    ``lr``: the :class:`~ladybot.tasks.tabletop.LoadedRun` whose encoder grounds the words (the
-    default MiniLM for a run without language). Returns ``{"reference": {cls: {...}},
-    "params": {...}, "fit": {...}, "grounded": {cls: cls}}``.
+    Returns ``{"reference": {cls: {f"{name}_m"}}, "params": {...}, "fit": {...}, "grounded": {cls: cls}}``.
     """
-    params, record = fit_on_training(data_dir, lr.wcfg, noise_sigma)
-    encoder = lr.encoder
-    if encoder is None:
-        from ladybot.language.encoders import make_encoder
-
-        encoder = make_encoder("minilm")
-    grounded = {c: ground_class(encoder, bags.canonical[c], bags) for c in lr.classes}
-    return {"reference": filter_references(w, params, lr.classes, grounded), "params": params.to_dict(),
+    params, record = fit_on_training(data_dir, spec, noise_sigma)
+    grounded = {c: c for c in classes}
+    return {"reference": filter_references(w, params, classes, grounded), "params": params.to_dict(),
             "fit": record, "grounded": grounded}
+
+
+def _factory(name: str):
+    def make(loaded_run, instruction, *, data: str | Path, noise_sigma: float = 0.0) -> FilterPredictor:
+        """LaDyNet selects; filter ``name`` fitted on ``data``'s training split at ``noise_sigma``."""
+        from ladybot.language.instructions import Instruction, load_bags
+        from ladybot.predictors.ladynet import LaDyNetPredictor
+
+        text = instruction.text if isinstance(instruction, Instruction) else instruction
+        params, _ = fit_on_training(data, loaded_run.spec, noise_sigma)
+        encoder = loaded_run.encoder
+        if encoder is None:
+            from ladybot.language.encoders import make_encoder
+
+            encoder = make_encoder("minilm")
+        grounded = ground_class(encoder, text, load_bags("tabletop"))
+        return FilterPredictor(LaDyNetPredictor(loaded_run, instruction), name, params, grounded)
+
+    return make
+
+
+for _name in FILTERS:
+    register_predictor(_name, _factory(_name))
