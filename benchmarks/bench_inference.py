@@ -153,10 +153,33 @@ def main() -> None:
     paths["imm_step"] = latency(lambda: (tracker.step(observed[:, -1, :2]), tracker.extrapolate(np.full(3, 72.0))),
                                 n=1000)
     res["batch1"] = paths
+    # training cost: one optimiser step on a batch of 512 windows, mlp and fitres interleaved
+    train_ms = {}
+    for arch in ("mlp", "fitres"):
+        net, nspec = _model(arch, None)
+        net.train()
+        opt = torch.optim.Adam(net.parameters(), lr=1e-4)
+        g = torch.Generator().manual_seed(0)
+        batch = {"pose": 0.003 * torch.randn(512, nspec.pose_features, generator=g),
+                 "lookahead_s": torch.rand(512, generator=g) * 0.625,
+                 "embedding": torch.nn.functional.normalize(torch.randn(512, nspec.embed_dim, generator=g), dim=1),
+                 "label": torch.randint(0, 3, (512,), generator=g), "target": 0.01 * torch.randn(512, 3, generator=g)}
+
+        def step(net=net, opt=opt, batch=batch):
+            loss, _ = net(batch)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+
+        train_ms[arch] = {k: v / 1e3 if k.endswith("_us") else v for k, v in latency(step, n=60, warm=5).items()}
+    res["train_step_512"] = {a: {"median_ms": v["median_us"], "p99_ms": v["p99_us"], "n": v["n"]}
+                             for a, v in train_ms.items()}
     res["target_us"] = 50.0
     Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
     for k, v in paths.items():
         print(f"{k:<24} " + (f"median {v['median_us']:8.1f} us   p99 {v['p99_us']:8.1f} us" if isinstance(v, dict) else v))
+    for k, v in res["train_step_512"].items():
+        print(f"train step 512 {k:<9} median {v['median_ms']:8.1f} ms   p99 {v['p99_ms']:8.1f} ms")
 
 
 if __name__ == "__main__":
