@@ -8,6 +8,7 @@ import pytest
 
 from ladybot.cli import main
 from ladybot.data.episodes import TabletopDataConfig, write_dataset
+from ladybot.training.runs import weights_path
 
 
 def _err(capsys) -> str:
@@ -117,9 +118,9 @@ def test_data_of_another_hash_is_refused(trained, tmp_path, capsys):
 def test_corrupt_checkpoint_and_unknown_encoder(trained, tmp_path, capsys):
     run = tmp_path / "run"
     shutil.copytree(trained / "run", run)
-    (run / "model.safetensors").write_bytes(b"\x00" * 20)
+    weights_path(run).write_bytes(b"\x00" * 20)
     assert main(["eval", "tabletop", "--run", str(run), "--data", str(trained / "data")]) == 2
-    assert "corrupt checkpoint" in _err(capsys)
+    assert "fails its SHA-256 check" in _err(capsys)
     assert main(["train", "tabletop", "--data", str(trained / "data"), "--out", str(tmp_path / "r2"),
                  "--encoder", "glove", "--epochs", "1"]) == 2
     assert "unknown encoder" in _err(capsys)

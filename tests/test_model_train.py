@@ -8,7 +8,7 @@ from ladybot.errors import LadybotError
 from ladybot.language.instructions import load_bags
 from ladybot.model.ladynet import LaDyNetMLP, ModelSpec
 from ladybot.training.loop import expand_classes, resolve_config, sample_embeddings, text_table, train
-from ladybot.training.runs import WEIGHTS, load_run
+from ladybot.training.runs import load_run, weights_path
 from ladybot.windows.base import WindowConfig, tabletop_windows
 
 
@@ -112,7 +112,7 @@ def test_checkpoint_round_trip_is_exact(tmp_path, fake_encoder):
     run = load_run(tmp_path / "run", "cpu")
     from safetensors.torch import load_file
 
-    saved = load_file(str(tmp_path / "run" / WEIGHTS))
+    saved = load_file(str(weights_path(tmp_path / "run")))
     for k, v in run.model.state_dict().items():
         assert torch.equal(v.cpu(), saved[k])
     assert float(run.model.fitted) == 1.0
@@ -152,10 +152,11 @@ def test_corrupt_and_mismatched_checkpoints_are_clear_errors(tmp_path, fake_enco
     conf = json.loads(conf_path.read_text())
     conf["model"]["embed_dim"] = 16  # as if trained with another encoder size
     conf_path.write_text(json.dumps(conf))
-    with pytest.raises(LadybotError, match="shape"):
+    with pytest.raises(LadybotError, match="not the config these weights were trained with"):
         load_run(tmp_path / "run", "cpu")
-    (tmp_path / "run" / WEIGHTS).write_bytes(b"not a safetensors file")
-    with pytest.raises(LadybotError, match="corrupt"):
+    conf_path.write_text(json.dumps({**conf, "model": json.loads(conf_path.read_text())["model"] | {"embed_dim": 8}}))
+    weights_path(tmp_path / "run").write_bytes(b"not a safetensors file")
+    with pytest.raises(LadybotError, match="SHA-256"):
         load_run(tmp_path / "run", "cpu")
     with pytest.raises(LadybotError, match="not a run directory"):
         load_run(tmp_path / "nothing", "cpu")

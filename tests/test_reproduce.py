@@ -11,6 +11,7 @@ from ladybot.cli import main
 from ladybot.errors import LadybotError
 from ladybot.pipeline.backends import LocalBackend
 from ladybot.pipeline.engine import KINDS, Graph, Job, ReproduceConfig, check_out, reproduce, run_graph
+from ladybot.training.runs import weights_path
 
 TINY = ReproduceConfig(only=("tabletop",), episodes=10, epochs=1)
 
@@ -24,7 +25,7 @@ def _results(out: Path) -> dict:
 
 
 def _weights(out: Path) -> dict:
-    return {d.name: load_file(str(d / "model.safetensors")) for d in sorted(out.glob("train-*"))}
+    return {d.name: load_file(str(weights_path(d))) for d in sorted(out.glob("train-*"))}
 
 
 def _same_weights(a: dict, b: dict) -> bool:

@@ -1,7 +1,11 @@
-"""Small file helpers: atomic writes and content hashes.
+"""Small file helpers: atomic writes, validated reads and content hashes.
 
-Every file the package writes goes through a temporary file in the same folder and an
-``os.replace``, so an interrupted run never leaves a half-written checkpoint or table.
+Every file the package writes goes through a temporary file in the same folder, is flushed to
+disk and renamed with ``os.replace``, so an interrupted run (Ctrl-C, kill -9, a full disk)
+never leaves a half-written checkpoint or table: the old file or the new one, never a mix.
+New files get the usual ``0666 & ~umask`` mode (``mkstemp`` alone would give 0600).
+Every JSON file the package reads goes through :func:`read_json`: a missing, non-UTF-8,
+malformed or wrongly typed file is a :class:`~ladybot.errors.LadybotError`, never a traceback.
 """
 
 from __future__ import annotations
@@ -16,20 +20,97 @@ from typing import Any
 
 import numpy as np
 
+from ladybot.errors import LadybotError
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_MODE = 0o666 & ~_umask()
+
 
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp_path)`` then rename the temporary file onto ``path``."""
     path = Path(path)
+    if path.is_dir():
+        raise LadybotError(f"{path}: is a folder, cannot write a file there")
+    if path.parent.exists() and not path.parent.is_dir():
+        raise LadybotError(f"{path.parent}: is a file, not a folder")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
         write(Path(tmp))
+        os.chmod(tmp, _MODE)  # after write: some writers (safetensors) create the file anew
+        _fsync(tmp)
         os.replace(tmp, path)
+        _fsync_dir(path.parent)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def _fsync(path: str | Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # some file systems do not open folders
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def read_text(path: str | Path, what: str = "file") -> str:
+    """A UTF-8 text file (a leading BOM is dropped); unreadable or not UTF-8 -> LadybotError."""
+    path = Path(path)
+    if not path.is_file():
+        raise LadybotError(f"{path}: no such {what}")
+    try:
+        return path.read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise LadybotError(f"{path}: not UTF-8 text (byte {e.start})") from None
+    except OSError as e:
+        raise LadybotError(f"{path}: cannot read ({e.strerror or e})") from None
+
+
+def read_json(path: str | Path, what: str = "file", kind: type = dict) -> Any:
+    """A JSON file whose top level is ``kind`` (default an object); anything else -> LadybotError."""
+    path = Path(path)
+    text = read_text(path, what)
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise LadybotError(f"{path}: malformed JSON ({e.msg}, line {e.lineno})") from None
+    except RecursionError:
+        raise LadybotError(f"{path}: JSON nested too deeply") from None
+    if not isinstance(obj, kind):
+        raise LadybotError(f"{path}: expected a JSON {'object' if kind is dict else kind.__name__}, "
+                           f"got {type(obj).__name__}")
+    return obj
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def write_text(path: str | Path, text: str) -> Path:
@@ -40,6 +121,13 @@ def write_text(path: str | Path, text: str) -> Path:
 def write_json(path: str | Path, obj: Any) -> Path:
     """Atomically write pretty JSON (numpy scalars and arrays become plain values)."""
     return write_text(path, json.dumps(to_jsonable(obj), indent=2, sort_keys=False) + "\n")
+
+
+def write_figure(path: str | Path, fig, **savefig_kwargs) -> Path:
+    """Atomically save a matplotlib figure; the format follows ``path``'s suffix (PNG if none)."""
+    path = Path(path)
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    return atomic_write(path, lambda p: fig.savefig(p, format=fmt, **savefig_kwargs))
 
 
 def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray]) -> Path:

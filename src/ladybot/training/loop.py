@@ -20,12 +20,15 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from ladybot import __version__
+from ladybot import __version__, progress
 from ladybot.errors import LadybotError
-from ladybot.io import write_json, write_text
 from ladybot.language.instructions import InstructionBags
+from ladybot.lock import folder_lock
 from ladybot.model.ladynet import ModelSpec, build_model
-from ladybot.training.runs import CONFIG, LOG, STATE, load_weights, pick_device, read_config, save_checkpoint
+from ladybot.training.checkpoint import check_run_folder, write_checkpoint
+from ladybot.training.resume import check_epoch, resume_point
+from ladybot.training.runs import pick_device
+from ladybot.validate import check_train_config
 from ladybot.windows.base import Windows
 
 VARIANTS = ("bag", "no-bag", "no-language")
@@ -83,8 +86,7 @@ def resolve_config(task: str, profile: str = "paper", **overrides) -> TrainConfi
     cfg = replace(TrainConfig(), profile=profile, **values)
     if cfg.variant not in VARIANTS:
         raise LadybotError(f"unknown variant {cfg.variant!r} (choose from {', '.join(VARIANTS)})")
-    if cfg.epochs < 1 or cfg.batch_size < 1 or cfg.lr <= 0:
-        raise LadybotError("epochs, batch size and learning rate must be positive")
+    check_train_config(cfg)
     return cfg
 
 
@@ -236,33 +238,24 @@ def train(
     torch.manual_seed(cfg.seed)
     model = build_model(spec).to(device)
     optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    start = 0
-    if (run_dir / CONFIG).exists():
-        old = read_config(run_dir)
-        if not _same_setup(old, config):
-            raise LadybotError(
-                f"{run_dir}: holds a run with another setup (data, variant, encoder or "
-                "hyper-parameters); choose a new --out or delete it"
-            )
-        if (run_dir / STATE).exists():
-            try:
-                state = torch.load(run_dir / STATE, map_location=device, weights_only=True)
-            except Exception as e:  # torch raises several types for a damaged pickle
-                raise LadybotError(f"{run_dir / STATE}: unreadable training state ({e})") from None
-            load_weights(run_dir, model)
-            model.to(device)
-            optimiser.load_state_dict(state["optimiser"])
-            start = int(state["epoch"])
-    else:
+
+    def fit_normaliser() -> None:
         fit = to_batch(probe, choose_classes(probe, np.random.default_rng([cfg.seed, 2])), None, device)
         model.fit_normaliser(fit["pose"], fit["lookahead_s"], fit["target"])
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_json(run_dir / CONFIG, config)
-    log_lines = _read_log(run_dir)[:start]
-    write_text(run_dir / LOG, "".join(json.dumps(r) + "\n" for r in log_lines))
-    if start >= cfg.epochs:
-        return config
-    bar = tqdm(range(start, cfg.epochs), desc=f"train {cfg.variant}", disable=not progress,
+
+    check_run_folder(run_dir, "run")
+    with folder_lock(run_dir, "run folder"):
+        start, log_lines = resume_point(run_dir, config, model, optimiser, _same_setup, fit_normaliser)
+        if start < cfg.epochs:
+            _epochs(run_dir, model, optimiser, make_windows, table, cfg, device, start, log_lines, progress)
+    return config
+
+
+def _epochs(run_dir: Path, model, optimiser, make_windows, table: TextTable, cfg: TrainConfig, device: torch.device,
+            start: int, log_lines: list[dict], progress_bar: bool) -> None:
+    """Epochs ``start .. cfg.epochs - 1``, each checkpointed (weights, optimiser, log, manifest)."""
+    t_start = time.perf_counter()
+    bar = tqdm(range(start, cfg.epochs), desc=f"train {cfg.variant}", disable=not progress_bar,
                initial=start, total=cfg.epochs)
     for epoch in bar:
         t0 = time.perf_counter()
@@ -282,22 +275,11 @@ def train(
                 sums[k] = sums.get(k, 0.0) + v
             steps += 1
         row = {"epoch": epoch + 1, **{k: v / steps for k, v in sums.items()}, "seconds": time.perf_counter() - t0}
+        check_epoch(run_dir, row, model, epoch + 1)
         log_lines.append(row)
-        save_checkpoint(run_dir, model, optimiser, epoch + 1)
-        with open(run_dir / LOG, "a", encoding="utf-8") as f:
-            f.write(json.dumps(row) + "\n")
+        write_checkpoint(run_dir, model, optimiser, epoch + 1, log_lines)
+        done = epoch + 1 - start
+        progress.report(run=run_dir.name, epoch=epoch + 1, epochs=cfg.epochs,
+                        eta_s=(time.perf_counter() - t_start) / done * (cfg.epochs - epoch - 1))
         bar.set_postfix(loss=f"{row['loss']:.3f}", acc=f"{row['acc']:.3f}")
-    return config
 
-
-def _read_log(run_dir: Path) -> list[dict]:
-    path = run_dir / LOG
-    if not path.exists():
-        return []
-    rows = []
-    for line in path.read_text().splitlines():
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            break  # a line cut by an interruption: everything after it is redone
-    return rows

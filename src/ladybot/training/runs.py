@@ -1,26 +1,26 @@
 """A run directory: resolved config, checkpoint (safetensors), optimiser state and loss log.
 
 Layout of ``RUN/``: ``config.json`` (everything needed to rebuild the model and its inputs),
-``model.safetensors`` (weights and the fitted input normaliser), ``train_state.pt`` (optimiser
-state and the number of finished epochs, for resuming), ``log.jsonl`` (one line per epoch).
-All writes are atomic.
+``checkpoint.json`` (the manifest of the last finished epoch, see
+:mod:`ladybot.training.checkpoint`), ``weights-<epoch>.safetensors`` (weights and the fitted
+input normaliser), ``optimiser-<epoch>.pt`` (optimiser state, for resuming), ``log.jsonl``
+(one line per epoch). All writes are atomic; every load verifies the manifest's checksums.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
 
 from ladybot.errors import LadybotError
-from ladybot.io import atomic_write
+from ladybot.io import read_json
 from ladybot.model.ladynet import ModelSpec, build_model
+from ladybot.training.checkpoint import CONFIG, LOG, check_normaliser, load_tensors, read_checkpoint
 
-CONFIG, WEIGHTS, STATE, LOG = "config.json", "model.safetensors", "train_state.pt", "log.jsonl"
+__all__ = ["CONFIG", "LOG", "Run", "load_run", "load_weights", "pick_device", "read_config", "run_encoder",
+           "weights_path"]
 
 
 def pick_device(name: str = "auto") -> torch.device:
@@ -34,42 +34,36 @@ def pick_device(name: str = "auto") -> torch.device:
     return torch.device(name)
 
 
-def save_checkpoint(run_dir: Path, model: torch.nn.Module, optimiser: torch.optim.Optimizer, epoch: int) -> None:
-    """Weights (safetensors) and optimiser state, each written atomically."""
-    tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    atomic_write(run_dir / WEIGHTS, lambda p: save_file(tensors, str(p)))
-    state = {"epoch": epoch, "optimiser": optimiser.state_dict()}
-    atomic_write(run_dir / STATE, lambda p: torch.save(state, p))
-
-
 def read_config(run_dir: str | Path) -> dict:
     path = Path(run_dir) / CONFIG
     if not path.is_file():
         raise LadybotError(f"{run_dir}: not a run directory (no {CONFIG}); train one with 'ladybot train'")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise LadybotError(f"{path}: malformed JSON ({e.msg})") from None
+    return read_json(path, "run config")
+
+
+def weights_path(run_dir: str | Path) -> Path:
+    """The verified weights file of a run's last checkpoint."""
+    ckpt = read_checkpoint(run_dir)
+    if ckpt is None:
+        raise LadybotError(f"{run_dir}: no checkpoint yet (interrupted before its first epoch finished?); "
+                           "run the same 'ladybot train' again to train it")
+    return ckpt.weights
 
 
 def load_weights(run_dir: Path, model: torch.nn.Module) -> None:
-    """Load ``model.safetensors`` into ``model``, refusing a file that does not fit it."""
-    path = run_dir / WEIGHTS
-    if not path.is_file():
-        raise LadybotError(f"{run_dir}: no checkpoint ({WEIGHTS}); is training finished or started?")
-    try:
-        tensors = load_file(str(path))
-    except (SafetensorError, OSError, ValueError) as e:
-        raise LadybotError(f"{path}: corrupt checkpoint ({e})") from None
+    """Load the run's verified checkpoint into ``model``, refusing a file that does not fit it."""
+    path = weights_path(run_dir)
+    tensors = load_tensors(path)
     expected = model.state_dict()
     if set(tensors) != set(expected):
         raise LadybotError(f"{path}: checkpoint does not match the model in {CONFIG} (different tensors)")
     for k, v in tensors.items():
-        if v.shape != expected[k].shape:
+        if v.shape != expected[k].shape or v.dtype != expected[k].dtype:
             raise LadybotError(
                 f"{path}: checkpoint tensor {k} has shape {tuple(v.shape)}, the config needs "
                 f"{tuple(expected[k].shape)} (trained with another encoder or data shape?)"
             )
+    check_normaliser(tensors, Path(run_dir))
     model.load_state_dict(tensors)
 
 
@@ -93,12 +87,13 @@ def load_run(run_dir: str | Path, device: str = "auto") -> Run:
     cfg = read_config(run_dir)
     try:
         spec = ModelSpec.from_dict(cfg["model"])
-    except (KeyError, TypeError) as e:
-        raise LadybotError(f"{run_dir / CONFIG}: no valid model section ({e})") from None
-    model = build_model(spec)
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise LadybotError(f"{run_dir / CONFIG}: no valid model section ({type(e).__name__}: {e})") from None
+    try:
+        model = build_model(spec)
+    except (TypeError, ValueError, RuntimeError, OverflowError) as e:
+        raise LadybotError(f"{run_dir / CONFIG}: model section cannot be built ({e})") from None
     load_weights(run_dir, model)
-    if float(model.fitted) != 1.0:
-        raise LadybotError(f"{run_dir}: checkpoint has no fitted input normaliser")
     dev = pick_device(device)
     return Run(run_dir, cfg, model.to(dev).eval(), dev)
 
