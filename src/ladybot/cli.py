@@ -133,10 +133,20 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _fresh_output_folder(out: str, what: str) -> None:
+    """Refuse to write a new data set over a file or into a folder that holds anything."""
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        raise LadybotError(f"{out}: is a file, not a folder; choose another --out")
+    if p.is_dir() and any(p.iterdir()):
+        raise LadybotError(f"{out} already exists and is not empty (an existing {what}?); choose another --out")
+
+
 def cmd_data(a: argparse.Namespace) -> int:
     if a.task == "tabletop":
         from ladybot.data.episodes import TabletopDataConfig, write_dataset
 
+        _fresh_output_folder(a.out, "data set")
         meta = write_dataset(a.out, TabletopDataConfig(episodes=a.episodes, seed=a.seed))
         s = meta["splits"]
         print(f"wrote {a.out}: {s['train']['episodes']} train + {s['test']['episodes']} test episodes "
@@ -153,9 +163,11 @@ def cmd_train(a: argparse.Namespace) -> int:
     if a.task == "hands":
         return cmd_train_hands(a)
     from ladybot.tasks.tabletop import train_tabletop
+    from ladybot.training.checkpoint import check_run_folder
     from ladybot.training.loop import resolve_config
 
     cfg = resolve_config("tabletop", a.profile, **_train_overrides(a))
+    check_run_folder(Path(a.out), "run")
     train_tabletop(a.data, a.out, cfg, bag_file=a.bag)
     print(f"trained {a.out} ({cfg.variant}, profile {cfg.profile}, {cfg.epochs} epochs)")
     return 0
@@ -163,10 +175,12 @@ def cmd_train(a: argparse.Namespace) -> int:
 
 def cmd_train_hands(a: argparse.Namespace) -> int:
     from ladybot.tasks.hands import hand_config, train_hands
+    from ladybot.training.checkpoint import check_run_folder
 
-    if a.fold != "all" and not a.fold.isdigit():
+    if a.fold != "all" and not (a.fold.isascii() and a.fold.isdigit()):
         raise LadybotError(f"--fold must be a subject number or all, got {a.fold!r}")
     cfg = hand_config(a.profile, **_train_overrides(a))
+    check_run_folder(Path(a.out), "hands")
     info = train_hands(a.data, a.out, cfg, folds=a.fold if a.fold == "all" else int(a.fold))
     print(f"trained {a.out} ({cfg.variant}, profile {cfg.profile}, {cfg.epochs} epochs; "
           f"folds {', '.join(map(str, info['folds']))})")
@@ -174,14 +188,15 @@ def cmd_train_hands(a: argparse.Namespace) -> int:
 
 
 def cmd_eval_hands(a: argparse.Namespace) -> int:
-    from ladybot.io import write_json, write_text
+    from ladybot.io import figure_path, write_json, write_text
     from ladybot.tasks.hands import evaluate_hands, figure4, hands_report
 
+    fig_path = figure_path(a.figure, "figure4.png") if a.figure else None
     res = evaluate_hands(a.run, a.data, a.instructions, a.paraphrases, a.device)
     fig = None
-    if a.figure:
-        res["figure4"] = figure4(a.run, a.data, a.figure, device=a.device)
-        fig = str(Path(a.figure).resolve())
+    if fig_path is not None:
+        res["figure4"] = figure4(a.run, a.data, fig_path, device=a.device)
+        fig = str(fig_path.resolve())
     report = hands_report({res["config"]["variant"]: res}, figure=fig)
     write_json(Path(a.run) / "eval.json", res)
     write_text(Path(a.run) / "report.md", "# LaDyBot hand-action evaluation\n\n" + report)
@@ -236,9 +251,12 @@ def cmd_grasp(a: argparse.Namespace) -> int:
 
     from ladybot.data.episodes import TARGET_CLASSES
     from ladybot.experiments.grasp import figure3, grasp_experiment, instruction_for, record_episode, rows_text, select_sequences
+    from ladybot.io import figure_path
     from ladybot.language.instructions import read_instruction_file
 
     torch.set_num_threads(1)  # batch-of-1 inference in a 240 Hz loop: one thread is fastest and steadiest
+    if a.figure:
+        a.figure = str(figure_path(a.figure, "figure3.png"))
     if a.sequences < 1:
         raise LadybotError("--sequences must be at least 1")
     if a.cls is not None and a.instruction is None:
@@ -278,7 +296,9 @@ def cmd_grasp(a: argparse.Namespace) -> int:
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
     from ladybot.pipeline.backends import make_backend
-    from ladybot.pipeline.engine import PARTS, ReproduceConfig, reproduce
+    from ladybot.pipeline.engine import PARTS, ReproduceConfig, build_graph, failed_stages, reproduce
+    from ladybot.pipeline.view import StageView
+    from ladybot.quiet import quiet_third_party
 
     only = tuple(p.strip() for p in a.only.split(",") if p.strip())
     bad = [p for p in only if p not in PARTS]
@@ -286,11 +306,31 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
         raise LadybotError(f"--only takes a comma-separated subset of {', '.join(PARTS)}, got {a.only!r}")
     if a.seeds < 1:
         raise LadybotError("--seeds must be at least 1")
+    if a.epochs is not None:
+        from ladybot.validate import EPOCHS_MAX, check_int
+
+        check_int("--epochs", a.epochs, 1, EPOCHS_MAX)
+    if a.fphab and "hands" in only:
+        from ladybot.data.hands import find_fphab_tree
+
+        find_fphab_tree(a.fphab)  # a wrong path is one clear error now, not seven failed stages later
+    if a.device not in ("cpu", "auto") and not a.device.startswith("cuda"):
+        raise LadybotError(f"unknown device {a.device!r} (cpu, cuda or auto)")
     cfg = ReproduceConfig(profile=a.profile, seeds=a.seeds, only=only, encoder=a.encoder, device=a.device,
                           episodes=a.episodes, epochs=a.epochs, sequences=a.sequences, fphab=a.fphab)
-    md = reproduce(a.out, cfg, make_backend(a.backend, a.workers), log=lambda m: print(m, file=sys.stderr))
+    quiet_third_party()
+    backend = make_backend(a.backend, a.workers)
+    with StageView(a.out, [j.name for j in build_graph(cfg).jobs]) as view:
+        backend.tick = view.poll
+        md = reproduce(a.out, cfg, backend, log=view.log, on_event=view.event)
     print(md)
     print(f"\nreport: {Path(a.out) / 'report.md'} and {Path(a.out) / 'report.html'}", file=sys.stderr)
+    failed = failed_stages(a.out)
+    if failed:
+        first = next(iter(failed.items()))
+        print(f"ladybot: error: {len(failed)} stage(s) failed ({first[0]}: {first[1]}); the report shows what "
+              "finished; fix the cause and re-run to finish the rest", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -298,13 +338,37 @@ COMMANDS = {"data": cmd_data, "train": cmd_train, "eval": cmd_eval, "predict": c
             "reproduce": cmd_reproduce}
 
 
+def _not_utf8(argv: list[str]) -> str | None:
+    """The first argument that is not valid UTF-8 (Python keeps such bytes as surrogates)."""
+    for arg in argv:
+        try:
+            arg.encode("utf-8")
+        except UnicodeEncodeError:
+            return arg
+    return None
+
+
+def _error(msg: str) -> int:
+    print(f"ladybot: error: {msg}".encode("utf-8", "backslashreplace").decode("utf-8"), file=sys.stderr)
+    return 2
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    bad = _not_utf8(argv)
+    if bad is not None:
+        return _error(f"argument {ascii(bad)} is not valid UTF-8 text; use UTF-8 names for paths and instructions")
     args = build_parser().parse_args(argv)
     try:
+        from ladybot.validate import check_args
+
+        check_args(args)
         return COMMANDS[args.cmd](args)
     except LadybotError as e:
-        print(f"ladybot: error: {e}", file=sys.stderr)
-        return 2
+        return _error(str(e))
+    except OSError as e:  # read-only folder, full disk, a path that is a file: nothing half-written stays
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        return _error(f"{where}{e.strerror or e} (nothing was left half-written; fix this and re-run)")
     except KeyboardInterrupt:
         print("ladybot: interrupted (finished epochs and stages are kept; re-run to resume)", file=sys.stderr)
         return 130

@@ -123,6 +123,23 @@ def write_json(path: str | Path, obj: Any) -> Path:
     return write_text(path, json.dumps(to_jsonable(obj), indent=2, sort_keys=False) + "\n")
 
 
+FIGURE_FORMATS = ("png", "pdf", "svg", "jpg", "jpeg")
+
+
+def figure_path(arg: str | Path, default_name: str) -> Path:
+    """Where ``--figure ARG`` writes: ``ARG/default_name`` for a folder (existing, or named
+    with a trailing slash), ``ARG.png`` when ``ARG`` has no suffix, else ``ARG``."""
+    text = str(arg)
+    p = Path(arg)
+    if p.is_dir() or text.endswith(("/", os.sep)):
+        p = p / default_name
+    elif not p.suffix:
+        p = p.with_suffix(".png")
+    if p.suffix.lstrip(".").lower() not in FIGURE_FORMATS:
+        raise LadybotError(f"{arg}: figures are written as {', '.join(FIGURE_FORMATS)} (by the file's suffix)")
+    return p
+
+
 def write_figure(path: str | Path, fig, **savefig_kwargs) -> Path:
     """Atomically save a matplotlib figure; the format follows ``path``'s suffix (PNG if none)."""
     path = Path(path)

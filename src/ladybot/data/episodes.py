@@ -16,7 +16,6 @@ Only the instruction tells which box is meant: every episode holds one box of ea
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -33,7 +32,7 @@ from ladybot.data.trajectories import (
     stratified_uniform,
 )
 from ladybot.errors import LadybotError
-from ladybot.io import hash_arrays, write_json, write_npz
+from ladybot.io import hash_arrays, read_json, write_json, write_npz
 
 MOTION_CLASSES = ("linear", "circular", "rest")
 TARGET_CLASSES = ("linear", "circular")  # the classes an instruction can name
@@ -41,6 +40,11 @@ FORMAT_VERSION = 1
 ARRAY_KEYS = (
     "positions", "classes", "target_class", "episode_index", "episode_seed", "speed", "omega", "radius",
 )
+# Physically plausible magnitudes: a table top is about a metre across (Workspace); anything
+# beyond these is a unit mistake or a damaged file and would train to NaN, so it is refused.
+MAX_POSITION_M = 100.0
+MAX_SPEED_M_S = 100.0
+MAX_OMEGA_RAD_S = 1000.0
 
 
 @dataclass(frozen=True)
@@ -181,16 +185,27 @@ def dataset_hash(meta: dict) -> str:
 
 
 def read_meta(data_dir: str | Path) -> dict:
-    """``meta.json`` of a data folder, with a clear error if it is missing or not ours."""
+    """``meta.json`` of a data folder, validated; its ``hash`` is recomputed from the splits'.
+
+    A missing, malformed or foreign file, or a top-level hash that does not follow from the
+    splits' hashes (edited or forged), is a clear error.
+    """
     path = Path(data_dir) / "meta.json"
     if not path.is_file():
         raise LadybotError(f"{data_dir}: no meta.json (not a ladybot data folder; make one with 'ladybot data tabletop')")
-    try:
-        meta = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise LadybotError(f"{path}: malformed JSON ({e.msg}, line {e.lineno})") from None
+    meta = read_json(path, "data set description")
     if meta.get("format") != "ladybot-tabletop":
         raise LadybotError(f"{path}: not a table-top data set (format={meta.get('format')!r})")
+    fps = meta.get("fps")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not np.isfinite(fps) or fps <= 0:
+        raise LadybotError(f"{path}: fps must be a positive number, got {fps!r}")
+    splits = meta.get("splits")
+    if not (isinstance(splits, dict) and splits and all(
+            isinstance(v, dict) and isinstance(v.get("hash"), str) for v in splits.values())):
+        raise LadybotError(f"{path}: 'splits' must map each split to its content hash")
+    if meta.get("hash") != dataset_hash(meta):
+        raise LadybotError(f"{path}: the data set hash does not follow from its splits' hashes (edited or forged "
+                           "meta.json); regenerate the data set with 'ladybot data tabletop'")
     return meta
 
 
@@ -214,13 +229,22 @@ def load_split(data_dir: str | Path, split: str, check_hash: bool = True) -> Epi
         raise LadybotError(f"{path}: unreadable ({type(e).__name__}: {e})") from None
     eps = Episodes(**arrays)
     validate(eps, str(path))
+    if split not in meta["splits"]:
+        raise LadybotError(f"{path}: split {split!r} is not described in meta.json")
     if check_hash and hash_arrays(arrays) != meta["splits"].get(split, {}).get("hash"):
         raise LadybotError(f"{path}: content does not match the hash in meta.json (file changed or corrupt)")
     return eps
 
 
 def validate(eps: Episodes, where: str) -> None:
-    """Shape, class and finiteness checks on a split."""
+    """Type, shape, class, finiteness and magnitude checks on a split."""
+    for k in ARRAY_KEYS:
+        a = getattr(eps, k)
+        numeric = np.issubdtype(a.dtype, np.integer) if k in ("classes", "target_class", "episode_index", "episode_seed") \
+            else np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)
+        if not numeric or a.dtype == np.bool_:
+            raise LadybotError(f"{where}: {k} must be {'integers' if k in ARRAY_KEYS[1:5] else 'numbers'}, "
+                               f"got dtype {a.dtype}")
     p = eps.positions
     if p.ndim != 4 or p.shape[-1] != 3:
         raise LadybotError(f"{where}: positions must be (E, N, T, 3), got {p.shape}")
@@ -230,11 +254,23 @@ def validate(eps: Episodes, where: str) -> None:
     if not np.all(np.isfinite(p)):
         bad = np.argwhere(~np.isfinite(p))[0]
         raise LadybotError(f"{where}: non-finite position at episode {bad[0]}, box {bad[1]}, frame {bad[2]}")
+    if np.abs(p).max(initial=0.0) > MAX_POSITION_M:
+        bad = np.argwhere(np.abs(p) > MAX_POSITION_M)[0]
+        raise LadybotError(f"{where}: position {p[tuple(bad)]:.3g} m at episode {bad[0]}, box {bad[1]}, frame {bad[2]} "
+                           f"is not physically plausible (|x| <= {MAX_POSITION_M:g} m; metres expected)")
     if eps.classes.shape != (e, n):
         raise LadybotError(f"{where}: classes must be (E, N) = {(e, n)}, got {eps.classes.shape}")
+    if eps.classes.size and (eps.classes.min() < 0 or eps.classes.max() >= len(MOTION_CLASSES)):
+        raise LadybotError(f"{where}: classes must be in 0..{len(MOTION_CLASSES) - 1} ({', '.join(MOTION_CLASSES)})")
     for c in range(len(TARGET_CLASSES)):
         if np.any((eps.classes == c).sum(axis=1) != 1):
             raise LadybotError(f"{where}: every episode needs exactly one {TARGET_CLASSES[c]} box")
     for k in ARRAY_KEYS[2:]:
         if getattr(eps, k).shape != (e,):
             raise LadybotError(f"{where}: {k} must be ({e},), got {getattr(eps, k).shape}")
+    if eps.target_class.size and (eps.target_class.min() < 0 or eps.target_class.max() >= len(TARGET_CLASSES)):
+        raise LadybotError(f"{where}: target_class must be 0 (linear) or 1 (circular)")
+    for k, hi in (("speed", MAX_SPEED_M_S), ("omega", MAX_OMEGA_RAD_S), ("radius", MAX_POSITION_M)):
+        v = getattr(eps, k).astype(np.float64)
+        if not np.all(np.isfinite(v)) or np.abs(v).max(initial=0.0) > hi:
+            raise LadybotError(f"{where}: {k} must be finite and within +-{hi:g} (SI units)")

@@ -228,13 +228,21 @@ def find_fphab_tree(root: str | Path) -> Path:
     return tree
 
 
+MAX_JOINT_MM = 10_000.0  # 10 m from the camera: far beyond any hand F-PHAB could record
+
+
 def read_skeleton(path: str | Path) -> np.ndarray:
     """Parse one ``skeleton.txt``: (T, 21, 3) float64 in metres; T = 0 for an empty file.
 
-    Raises LadybotError on a row without 64 columns, text that is not a number, NaN or inf.
+    Raises LadybotError on a row without 64 columns, text that is not a number, NaN or inf, or
+    a coordinate beyond :data:`MAX_JOINT_MM` (not a hand seen by a camera: a unit mistake or a
+    damaged file, which would train to NaN).
     """
     path = Path(path)
-    text = path.read_text(encoding="utf-8", errors="replace")
+    try:
+        text = path.read_bytes().decode("utf-8-sig", errors="replace")
+    except OSError as e:
+        raise LadybotError(f"{path}: cannot read ({e.strerror or e})") from None
     lines = [ln for ln in text.splitlines() if ln.strip()]
     if not lines:
         return np.zeros((0, N_JOINTS, 3))
@@ -253,6 +261,11 @@ def read_skeleton(path: str | Path) -> np.ndarray:
     if bad.any():
         row = int(np.argwhere(bad)[0][0])
         raise LadybotError(f"{path}: NaN or infinite joint coordinates (first at row {row + 1})")
+    big = np.abs(joints) > MAX_JOINT_MM
+    if big.any():
+        row = int(np.argwhere(big)[0][0])
+        raise LadybotError(f"{path}: joint coordinate beyond {MAX_JOINT_MM:g} mm at row {row + 1} "
+                           "(not physically plausible; F-PHAB stores millimetres)")
     return joints / 1000.0
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ladybot.errors import LadybotError
 from ladybot.windows.base import Windows
 
 
@@ -48,7 +49,16 @@ def predict(
         probs.append(torch.softmax(logits, 1).cpu().numpy())
         offs.append(off.cpu().numpy())
     p = np.concatenate(probs)
-    return Prediction(p, p.argmax(1), np.concatenate(offs).astype(np.float64))
+    off = np.concatenate(offs).astype(np.float64)
+    check_finite_output(p, off)
+    return Prediction(p, p.argmax(1), off)
+
+
+def check_finite_output(probs: np.ndarray, offset: np.ndarray) -> None:
+    """Refuse NaN or infinite model outputs: they must never reach JSON, a table or the arm."""
+    if not (np.all(np.isfinite(probs)) and np.all(np.isfinite(offset))):
+        raise LadybotError("the model gave NaN or infinite outputs for these inputs (damaged weights or "
+                           "inputs far outside the training data); nothing was written")
 
 
 def pose_errors(pred_abs: np.ndarray, true_abs: np.ndarray) -> np.ndarray:

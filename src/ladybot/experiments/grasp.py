@@ -40,6 +40,8 @@ from tqdm import tqdm
 from ladybot import __version__
 from ladybot.data.episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, generate_episodes, load_split, read_meta
 from ladybot.errors import LadybotError
+from ladybot.evaluation.metrics import check_finite_output
+from ladybot.io import atomic_write, write_figure
 from ladybot.language.instructions import Instruction, load_bags
 from ladybot.report.paper import GRASP_COLUMNS, TABLE3, TABLE5
 from ladybot.sim.controller import ControllerConfig
@@ -113,6 +115,7 @@ class LaDyNetPredictor:
             logits, off = self.model.predict(pose, la, self.embedding)
             probs = torch.softmax(logits, dim=1)[0].cpu().numpy().astype(np.float64)
             offset = off[0].cpu().numpy().astype(np.float64)
+        check_finite_output(probs, offset)  # never drive the arm towards NaN
         choice = int(np.argmax(probs))
         return probs, observed[choice, -1] + offset
 
@@ -562,8 +565,7 @@ def record_gif(frames: Sequence[np.ndarray], out: str | Path, fps: float = 20.0)
     if not frames:
         raise LadybotError("no frames to record")
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimsave(out, list(frames), format="GIF", duration=1.0 / fps, loop=0)
+    atomic_write(out, lambda p: imageio.mimsave(p, list(frames), format="GIF", duration=1.0 / fps, loop=0))
     return str(out)
 
 
@@ -638,8 +640,7 @@ def figure3(
     fig.suptitle(f"\"{ins.text}\" ({mode}): {r.outcome}" + (f" — {r.reason}" if r.reason else ""), fontsize=10)
     fig.tight_layout()
     out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
+    write_figure(out_png, fig, dpi=110)
     plt.close(fig)
     out = {"path": str(out_png), "episode": episode, "instruction": ins.text, "outcome": r.outcome,
            "reason": r.reason, "grasp_frame": r.grasp_frame, "steps": [s for s in snap if s in t["snaps"]]}

@@ -112,7 +112,7 @@ def _read(path: str | Path) -> str:
     if not p.is_file():
         raise LadybotError(f"{path}: instruction file not found")
     try:
-        return p.read_text("utf-8")
+        return p.read_bytes().decode("utf-8-sig")  # a BOM (Windows editors) is not part of the first class
     except UnicodeDecodeError:
         raise LadybotError(f"{path}: not UTF-8 text") from None
 

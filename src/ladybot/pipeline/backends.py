@@ -19,11 +19,17 @@ RETRIES = 1
 
 def _worker(out: str, job: Job, key: str, dep_keys: dict[str, str]) -> None:
     """Child-process entry: run the job; on failure leave a one-line reason and exit 1."""
+    from ladybot.quiet import quiet_third_party
+
+    quiet_third_party()
     try:
         execute(out, job, key, dep_keys)
     except BaseException as e:  # reported to the parent through error.txt and the exit code
         msg = str(e) if isinstance(e, LadybotError) else f"{type(e).__name__}: {e}"
-        (Path(out) / job.name / "error.txt").write_text(msg + "\n\n" + traceback.format_exc())
+        try:
+            (Path(out) / job.name / "error.txt").write_text(msg + "\n\n" + traceback.format_exc())
+        except OSError:  # a full disk: the parent reports the exit code
+            pass
         os._exit(1)
 
 
@@ -35,6 +41,7 @@ class LocalBackend:
     def __init__(self, workers: int | None = None) -> None:
         self.workers = max(1, workers or os.cpu_count() or 1)
         self.ctx = mp.get_context("spawn")
+        self.tick = None  # called about twice a second while jobs run (the live view polls)
 
     def run(self, out: Path, jobs: list[Job], keys: dict[str, str]) -> dict[str, Outcome]:
         queue = [(j, 0) for j in jobs]
@@ -47,7 +54,9 @@ class LocalBackend:
                 p = self.ctx.Process(target=_worker, args=(str(out), job, keys[job.name], dep_keys), daemon=False)
                 p.start()
                 running[p.sentinel] = (p, job, tries + 1)
-            ready = mp.connection.wait(list(running))
+            ready = mp.connection.wait(list(running), timeout=None if self.tick is None else 0.5)
+            if self.tick is not None:
+                self.tick()
             for s in ready:
                 p, job, tries = running.pop(s)
                 p.join()
@@ -86,13 +95,18 @@ class RayBackend:
             except Exception as e:  # ConnectionError, TimeoutError, RuntimeError from Ray's client
                 raise LadybotError(f"Ray cluster at {address or 'local'} does not answer ({type(e).__name__}: {e})") from None
         self.remote = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=True)(_ray_task)
+        self.tick = None
 
     def run(self, out: Path, jobs: list[Job], keys: dict[str, str]) -> dict[str, Outcome]:
         refs = {self.remote.remote(str(out), j, keys[j.name], {d: keys[d] for d in j.deps}): j for j in jobs}
         done: dict[str, Outcome] = {}
         pending = list(refs)
         while pending:
-            ready, pending = self.ray.wait(pending, num_returns=1)
+            ready, pending = self.ray.wait(pending, num_returns=1, timeout=None if self.tick is None else 0.5)
+            if self.tick is not None:
+                self.tick()
+            if not ready:
+                continue
             job = refs[ready[0]]
             try:
                 m = self.ray.get(ready[0])
@@ -117,6 +131,9 @@ def _probe(address: str, timeout_s: float = 3.0) -> None:
 
 
 def _ray_task(out: str, job: Job, key: str, dep_keys: dict[str, str]) -> dict:
+    from ladybot.quiet import quiet_third_party
+
+    quiet_third_party()
     return execute(out, job, key, dep_keys)
 
 

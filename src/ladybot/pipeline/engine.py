@@ -20,9 +20,10 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ladybot import __version__
+from ladybot import __version__, progress
 from ladybot.errors import LadybotError
-from ladybot.io import hash_text, write_json, write_text
+from ladybot.io import hash_text, read_json, write_json, write_text
+from ladybot.lock import folder_lock
 
 MANIFEST = "manifest.json"
 MARKER = ".ladybot"
@@ -49,8 +50,8 @@ def read_manifest(out: Path, name: str) -> dict | None:
     if not p.is_file():
         return None
     try:
-        return json.loads(p.read_text())
-    except json.JSONDecodeError:
+        return read_json(p, "stage manifest")
+    except LadybotError:  # damaged: the stage is redone
         return None
 
 
@@ -82,7 +83,13 @@ def execute(out: str | Path, job: Job, key: str, dep_keys: dict[str, str]) -> di
         torch.set_num_threads(job.threads)
     d = out / job.name
     t0 = time.perf_counter()
-    result = KINDS[job.kind](out, d, job.config)
+    progress.reset()
+    progress.reporter = progress.file_reporter(d / progress.PROGRESS_FILE)
+    progress.report(state="running", pid=os.getpid())
+    try:
+        result = KINDS[job.kind](out, d, job.config)
+    finally:
+        progress.reporter = None
     now = {dep: (read_manifest(out, dep) or {}).get("key") for dep in job.deps}
     changed = [dep for dep in job.deps if now[dep] != dep_keys[dep]]
     if changed:
@@ -117,8 +124,15 @@ class Graph:
         return job
 
 
-def run_graph(out: Path, graph: Graph, backend, log=print) -> dict[str, Outcome]:
-    """Run jobs in dependency order on ``backend``; a failed job fails its dependants only."""
+def _no_event(name: str, state: str, detail: str = "") -> None:
+    return None
+
+
+def run_graph(out: Path, graph: Graph, backend, log=print, on_event=_no_event) -> dict[str, Outcome]:
+    """Run jobs in dependency order on ``backend``; a failed job fails its dependants only.
+
+    ``on_event(name, state, detail)`` hears each stage's ``skipped``/``queued``/``done``/``failed``.
+    """
     outcomes: dict[str, Outcome] = {}
     keys: dict[str, str] = {}
     pending = list(graph.jobs)
@@ -129,6 +143,7 @@ def run_graph(out: Path, graph: Graph, backend, log=print) -> dict[str, Outcome]
             if bad:
                 outcomes[j.name] = Outcome("failed", error=f"not run: {bad[0]} failed")
                 log(f"[{j.name}] not run: {bad[0]} failed")
+                on_event(j.name, "failed", f"not run: {bad[0]} failed")
             elif all(d in outcomes for d in j.deps):
                 ready.append(j)
             else:
@@ -142,20 +157,26 @@ def run_graph(out: Path, graph: Graph, backend, log=print) -> dict[str, Outcome]
             if state == "done":
                 outcomes[j.name] = Outcome("skipped", read_manifest(out, j.name))
                 log(f"[{j.name}] up to date, skipped")
+                on_event(j.name, "skipped")
             else:
                 todo.append(j)
-                log(f"[{j.name}] {'resuming an interrupted run' if state == 'resume' else 'running'}")
+                (out / j.name / progress.PROGRESS_FILE).unlink(missing_ok=True)
+                log(f"[{j.name}] queued{' (resumes an interrupted run)' if state == 'resume' else ''}")
+                on_event(j.name, "queued", "resuming" if state == "resume" else "")
         if todo:
             for name, oc in backend.run(out, todo, keys).items():
                 outcomes[name] = oc
                 msg = f"done in {oc.manifest['wall_s']:.1f} s" if oc.status == "done" else f"FAILED: {oc.error}"
                 log(f"[{name}] {msg}")
+                on_event(name, oc.status, msg)
         pending = still
     return outcomes
 
 
 def check_out(out: Path) -> None:
     """Refuse an output folder that holds files that are not ladybot stages."""
+    if out.exists() and not out.is_dir():
+        raise LadybotError(f"{out}: is a file, not a folder; choose another --out")
     if out.exists() and not (out / MARKER).is_file() and any(out.iterdir()):
         raise LadybotError(f"{out}: exists and holds other files (no {MARKER} marker); choose another --out")
     out.mkdir(parents=True, exist_ok=True)
@@ -307,17 +328,28 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
     return g
 
 
-def reproduce(out: str | Path, cfg: ReproduceConfig, backend, log=print) -> dict:
-    """Run (or resume) the whole reproduction and write ``report.md`` and ``report.html``."""
+def reproduce(out: str | Path, cfg: ReproduceConfig, backend, log=print, on_event=_no_event) -> dict:
+    """Run (or resume) the whole reproduction and write ``report.md`` and ``report.html``.
+
+    The folder is locked for the whole run (a second ``reproduce`` on it is refused). Which
+    stages failed is in ``OUT/stages.json`` (see :func:`failed_stages`).
+    """
     from ladybot.report.tables import write_full_report
 
     out = Path(out)
     check_out(out)
-    t0 = time.perf_counter()
-    graph = build_graph(cfg)
-    outcomes = run_graph(out, graph, backend, log)
-    summary = {name: {"status": oc.status, "error": oc.error,
-                      "wall_s": (oc.manifest or {}).get("wall_s")} for name, oc in outcomes.items()}
-    write_json(out / "stages.json", {"config": asdict(cfg), "stages": summary,
-                                     "wall_s": time.perf_counter() - t0})
-    return write_full_report(out, cfg, outcomes)
+    with folder_lock(out, "reproduction folder"):
+        t0 = time.perf_counter()
+        graph = build_graph(cfg)
+        outcomes = run_graph(out, graph, backend, log, on_event)
+        summary = {name: {"status": oc.status, "error": oc.error,
+                          "wall_s": (oc.manifest or {}).get("wall_s")} for name, oc in outcomes.items()}
+        write_json(out / "stages.json", {"config": asdict(cfg), "stages": summary,
+                                         "wall_s": time.perf_counter() - t0})
+        return write_full_report(out, cfg, outcomes)
+
+
+def failed_stages(out: str | Path) -> dict[str, str]:
+    """``{stage: error}`` of the stages the last ``reproduce`` into ``out`` could not finish."""
+    stages = read_json(Path(out) / "stages.json", "stage summary").get("stages", {})
+    return {n: s.get("error", "") for n, s in stages.items() if isinstance(s, dict) and s.get("status") == "failed"}

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ladybot.io import write_figure
 from ladybot.report import paper
 
 VARIANT_TABLES = {"bag": ("Table 2", paper.TABLE2), "no-bag": ("Table 4", paper.TABLE4)}
@@ -171,8 +172,7 @@ def plot_predictions(samples: list[dict], path: str | Path) -> Path:
     fig.suptitle("Predicted (x) vs true (o) future position, top view (m); red x: wrong box picked", fontsize=9)
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    write_figure(path, fig, dpi=110)
     plt.close(fig)
     return path
 

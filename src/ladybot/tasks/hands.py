@@ -58,12 +58,15 @@ from ladybot.data.hands import (
 )
 from ladybot.errors import LadybotError
 from ladybot.evaluation.metrics import constant_velocity, pose_errors, predict, score
-from ladybot.io import write_json
+from ladybot.io import read_json, write_figure, write_json
 from ladybot.language.encoders import make_encoder
 from ladybot.language.instructions import Instruction, load_bags, read_instruction_file
+from ladybot.lock import folder_lock
+from ladybot.progress import report as report_progress
 from ladybot.report import paper
+from ladybot.training.checkpoint import check_run_folder, read_checkpoint
 from ladybot.training.loop import TrainConfig, resolve_config, train
-from ladybot.training.runs import CONFIG, LOG, Run, load_run, run_encoder
+from ladybot.training.runs import CONFIG, Run, load_run, run_encoder
 from ladybot.windows.base import Windows
 
 EVAL_SEED = 20_240_607
@@ -265,10 +268,10 @@ def read_run_file(run_dir: str | Path) -> dict:
     if not p.is_file():
         raise LadybotError(f"{run_dir}: not a hand run (no {RUN_FILE}); train one with "
                            "'ladybot train hands'")
-    try:
-        return json.loads(p.read_text())
-    except json.JSONDecodeError as e:
-        raise LadybotError(f"{p}: malformed JSON ({e.msg})") from None
+    info = read_json(p, "hand run file")
+    if not isinstance(info.get("folds", []), list) or not isinstance(info.get("train", {}), dict):
+        raise LadybotError(f"{p}: not a hand run file (folds must be a list, train an object)")
+    return info
 
 
 def train_hands(
@@ -295,6 +298,13 @@ def train_hands(
     chosen = _parse_folds(folds, subjects)
     _, skipped = usable_sequences(ds.sequences, wcfg)
     run_dir = Path(run_dir)
+    check_run_folder(run_dir, "hands")
+    with folder_lock(run_dir, "hand run folder"):
+        return _train_hands_locked(data, run_dir, cfg, ds, subjects, chosen, skipped, wcfg, encoder, progress)
+
+
+def _train_hands_locked(data, run_dir: Path, cfg: TrainConfig, ds: HandDataset, subjects: list[int], chosen: list[int],
+                        skipped: list, wcfg: HandWindowConfig, encoder, progress: bool) -> dict:
     info = {
         "task": "hands",
         "ladybot_version": __version__,
@@ -339,6 +349,7 @@ def train_hands(
         def make_windows(rng: np.random.Generator, seqs=seqs) -> Windows:
             return hand_windows(seqs, ACTIONS, rng, wcfg, "sample", wcfg.train_stride)[0]
 
+        report_progress(fold=s, fold_index=chosen.index(s) + 1, folds=len(chosen))
         train(fold_dir(run_dir, s), make_windows, bags, encoder, cfg, tcfg, progress=progress)
         info["folds"] = sorted(set(info["folds"]) | {s})
         write_json(run_dir / RUN_FILE, info)
@@ -394,8 +405,8 @@ def _open_fold(run_dir: Path, s: int, device: str) -> Run:
 
 
 def _epochs_done(d: Path) -> int:
-    p = d / LOG
-    return len(p.read_text().splitlines()) if p.is_file() else 0
+    ckpt = read_checkpoint(d)
+    return 0 if ckpt is None else ckpt.epoch
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
@@ -728,8 +739,7 @@ def figure4(
                  fontsize=10)
     fig.tight_layout()
     out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    write_figure(out, fig, dpi=110)
     plt.close(fig)
     return {
         "png": str(out), "instruction": text, "recognised": recognised,
