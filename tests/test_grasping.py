@@ -208,7 +208,7 @@ def test_cli_grasp_bad_inputs_exit_2(trained, tmp_path, capsys):
     cfg["encoder"]["key"] = "another-encoder"
     (enc / "config.json").write_text(json.dumps(cfg))
     assert main(["grasp", "--run", str(enc), "--data", data]) == 2
-    assert "encoder" in _err(capsys)
+    assert "not the config these weights were trained with" in _err(capsys)  # an edited config.json is refused
 
     short = tmp_path / "short"
     write_dataset(short, TabletopDataConfig(episodes=10, n_frames=300), progress=False)
