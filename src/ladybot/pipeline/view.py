@@ -54,6 +54,11 @@ class StageView:
         for name, st in self.state.items():
             if st not in ("waiting", "running"):
                 continue
+            manifest = self.out / name / "manifest.json"
+            if st == "running" and manifest.is_file() and manifest.stat().st_mtime >= self.t0:
+                self.state[name] = "done"  # finished; the engine hears it when its batch ends
+                self.detail[name] = "done"
+                continue
             p = read_progress(self.out / name / PROGRESS_FILE)
             if p is None or p.get("t", 0) < self.t0:
                 continue
