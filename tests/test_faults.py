@@ -11,7 +11,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,11 +23,16 @@ from ladybot.errors import LadybotError
 from ladybot.io import file_sha256
 from ladybot.language.instructions import load_bags
 from ladybot.lock import folder_lock
+from ladybot.tasks import get_task
 from ladybot.training import checkpoint
 from ladybot.training.checkpoint import MANIFEST, read_checkpoint
-from ladybot.training.loop import resolve_config, train
+from ladybot.training.config import resolve_config, with_overrides
+from ladybot.training.loop import train_fold
 from ladybot.training.runs import load_run, weights_path
-from ladybot.windows.base import WindowConfig, tabletop_windows
+from ladybot.windows.base import TABLETOP_WINDOW
+from ladybot.windows.tabletop import tabletop_windows
+
+TT = get_task("tabletop")
 
 POINTS = ("weights", "optimiser", "log", "manifest", "cleanup")
 
@@ -41,7 +45,7 @@ def _setup(data_dir: Path, epochs: int, variant: str = "bag"):
     eps = load_split(data_dir, "train")
 
     def make(rng):
-        return tabletop_windows(eps.positions, eps.classes, rng, WindowConfig(), n_classes=2)
+        return tabletop_windows(eps.positions, eps.classes, rng, TABLETOP_WINDOW)
 
     cfg = resolve_config("tabletop", "quick", epochs=epochs, batch_size=512, device="cpu", threads=1, variant=variant)
     return make, cfg
@@ -49,7 +53,8 @@ def _setup(data_dir: Path, epochs: int, variant: str = "bag"):
 
 def _train(run: Path, data_dir: Path, encoder, epochs: int = 3, **kw):
     make, cfg = _setup(data_dir, epochs)
-    return train(run, make, load_bags("tabletop"), encoder, replace(cfg, **kw), {"name": "tabletop"}, progress=False)
+    return train_fold(run, TT, make, load_bags("tabletop"), encoder, with_overrides(cfg, **kw), {"name": "tabletop"},
+                      progress=False)
 
 
 def _weights(run: Path) -> dict[str, torch.Tensor]:
@@ -86,8 +91,12 @@ def _kill_at(point: str, epoch: int):
     return hook
 
 
-@pytest.mark.parametrize("epoch", [1, 2])
-@pytest.mark.parametrize("point", POINTS)
+def _cases(cases, fast):
+    """Every case; those not in ``fast`` are marked slow (``make test`` runs them all)."""
+    return [pytest.param(*c, marks=() if c in fast else pytest.mark.slow) for c in cases]
+
+
+@pytest.mark.parametrize("point,epoch", _cases([(p, e) for p in POINTS for e in (1, 2)], {("optimiser", 2), ("manifest", 1)}))
 def test_kill_at_every_checkpoint_write_point_resumes_bitwise(point, epoch, small_data, reference, fake_encoder,
                                                               tmp_path, monkeypatch):
     run = tmp_path / "run"
@@ -110,7 +119,7 @@ def test_kill_at_every_checkpoint_write_point_resumes_bitwise(point, epoch, smal
     assert names == [".lock", MANIFEST, "config.json", "log.jsonl", "optimiser-0003.pt", "weights-0003.safetensors"]
 
 
-@pytest.mark.parametrize("n", range(1, 11))
+@pytest.mark.parametrize("n", _cases([(n,) for n in range(1, 11)], {(5,)}))
 def test_kill_inside_any_atomic_write_resumes_bitwise(n, small_data, reference, fake_encoder, tmp_path, monkeypatch):
     """A kill just before the n-th rename of a 2-epoch run (config, log, then 4 per epoch)."""
     run = tmp_path / "run"
@@ -240,13 +249,13 @@ def test_unfitted_or_swapped_normaliser_is_refused(trained_run):
 
 def test_huge_finite_weights_give_no_output_that_reaches_json_or_the_arm(trained_run):
     from ladybot.data.episodes import TabletopDataConfig, generate_episodes
-    from ladybot.evaluation.metrics import predict
+    from ladybot.predictors.network import predict
 
     tensors = load_file(str(weights_path(trained_run)))
     _forge(trained_run, {k: (v * 1e37 if k.endswith("weight") else v) for k, v in tensors.items()})
     run = load_run(trained_run, "cpu")  # finite weights load ...
     e = generate_episodes(TabletopDataConfig(episodes=2, seed=5))
-    w = tabletop_windows(e.positions, e.classes, np.random.default_rng(0), WindowConfig(), n_classes=2)
+    w = tabletop_windows(e.positions, e.classes, np.random.default_rng(0), TABLETOP_WINDOW)
     with pytest.raises(LadybotError, match="NaN or infinite outputs"):
         predict(run.model, w, np.ones(run.spec.embed_dim, np.float32) / np.sqrt(run.spec.embed_dim), run.device)
     # ... but their outputs overflow: refused, so no NaN reaches JSON, a table or the arm
@@ -321,13 +330,13 @@ def test_divergence_stops_with_an_error_and_keeps_the_last_good_epoch(trained_ru
     eps = load_split(small_data[0], "train")
 
     def absurd(rng):
-        w = tabletop_windows(eps.positions, eps.classes, rng, WindowConfig(), n_classes=2)
+        w = tabletop_windows(eps.positions, eps.classes, rng, TABLETOP_WINDOW)
         w.x[:] = 1e38
         return w
 
     _, cfg = _setup(small_data[0], 3)
     with pytest.raises(LadybotError, match="diverged in epoch 3.*epoch 2 is kept"):
-        train(trained_run, absurd, load_bags("tabletop"), fake_encoder, cfg, {"name": "tabletop"}, progress=False)
+        train_fold(trained_run, TT, absurd, load_bags("tabletop"), fake_encoder, cfg, {"name": "tabletop"}, progress=False)
     assert read_checkpoint(trained_run).epoch == 2
     assert _log_epochs(trained_run) == [1, 2]
     load_run(trained_run, "cpu")

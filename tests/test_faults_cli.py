@@ -108,13 +108,17 @@ def test_output_paths_that_are_files_or_hold_a_data_set(trained, tmp_path, capsy
 
 
 def test_run_folders_of_the_other_task_are_refused(trained, tmp_path, capsys):
-    assert main(["train", "hands", "--data", str(tmp_path), "--out", str(trained / "run")]) == 2
-    assert "holds a table-top run" in _err(capsys)
+    hdata = tmp_path / "hdata"
+    assert main(["data", "hands", "--out", str(hdata), "--subjects", "2", "--sequences-per-action", "1"]) == 0
+    before = sorted(p.name for p in (trained / "run").iterdir())
+    assert main(["train", "hands", "--data", str(hdata), "--out", str(trained / "run"), "--epochs", "1"]) == 2
+    assert "holds a single-split (table-top) run" in _err(capsys)
+    assert sorted(p.name for p in (trained / "run").iterdir()) == before
     hands = tmp_path / "hrun"
     hands.mkdir()
-    (hands / "hands.json").write_text("{}")
+    (hands / "run.json").write_text("{}")
     assert main(["train", "tabletop", "--data", str(trained / "data"), "--out", str(hands)]) == 2
-    assert "holds a hand run" in _err(capsys)
+    assert "holds a run with folds (hand run)" in _err(capsys)
     other = tmp_path / "thesis"
     other.mkdir()
     (other / "chapter1.tex").write_text("x")
@@ -222,7 +226,7 @@ def test_non_finite_outputs_never_reach_json(trained, tmp_path, capsys):
 
 
 def test_hand_joints_of_absurd_magnitude_are_refused(tmp_path):
-    from ladybot.data.hands import read_skeleton
+    from ladybot.data.fphab import read_skeleton
 
     row = " ".join(["1"] + ["100.0"] * 63)
     f = tmp_path / "skeleton.txt"
@@ -262,19 +266,17 @@ def _fine(out, d, cfg):
 def test_reproduce_exits_non_zero_after_writing_the_report_when_a_stage_failed(tmp_path, capsys, monkeypatch):
     import multiprocessing as mp
 
-    from ladybot.pipeline import backends, engine
+    from ladybot.pipeline import backends, engine, stages
 
-    monkeypatch.setitem(engine.KINDS, "broken", _broken)
-    monkeypatch.setitem(engine.KINDS, "fine", _fine)
     g = engine.Graph()
-    g.add(engine.Job("a", "fine", {"v": 1}))
-    g.add(engine.Job("b", "broken", {}))
-    g.add(engine.Job("c", "fine", {"v": 2}, deps=("b",)))
-    monkeypatch.setattr(engine, "build_graph", lambda cfg: g)
+    g.add(engine.Job("a", f"{__name__}:_fine", {"v": 1}))
+    g.add(engine.Job("b", f"{__name__}:_broken", {}))
+    g.add(engine.Job("c", f"{__name__}:_fine", {"v": 2}, deps=("b",)))
+    monkeypatch.setattr(stages, "build_graph", lambda cfg: g)
 
     def fork_backend(name, workers=None):
         b = backends.LocalBackend(1)
-        b.ctx = mp.get_context("fork")  # the test kinds exist only in this process
+        b.ctx = mp.get_context("fork")  # forked workers share this test module as imported by pytest
         return b
 
     monkeypatch.setattr(backends, "make_backend", fork_backend)

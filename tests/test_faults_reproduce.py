@@ -16,7 +16,7 @@ import torch
 from safetensors.torch import load_file
 
 from ladybot.pipeline.backends import LocalBackend
-from ladybot.pipeline.engine import ReproduceConfig, reproduce
+from ladybot.pipeline.stages import ReproduceConfig, reproduce
 from ladybot.training.runs import weights_path
 
 ARGS = ["--only", "tabletop", "--episodes", "10", "--epochs", "3", "--workers", "2"]

@@ -66,7 +66,7 @@ def test_instruction_file_on_any_text(tmp_path, text):
 @given(rows=st.lists(st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.just("x")),
                               min_size=63, max_size=65), max_size=3))
 def test_read_skeleton_on_any_table(tmp_path, rows):
-    from ladybot.data.hands import MAX_JOINT_MM, read_skeleton
+    from ladybot.data.fphab import MAX_JOINT_MM, read_skeleton
 
     p = tmp_path / "skeleton.txt"
     p.write_text("\n".join(" ".join(str(v) for v in r) for r in rows))
@@ -106,13 +106,13 @@ def test_check_args_accepts_only_what_the_rules_allow(values):
 @given(lr=st.floats(allow_nan=True, allow_infinity=True), mix=st.floats(allow_nan=True, allow_infinity=True),
        seed=st.integers(-5, 2**40), threads=st.integers(-3, 10))
 def test_resolve_config_never_lets_a_bad_number_through(lr, mix, seed, threads):
-    from ladybot.training.loop import resolve_config
+    from ladybot.training.config import resolve_config
 
     try:
         cfg = resolve_config("tabletop", "quick", lr=lr, text_mix=mix, seed=seed, threads=threads)
     except LadybotError:
         return
-    assert 0 < cfg.lr <= 10 and 0 <= cfg.text_mix <= 1 and 0 <= cfg.seed < 2**31 and cfg.threads >= 0
+    assert 0 < cfg.optim.lr <= 10 and 0 <= cfg.language.text_mix <= 1 and 0 <= cfg.seed < 2**31 and cfg.runtime.threads >= 0
 
 
 @FAST

@@ -9,6 +9,7 @@ as a seed (0 .. 2**31 - 1), probabilities are in [0, 1], rates and weights are f
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 from ladybot.errors import LadybotError
 
@@ -49,19 +50,29 @@ def _range(lo, hi, lo_open: bool = False) -> str:
     return f"<= {hi}"
 
 
+def check_new_folder(out: str | Path, what: str) -> None:
+    """Refuse to write a new ``what`` over a file or into a folder that holds anything."""
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        raise LadybotError(f"{out}: is a file, not a folder; choose another --out")
+    if p.is_dir() and any(p.iterdir()):
+        raise LadybotError(f"{out} already exists and is not empty (an existing {what}?); choose another --out")
+
+
 def check_train_config(cfg) -> None:
-    """Every number of a :class:`~ladybot.training.loop.TrainConfig`."""
-    check_int("--epochs", cfg.epochs, 1, EPOCHS_MAX)
-    check_int("--batch-size", cfg.batch_size, 1, BATCH_MAX)
-    check_float("--lr", cfg.lr, 0.0, 10.0, lo_open=True)
-    check_float("--lam", cfg.lam, 0.0, 1e6)
-    check_float("--text-mix", cfg.text_mix, 0.0, 1.0)
-    check_float("--text-noise", cfg.text_noise, 0.0, 10.0)
-    check_int("--seed", cfg.seed, 0, SEED_MAX)
-    check_int("--threads", cfg.threads, 0, THREADS_MAX)
-    hidden = tuple(cfg.hidden)
+    """Every number of a :class:`~ladybot.training.config.TrainConfig`."""
+    o, m, lang, r = cfg.optim, cfg.model, cfg.language, cfg.runtime
+    check_int("--epochs", o.epochs, 1, EPOCHS_MAX)
+    check_int("--batch-size", o.batch_size, 1, BATCH_MAX)
+    check_float("--lr", o.lr, 0.0, 10.0, lo_open=True)
+    check_float("--lam", m.lam, 0.0, 1e6)
+    check_float("--text-mix", lang.text_mix, 0.0, 1.0)
+    check_float("--text-noise", lang.text_noise, 0.0, 10.0)
+    check_int("--seed", r.seed, 0, SEED_MAX)
+    check_int("--threads", r.threads, 0, THREADS_MAX)
+    hidden = tuple(m.hidden)
     if not hidden or not all(isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= 65536 for h in hidden):
-        raise LadybotError(f"hidden layer widths must be integers in [1, 65536], got {cfg.hidden!r}")
+        raise LadybotError(f"hidden layer widths must be integers in [1, 65536], got {m.hidden!r}")
 
 
 # Rules for CLI options by argparse ``dest``: (kind, lo, hi). Applied to whatever a subcommand has.

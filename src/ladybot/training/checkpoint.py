@@ -37,7 +37,7 @@ from ladybot.io import atomic_write, file_sha256, read_json, write_json, write_t
 MANIFEST = "checkpoint.json"
 FORMAT = "ladybot-checkpoint"
 FORMAT_VERSION = 1
-CONFIG, LOG = "config.json", "log.jsonl"
+CONFIG, LOG, RUN_INDEX = "config.json", "log.jsonl", "run.json"
 LEGACY_WEIGHTS, LEGACY_STATE = "model.safetensors", "train_state.pt"
 NORMALISER = ("in_mean", "in_std", "out_scale", "fitted")
 _EPOCH_FILE = re.compile(r"(weights|optimiser)-(\d+)\.(safetensors|pt)")
@@ -94,9 +94,11 @@ def log_text(rows: list[dict]) -> str:
 def setup_sha256(config: dict) -> str:
     """SHA-256 of a run config without what may change between re-runs (epochs, device,
     threads, package version): the identity of the setup the weights belong to."""
+    from ladybot.training.config import setup_key
+
     c = json.loads(json.dumps(config, default=str))
     if isinstance(c.get("train"), dict):
-        c["train"] = {k: v for k, v in c["train"].items() if k not in ("epochs", "device", "threads")}
+        c["train"] = setup_key(c["train"])
     c.pop("ladybot_version", None)
     return _sha(json.dumps(c, sort_keys=True))
 
@@ -294,24 +296,24 @@ def check_normaliser(tensors: dict[str, torch.Tensor], run_dir: Path) -> None:
 
 def check_run_folder(run_dir: Path, kind: str) -> None:
     """Refuse to train into a folder holding something else: ``kind`` is ``run`` (one model's
-    folder: a table-top run or a hand fold) or ``hands`` (the folder of a hand run's folds)."""
+    folder: a single-split run or one fold), ``multi`` (the folder of a task's folds, with
+    its ``run.json`` index) or ``any`` (either: only a file or another program's folder is refused)."""
     if not run_dir.exists():
         return
     if not run_dir.is_dir():
         raise LadybotError(f"{run_dir}: is a file, not a run folder; choose another --out")
     names = {p.name for p in run_dir.iterdir()}
-    if kind == "hands" and CONFIG in names:
-        raise LadybotError(f"{run_dir}: holds a table-top run; choose another --out for a hand run")
-    if kind == "run" and "hands.json" in names:
-        raise LadybotError(f"{run_dir}: holds a hand run; choose another --out for a table-top run")
-    if kind == "hands":
-        known = {n for n in names if n in _HOUSEKEEPING or n == "hands.json" or n.startswith("fold-")}
-    else:
-        known = {n for n in names if n in _HOUSEKEEPING or n in (MANIFEST, LEGACY_WEIGHTS, LEGACY_STATE)
-                 or _EPOCH_FILE.fullmatch(n) or (n.startswith(".") and n.endswith(".tmp"))
-                 or n in ("eval.json", "report.md", "manifest.json")}
+    if kind == "multi" and CONFIG in names:
+        raise LadybotError(f"{run_dir}: holds a single-split (table-top) run; choose another --out for a run with folds")
+    if kind == "run" and RUN_INDEX in names:
+        raise LadybotError(f"{run_dir}: holds a run with folds (hand run); choose another --out for a table-top run")
+    multi = {n for n in names if n in _HOUSEKEEPING or n == RUN_INDEX or n.startswith("fold-")
+             or n in ("eval.json", "report.md")}
+    single = {n for n in names if n in _HOUSEKEEPING or n in (MANIFEST, LEGACY_WEIGHTS, LEGACY_STATE)
+              or _EPOCH_FILE.fullmatch(n) or (n.startswith(".") and n.endswith(".tmp"))
+              or n in ("eval.json", "report.md", "manifest.json")}
+    known = {"multi": multi, "run": single}.get(kind, multi | single)
     other = sorted(names - known)
-    if other and not (names & {CONFIG, "hands.json"}):
+    if other and not (names & {CONFIG, RUN_INDEX}):
         raise LadybotError(f"{run_dir}: exists and holds files that are not a ladybot run ({', '.join(other[:3])}); "
                            "choose another --out")
-

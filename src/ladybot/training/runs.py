@@ -17,10 +17,12 @@ import torch
 from ladybot.errors import LadybotError
 from ladybot.io import read_json
 from ladybot.model.ladynet import ModelSpec, build_model
-from ladybot.training.checkpoint import CONFIG, LOG, check_normaliser, load_tensors, read_checkpoint
+from ladybot.training.checkpoint import CONFIG, LOG, RUN_INDEX, check_normaliser, load_tensors, read_checkpoint
 
-__all__ = ["CONFIG", "LOG", "Run", "load_run", "load_weights", "pick_device", "read_config", "run_encoder",
+__all__ = ["CONFIG", "LOG", "RUN_INDEX", "Run", "load_run", "load_weights", "pick_device", "read_config",
            "weights_path"]
+# RUN_INDEX (run.json): a task with several folds: the run-level index (data hash, windows, training config,
+# trained folds).
 
 
 def pick_device(name: str = "auto") -> torch.device:
@@ -34,10 +36,11 @@ def pick_device(name: str = "auto") -> torch.device:
     return torch.device(name)
 
 
-def read_config(run_dir: str | Path) -> dict:
-    path = Path(run_dir) / CONFIG
+def read_config(run_dir: str | Path, name: str = CONFIG) -> dict:
+    """``RUN/config.json`` (or another JSON file of the run, e.g. :data:`RUN_INDEX`), validated."""
+    path = Path(run_dir) / name
     if not path.is_file():
-        raise LadybotError(f"{run_dir}: not a run directory (no {CONFIG}); train one with 'ladybot train'")
+        raise LadybotError(f"{run_dir}: not a run directory (no {name}); train one with 'ladybot train'")
     return read_json(path, "run config")
 
 
@@ -91,29 +94,8 @@ def load_run(run_dir: str | Path, device: str = "auto") -> Run:
         raise LadybotError(f"{run_dir / CONFIG}: no valid model section ({type(e).__name__}: {e})") from None
     try:
         model = build_model(spec)
-    except (TypeError, ValueError, RuntimeError, OverflowError) as e:
+    except (TypeError, ValueError, RuntimeError, OverflowError, LadybotError) as e:
         raise LadybotError(f"{run_dir / CONFIG}: model section cannot be built ({e})") from None
     load_weights(run_dir, model)
     dev = pick_device(device)
     return Run(run_dir, cfg, model.to(dev).eval(), dev)
-
-
-def run_encoder(run: Run, encoder_path: str | None = None, encoder=None):
-    """The encoder a run was trained with (``encoder`` if given), checked by size and key.
-
-    ``None`` for a run without language. A different embedding size or model fingerprint is a
-    clear error, never a silently wrong prediction.
-    """
-    enc_cfg = run.config.get("encoder")
-    if enc_cfg is None:
-        return None
-    if encoder is None:
-        from ladybot.language.encoders import make_encoder
-
-        encoder = make_encoder(enc_cfg["name"], encoder_path or run.config["train"].get("encoder_path"))
-    if encoder.dim != run.spec.embed_dim:
-        raise LadybotError(f"{run.path}: trained with {enc_cfg['dim']}-D {enc_cfg['name']} embeddings, "
-                           f"the encoder here gives {encoder.dim}-D")
-    if encoder.key != enc_cfg["key"]:
-        raise LadybotError(f"{run.path}: trained with encoder {enc_cfg['key']}, found {encoder.key}")
-    return encoder
