@@ -164,6 +164,7 @@ _KILL_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_sigkill_mid_write_in_a_real_process_then_rerun_is_bitwise_equal(small_data, reference, fake_encoder, tmp_path):
     run = tmp_path / "run"
     script = _KILL_SCRIPT.format(tests=str(Path(__file__).parent), run=str(run), data=str(small_data[0]))
