@@ -49,7 +49,7 @@ MAX_OMEGA_RAD_S = 1000.0
 
 @dataclass(frozen=True)
 class TabletopDataConfig:
-    """Episode generation; defaults are the paper's (and ``decisions.md``'s) values."""
+    """Episode generation; defaults are the paper's values (``docs/episodes.md``)."""
 
     episodes: int = 120
     seed: int = 0
