@@ -32,8 +32,13 @@ def _umask() -> int:
 _MODE = 0o666 & ~_umask()
 
 
-def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp_path)`` then rename the temporary file onto ``path``."""
+def atomic_write(path: str | Path, write: Callable[[Path], None], sync_dir: bool = True) -> Path:
+    """Call ``write(tmp_path)``, flush it to disk, then rename it onto ``path``.
+
+    ``sync_dir=False`` skips flushing the folder entry: for files that a later write in the
+    same folder commits (a checkpoint's weights before its manifest), whose own folder flush
+    then covers them.
+    """
     path = Path(path)
     if path.is_dir():
         raise LadybotError(f"{path}: is a folder, cannot write a file there")
@@ -47,7 +52,8 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
         os.chmod(tmp, _MODE)  # after write: some writers (safetensors) create the file anew
         _fsync(tmp)
         os.replace(tmp, path)
-        _fsync_dir(path.parent)
+        if sync_dir:
+            _fsync_dir(path.parent)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -113,9 +119,9 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def write_text(path: str | Path, text: str) -> Path:
+def write_text(path: str | Path, text: str, sync_dir: bool = True) -> Path:
     """Atomically write a text file."""
-    return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+    return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"), sync_dir)
 
 
 def write_json(path: str | Path, obj: Any) -> Path:

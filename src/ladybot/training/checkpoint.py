@@ -116,12 +116,13 @@ def write_checkpoint(
     check_finite(tensors, str(run_dir))
     weights = f"weights-{epoch:04d}.safetensors"
     optim = f"optimiser-{epoch:04d}.pt"
-    atomic_write(run_dir / weights, lambda p: save_file(tensors, str(p)))
+    atomic_write(run_dir / weights, lambda p: save_file(tensors, str(p)), sync_dir=False)  # the manifest's flush covers it
     _point("weights")
-    atomic_write(run_dir / optim, lambda p: torch.save({"epoch": epoch, "optimiser": optimiser.state_dict()}, p))
+    atomic_write(run_dir / optim, lambda p: torch.save({"epoch": epoch, "optimiser": optimiser.state_dict()}, p),
+                 sync_dir=False)
     _point("optimiser")
     text = log_text(log)
-    write_text(run_dir / LOG, text)
+    write_text(run_dir / LOG, text, sync_dir=False)
     _point("log")
     manifest = {
         "format": FORMAT,
