@@ -408,6 +408,21 @@ def test_cli_disk_full_and_read_only_are_one_line_and_leave_nothing(tmp_path, ca
     assert err[-1].startswith("ladybot: error: ") and "No space left" in err[-1] and "Traceback" not in "".join(err)
     assert not [p for p in out.iterdir() if p.is_file()]  # nothing half-written
     monkeypatch.setattr(np, "savez", real_savez)
+    calls = {"n": 0}
+
+    def full_on_second(f, **arrays):  # train.npz fits, test.npz does not
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real_savez(f, **arrays)
+
+    monkeypatch.setattr(np, "savez", full_on_second)
+    assert main(["data", "tabletop", "--out", str(out), "--episodes", "10"]) == 2
+    assert sorted(p.name for p in out.iterdir()) == ["train.npz"]  # complete files only, no meta.json
+    monkeypatch.setattr(np, "savez", real_savez)
+    assert main(["data", "tabletop", "--out", str(out), "--episodes", "10"]) == 0  # the re-run finishes it
+    assert (out / "meta.json").is_file()
+    capsys.readouterr()
 
     def read_only(*a, **k):
         raise PermissionError(errno.EROFS, "Read-only file system", str(tmp_path / "ro"))

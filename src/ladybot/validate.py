@@ -50,12 +50,14 @@ def _range(lo, hi, lo_open: bool = False) -> str:
     return f"<= {hi}"
 
 
-def check_new_folder(out: str | Path, what: str) -> None:
-    """Refuse to write a new ``what`` over a file or into a folder that holds anything."""
+def check_new_folder(out: str | Path, what: str, leftovers: tuple[str, ...] = ()) -> None:
+    """Refuse to write a new ``what`` over a file or into a folder that holds anything but the
+    ``leftovers`` of an interrupted write of it (files it writes before its last one)."""
     p = Path(out)
     if p.exists() and not p.is_dir():
         raise LadybotError(f"{out}: is a file, not a folder; choose another --out")
-    if p.is_dir() and any(p.iterdir()):
+    if p.is_dir() and any(not (c.name in leftovers or (c.name.startswith(".") and c.name.endswith(".tmp")))
+                          for c in p.iterdir()):
         raise LadybotError(f"{out} already exists and is not empty (an existing {what}?); choose another --out")
 
 

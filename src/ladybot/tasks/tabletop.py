@@ -115,7 +115,9 @@ class TabletopTask(TaskBase):
         from ladybot.data.episodes import TabletopDataConfig, write_dataset
         from ladybot.validate import check_new_folder
 
-        check_new_folder(args.out, "data set")  # never overwrite a data set runs were trained on
+        # never overwrite a data set runs were trained on; meta.json is written last, so a folder
+        # with splits but no meta.json is an interrupted write, which is redone
+        check_new_folder(args.out, "data set", leftovers=("train.npz", "test.npz"))
         meta = write_dataset(args.out, TabletopDataConfig(episodes=args.episodes, seed=args.seed))
         s = meta["splits"]
         return (f"wrote {args.out}: {s['train']['episodes']} train + {s['test']['episodes']} test episodes "
