@@ -7,6 +7,7 @@ import json
 import math
 from types import SimpleNamespace
 
+import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -129,3 +130,27 @@ def test_cli_number_options_on_any_text(tmp_path, capsys, value):
     assert rc == 2  # a number out of range, or (valid) then the missing data: one clean line
     assert capsys.readouterr().err.strip().splitlines()[-1].startswith("ladybot: error: ")
 
+
+
+@FAST
+@given(data=st.data())
+def test_split_validation_on_any_arrays(data):
+    """Arbitrary dtypes, shapes and values for every array of a split: valid, or a LadybotError."""
+    from hypothesis.extra import numpy as hnp
+
+    from ladybot.data.episodes import ARRAY_KEYS, Episodes, validate
+
+    dtypes = st.sampled_from([np.float64, np.float32, np.int8, np.int64, np.bool_, "U3"])
+    e = data.draw(st.integers(1, 3))
+    arrays = {}
+    for k in ARRAY_KEYS:
+        shape = {"positions": (e, 3, 52, 3), "classes": (e, 3)}.get(k, (e,))
+        if data.draw(st.booleans()):
+            shape = data.draw(hnp.array_shapes(min_dims=0, max_dims=4, max_side=3))
+        arrays[k] = data.draw(hnp.arrays(data.draw(dtypes), shape))
+    try:
+        validate(Episodes(**arrays), "split")
+    except LadybotError:
+        return
+    p = arrays["positions"]
+    assert p.shape[-1] == 3 and np.all(np.isfinite(p)) and np.abs(p).max() <= 100.0
