@@ -289,8 +289,10 @@ def main(argv: list[str] | None = None) -> int:
         return _error(f"argument {ascii(bad)} is not valid UTF-8 text; use UTF-8 names for paths and instructions")
     args = build_parser().parse_args(argv)
     try:
+        from ladybot.quiet import quiet_third_party
         from ladybot.validate import check_args
 
+        quiet_third_party()  # the encoder's "Loading weights" bars; ladybot's own bars stay
         check_args(args)
         return COMMANDS[args.cmd](args)
     except LadybotError as e:

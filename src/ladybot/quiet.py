@@ -1,7 +1,9 @@
 """Silence third-party progress bars and chatter (the encoder's "Loading weights" bars).
 
-Set in the parent before workers are spawned (they inherit the environment) and again in each
-worker, so a reproduction's output is the stage view only.
+Set by the CLI before any work (workers inherit the environment) and again in each pipeline
+worker, so a reproduction's output is the stage view only. Environment values the user set
+win. ladybot's own bars pass ``disable=`` explicitly, which tqdm's environment defaults do not
+override.
 """
 
 from __future__ import annotations
