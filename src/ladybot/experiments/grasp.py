@@ -36,6 +36,7 @@ from tqdm import tqdm
 from ladybot import __version__
 from ladybot.data.episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, generate_episodes, load_split
 from ladybot.errors import LadybotError
+from ladybot.io import atomic_write, write_figure
 from ladybot.language.instructions import Instruction, load_bags
 from ladybot.predictors.ladynet import N_BOXES, LaDyNetPredictor, check_run
 from ladybot.predictors.network import LoadedRun, open_run
@@ -490,8 +491,7 @@ def record_gif(frames: Sequence[np.ndarray], out: str | Path, fps: float = 20.0)
     if not frames:
         raise LadybotError("no frames to record")
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimsave(out, list(frames), format="GIF", duration=1.0 / fps, loop=0)
+    atomic_write(out, lambda p: imageio.mimsave(p, list(frames), format="GIF", duration=1.0 / fps, loop=0))
     return str(out)
 
 
@@ -566,8 +566,7 @@ def figure3(
     fig.suptitle(f"\"{ins.text}\" ({mode}): {r.outcome}" + (f" — {r.reason}" if r.reason else ""), fontsize=10)
     fig.tight_layout()
     out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
+    write_figure(out_png, fig, dpi=110)
     plt.close(fig)
     out = {"path": str(out_png), "episode": episode, "instruction": ins.text, "outcome": r.outcome,
            "reason": r.reason, "grasp_frame": r.grasp_frame, "steps": [s for s in snap if s in t["snaps"]]}

@@ -26,9 +26,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ladybot import __version__
+from ladybot import __version__, progress
 from ladybot.errors import LadybotError
-from ladybot.io import hash_text, write_json, write_text
+from ladybot.io import hash_text, read_json, write_json, write_text
 
 MANIFEST = "manifest.json"
 MARKER = ".ladybot"
@@ -55,8 +55,8 @@ def read_manifest(out: Path, name: str) -> dict | None:
     if not p.is_file():
         return None
     try:
-        return json.loads(p.read_text())
-    except json.JSONDecodeError:
+        return read_json(p, "stage manifest")
+    except LadybotError:  # damaged: the stage is redone
         return None
 
 
@@ -97,7 +97,13 @@ def execute(out: str | Path, job: Job, key: str, dep_keys: dict[str, str]) -> di
         torch.set_num_threads(job.threads)
     d = out / job.name
     t0 = time.perf_counter()
-    result = stage_function(job.stage)(out, d, job.config)
+    progress.reset()
+    progress.reporter = progress.file_reporter(d / progress.PROGRESS_FILE)
+    progress.report(state="running", pid=os.getpid())
+    try:
+        result = stage_function(job.stage)(out, d, job.config)
+    finally:
+        progress.reporter = None
     now = {dep: (read_manifest(out, dep) or {}).get("key") for dep in job.deps}
     changed = [dep for dep in job.deps if now[dep] != dep_keys[dep]]
     if changed:
@@ -132,8 +138,15 @@ class Graph:
         return job
 
 
-def run_graph(out: Path, graph: Graph, backend, log=print) -> dict[str, Outcome]:
-    """Run jobs in dependency order on ``backend``; a failed job fails its dependants only."""
+def _no_event(name: str, state: str, detail: str = "") -> None:
+    return None
+
+
+def run_graph(out: Path, graph: Graph, backend, log=print, on_event=_no_event) -> dict[str, Outcome]:
+    """Run jobs in dependency order on ``backend``; a failed job fails its dependants only.
+
+    ``on_event(name, state, detail)`` hears each stage's ``skipped``/``queued``/``done``/``failed``.
+    """
     outcomes: dict[str, Outcome] = {}
     keys: dict[str, str] = {}
     pending = list(graph.jobs)
@@ -144,6 +157,7 @@ def run_graph(out: Path, graph: Graph, backend, log=print) -> dict[str, Outcome]
             if bad:
                 outcomes[j.name] = Outcome("failed", error=f"not run: {bad[0]} failed")
                 log(f"[{j.name}] not run: {bad[0]} failed")
+                on_event(j.name, "failed", f"not run: {bad[0]} failed")
             elif all(d in outcomes for d in j.deps):
                 ready.append(j)
             else:
@@ -157,21 +171,33 @@ def run_graph(out: Path, graph: Graph, backend, log=print) -> dict[str, Outcome]
             if state == "done":
                 outcomes[j.name] = Outcome("skipped", read_manifest(out, j.name))
                 log(f"[{j.name}] up to date, skipped")
+                on_event(j.name, "skipped")
             else:
                 todo.append(j)
-                log(f"[{j.name}] {'resuming an interrupted run' if state == 'resume' else 'running'}")
+                (out / j.name / progress.PROGRESS_FILE).unlink(missing_ok=True)
+                log(f"[{j.name}] queued{' (resumes an interrupted run)' if state == 'resume' else ''}")
+                on_event(j.name, "queued", "resuming" if state == "resume" else "")
         if todo:
             for name, oc in backend.run(out, todo, keys).items():
                 outcomes[name] = oc
                 msg = f"done in {oc.manifest['wall_s']:.1f} s" if oc.status == "done" else f"FAILED: {oc.error}"
                 log(f"[{name}] {msg}")
+                on_event(name, oc.status, msg)
         pending = still
     return outcomes
 
 
 def check_out(out: Path) -> None:
     """Refuse an output folder that holds files that are not ladybot stages."""
+    if out.exists() and not out.is_dir():
+        raise LadybotError(f"{out}: is a file, not a folder; choose another --out")
     if out.exists() and not (out / MARKER).is_file() and any(out.iterdir()):
         raise LadybotError(f"{out}: exists and holds other files (no {MARKER} marker); choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / MARKER, {"ladybot_version": __version__})
+
+
+def failed_stages(out: str | Path) -> dict[str, str]:
+    """``{stage: error}`` of the stages the last ``reproduce`` into ``out`` could not finish."""
+    stages = read_json(Path(out) / "stages.json", "stage summary").get("stages", {})
+    return {n: s.get("error", "") for n, s in stages.items() if isinstance(s, dict) and s.get("status") == "failed"}

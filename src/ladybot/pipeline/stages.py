@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ladybot.io import write_json
+from ladybot.lock import folder_lock
 from ladybot.pipeline.engine import Graph, Job, check_out, run_graph
 
 GRASP_SEQUENCES = 10
@@ -205,17 +206,22 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
     return g
 
 
-def reproduce(out: str | Path, cfg: ReproduceConfig, backend, log=print) -> dict:
-    """Run (or resume) the whole reproduction and write ``report.md`` and ``report.html``."""
+def reproduce(out: str | Path, cfg: ReproduceConfig, backend, log=print, on_event=None) -> dict:
+    """Run (or resume) the whole reproduction and write ``report.md`` and ``report.html``.
+
+    The folder is locked for the whole run (a second ``reproduce`` on it is refused). Which
+    stages failed is in ``OUT/stages.json`` (see :func:`ladybot.pipeline.engine.failed_stages`).
+    """
     from ladybot.report.full import write_full_report
 
     out = Path(out)
     check_out(out)
-    t0 = time.perf_counter()
-    graph = build_graph(cfg)
-    outcomes = run_graph(out, graph, backend, log)
-    summary = {name: {"status": oc.status, "error": oc.error,
-                      "wall_s": (oc.manifest or {}).get("wall_s")} for name, oc in outcomes.items()}
-    write_json(out / "stages.json", {"config": asdict(cfg), "stages": summary,
-                                     "wall_s": time.perf_counter() - t0})
-    return write_full_report(out, cfg, outcomes)
+    with folder_lock(out, "reproduction folder"):
+        t0 = time.perf_counter()
+        graph = build_graph(cfg)
+        outcomes = run_graph(out, graph, backend, log, **({"on_event": on_event} if on_event else {}))
+        summary = {name: {"status": oc.status, "error": oc.error,
+                          "wall_s": (oc.manifest or {}).get("wall_s")} for name, oc in outcomes.items()}
+        write_json(out / "stages.json", {"config": asdict(cfg), "stages": summary,
+                                         "wall_s": time.perf_counter() - t0})
+        return write_full_report(out, cfg, outcomes)

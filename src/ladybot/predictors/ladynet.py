@@ -16,7 +16,7 @@ from ladybot.errors import LadybotError
 from ladybot.language.instructions import Instruction
 from ladybot.predictors.base import register_predictor
 from ladybot.predictors.fast import FastMLP
-from ladybot.predictors.network import LoadedRun
+from ladybot.predictors.network import LoadedRun, check_finite_output
 from ladybot.sim.episode import WINDOW
 from ladybot.windows.tabletop import observed_to_input
 
@@ -79,7 +79,9 @@ class LaDyNetPredictor:
         if self.fast is not None:
             if not np.isfinite(observed).all():
                 raise LadybotError("observed positions contain NaN or infinite values")
-            return self.fast.predict(observed, look)
+            scores, position = self.fast.predict(observed, look)
+            check_finite_output(scores, position)  # never drive the arm towards NaN
+            return scores, position
         x = observed_to_input(observed).reshape(1, -1)  # (1, N*W*3)
         with torch.inference_mode():
             pose = torch.from_numpy(x).to(self.device)
@@ -87,6 +89,7 @@ class LaDyNetPredictor:
             logits, off = self.model.predict(pose, la, self.embedding)
             probs = torch.softmax(logits, dim=1)[0].cpu().numpy().astype(np.float64)
             offset = off[0].cpu().numpy().astype(np.float64)
+        check_finite_output(probs, offset)  # never drive the arm towards NaN
         choice = int(np.argmax(probs))
         return probs, observed[choice, -1] + offset
 

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ladybot.io import write_figure
+
 
 def plot_predictions(samples: list[dict], path: str | Path) -> Path:
     """Predicted vs true future positions for a few test windows per class (top view).
@@ -41,7 +43,6 @@ def plot_predictions(samples: list[dict], path: str | Path) -> Path:
     fig.suptitle("Predicted (x) vs true (o) future position, top view (m); red x: wrong box picked", fontsize=9)
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    write_figure(path, fig, dpi=110)
     plt.close(fig)
     return path

@@ -238,7 +238,7 @@ class HandsTask(TaskBase):
         return str(generate_hands(cfg, args.out))
 
     def cli_train_options(self, args) -> dict:
-        if args.fold != "all" and not args.fold.isdigit():
+        if args.fold != "all" and not (args.fold.isascii() and args.fold.isdigit()):
             raise LadybotError(f"--fold must be a subject number or all, got {args.fold!r}")
         return {"folds": args.fold if args.fold == "all" else int(args.fold)}
 
@@ -248,10 +248,12 @@ class HandsTask(TaskBase):
     def cli_eval_figure(self, args, result: dict) -> str | None:
         if not args.figure:
             return None
+        from ladybot.io import figure_path
         from ladybot.report.hands import figure4
 
-        result["figure4"] = figure4(args.run, args.data, args.figure, device=args.device)
-        return str(Path(args.figure).resolve())
+        path = figure_path(args.figure, "figure4.png")  # a folder gets figure4.png; no suffix gets .png
+        result["figure4"] = figure4(args.run, args.data, path, device=args.device)
+        return str(path.resolve())
 
     reproduce_eval_options = {"paraphrases": True}
 

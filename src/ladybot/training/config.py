@@ -158,8 +158,11 @@ def setup_key(train: dict) -> dict:
 
 
 def _check(cfg: TrainConfig) -> None:
+    from ladybot.validate import check_train_config
+
     if cfg.language.variant not in VARIANTS:
         raise LadybotError(f"unknown variant {cfg.language.variant!r} (choose from {', '.join(VARIANTS)})")
+    check_train_config(cfg)  # ranges and finiteness of every number (--seed -1, --lr nan, ...)
     o = cfg.optim
     if o.epochs < 1 or o.batch_size < 1 or not (np.isfinite(o.lr) and o.lr > 0):
         raise LadybotError("epochs, batch size and learning rate must be positive")

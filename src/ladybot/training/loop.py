@@ -20,13 +20,17 @@ from tqdm import tqdm
 
 from ladybot import __version__
 from ladybot.errors import LadybotError
-from ladybot.io import write_json, write_text
+from ladybot.io import write_json
 from ladybot.language.instructions import InstructionBags
+from ladybot.lock import folder_lock
 from ladybot.model.ladynet import ModelSpec, build_model
+from ladybot.progress import report as report_progress
 from ladybot.tasks.base import Fold, Task, get_task
+from ladybot.training.checkpoint import check_run_folder, read_checkpoint, write_checkpoint
 from ladybot.training.config import TrainConfig, setup_key
 from ladybot.training.language import TextTable, sample_embeddings, text_table
-from ladybot.training.runs import CONFIG, LOG, RUN_INDEX, STATE, load_weights, pick_device, read_config, save_checkpoint
+from ladybot.training.resume import check_epoch, resume_point
+from ladybot.training.runs import RUN_INDEX, pick_device, read_config
 from ladybot.windows.base import Windows, WindowSpec
 
 
@@ -148,6 +152,16 @@ def train(
         "folds": [],
     }
     multi = chosen[0].name is not None
+    check_run_folder(run_dir, "multi" if multi else "run")
+    if not multi:
+        return _train_folds(task, data, run_dir, cfg, dataset, chosen, bags, encoder, spec, index, bag_file, progress)
+    with folder_lock(run_dir, "run folder"):  # the index; each fold's own folder is locked by train_fold
+        return _train_folds(task, data, run_dir, cfg, dataset, chosen, bags, encoder, spec, index, bag_file, progress)
+
+
+def _train_folds(task: Task, data, run_dir: Path, cfg: TrainConfig, dataset, chosen: list[Fold], bags, encoder,
+                 spec: WindowSpec, index: dict, bag_file, progress: bool) -> dict:
+    multi = chosen[0].name is not None
     if multi and (run_dir / RUN_INDEX).exists():
         old = read_config(run_dir, RUN_INDEX)
         same = (old.get("task") == task.name and old.get("data_hash") == index["data_hash"]
@@ -165,6 +179,8 @@ def train(
         def make_windows(rng: np.random.Generator, fold: Fold = fold) -> Windows:
             return task.train_windows(dataset, fold, rng, spec)
 
+        if multi:
+            report_progress(fold=fold.name, fold_index=chosen.index(fold) + 1, folds=len(chosen))
         train_fold(task.fold_dir(run_dir, fold), task, make_windows, bags, encoder, cfg, task_config, progress=progress)
         if multi:
             index["folds"] = sorted(set(index["folds"]) | {fold.name}, key=_fold_order)
@@ -213,34 +229,26 @@ def train_fold(
     torch.manual_seed(cfg.seed)
     model = build_model(spec).to(device)
     optimiser = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr)
-    start = 0
-    if (run_dir / CONFIG).exists():
-        old = read_config(run_dir)
-        if not _same_setup(old, config):
-            raise LadybotError(
-                f"{run_dir}: holds a run with another setup (data, variant, encoder or "
-                "hyper-parameters); choose a new --out or delete it"
-            )
-        if (run_dir / STATE).exists():
-            try:
-                state = torch.load(run_dir / STATE, map_location=device, weights_only=True)
-            except Exception as e:  # torch raises several types for a damaged pickle
-                raise LadybotError(f"{run_dir / STATE}: unreadable training state ({e})") from None
-            load_weights(run_dir, model)
-            model.to(device)
-            optimiser.load_state_dict(state["optimiser"])
-            start = int(state["epoch"])
-    else:
+
+    def fit_normaliser() -> None:
         fit = to_batch(probe, choose_classes(probe, np.random.default_rng([cfg.seed, 2])), None, device)
         model.fit_normaliser(fit["pose"], fit["lookahead_s"], fit["target"])
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_json(run_dir / CONFIG, config)
-    log_lines = _read_log(run_dir)[:start]
-    write_text(run_dir / LOG, "".join(json.dumps(r) + "\n" for r in log_lines))
+
+    check_run_folder(run_dir, "run")
+    with folder_lock(run_dir, "run folder"):
+        start, log_lines = resume_point(run_dir, config, model, optimiser, _same_setup, fit_normaliser)
+        if start < cfg.optim.epochs:
+            _epochs(run_dir, model, optimiser, make_windows, table, cfg, device, start, log_lines, progress)
+    return config
+
+
+def _epochs(run_dir: Path, model, optimiser, make_windows, table: TextTable, cfg: TrainConfig, device: torch.device,
+            start: int, log_lines: list[dict], progress_bar: bool) -> None:
+    """Epochs ``start .. epochs - 1``, each checkpointed (weights, optimiser, log, manifest)."""
+    variant = cfg.language.variant
     epochs, batch_size = cfg.optim.epochs, cfg.optim.batch_size
-    if start >= epochs:
-        return config
-    bar = tqdm(range(start, epochs), desc=f"train {variant}", disable=not progress, initial=start, total=epochs)
+    t_start = time.perf_counter()
+    bar = tqdm(range(start, epochs), desc=f"train {variant}", disable=not progress_bar, initial=start, total=epochs)
     for epoch in bar:
         t0 = time.perf_counter()
         data = _epoch_data(make_windows, table, cfg, epoch, device)
@@ -259,28 +267,15 @@ def train_fold(
                 sums[k] = sums.get(k, 0.0) + v
             steps += 1
         row = {"epoch": epoch + 1, **{k: v / steps for k, v in sums.items()}, "seconds": time.perf_counter() - t0}
+        check_epoch(run_dir, row, model, epoch + 1)
         log_lines.append(row)
-        save_checkpoint(run_dir, model, optimiser, epoch + 1)
-        with open(run_dir / LOG, "a", encoding="utf-8") as f:
-            f.write(json.dumps(row) + "\n")
+        write_checkpoint(run_dir, model, optimiser, epoch + 1, log_lines)
+        report_progress(run=run_dir.name, epoch=epoch + 1, epochs=epochs,
+                        eta_s=(time.perf_counter() - t_start) / (epoch + 1 - start) * (epochs - epoch - 1))
         bar.set_postfix(loss=f"{row['loss']:.3f}", acc=f"{row['acc']:.3f}")
-    return config
-
-
-def _read_log(run_dir: Path) -> list[dict]:
-    path = run_dir / LOG
-    if not path.exists():
-        return []
-    rows = []
-    for line in path.read_text().splitlines():
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            break  # a line cut by an interruption: everything after it is redone
-    return rows
 
 
 def epochs_done(run_dir: Path) -> int:
-    """Finished epochs of a run (lines of its log)."""
-    p = Path(run_dir) / LOG
-    return len(p.read_text().splitlines()) if p.is_file() else 0
+    """Finished epochs of a run: those its verified checkpoint holds."""
+    ckpt = read_checkpoint(run_dir)
+    return 0 if ckpt is None else ckpt.epoch
