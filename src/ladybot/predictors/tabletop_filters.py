@@ -3,8 +3,9 @@
 - :func:`fit_on_training`: the filter parameters, fitted on windows of the TRAINING split (at
   the noise level they will be used at), never on test windows;
 - :func:`ground_class`: the class an instruction is grounded to (the nearest class centroid
-  of the training bag's embeddings, cosine), which primes the language IMM;
-- :func:`filter_references`: each filter's pose error on the true target of fixed windows;
+  of the training bag's embeddings, cosine), which primes the language IMM in the grasp loop;
+- :func:`filter_references` / :func:`evaluate_filters`: each filter's pose error on the true
+  target of the fixed test windows (there the language IMM is primed with the named class);
 - :class:`FilterPredictor`: a filter in the closed grasp loop (selection: the run's LaDyNet
   scores; position: the filter on the box LaDyNet picks; the language IMM's prior: the
   grounded class of the instruction).
