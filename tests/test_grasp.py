@@ -14,6 +14,7 @@ import pytest
 from ladybot.errors import LadybotError
 from ladybot.sim.controller import ControllerConfig
 from ladybot.sim.episode import (
+    HOLD_S,
     GroundTruthPredictor,
     classify_outcome,
     run_episode,
@@ -136,7 +137,8 @@ def test_gt_grasp_succeeds_and_joint_speed_stays_limited(
     n = len(r.frames)
     assert r.frames[0] == 50 and r.scores.shape == (n, 3) and r.predicted.shape == (n, 3)
     assert r.ee.shape == (n, 3) and np.all((r.lookahead >= 1) & (r.lookahead <= 150))
-    assert r.sim_frames == r.grasp_frame + ControllerConfig().lift_frames
+    lift = r.sim_frames - (r.grasp_frame + 1)  # frames after the seal
+    assert HOLD_S * 240 <= lift <= ControllerConfig().lift_frames + HOLD_S * 240
 
 
 class _Recorder:
@@ -227,3 +229,32 @@ def test_gt_grasps_every_sequence_of_both_classes(scene: Scene) -> None:
             if r.outcome != "success" or r.max_joint_speed > math.pi:
                 failures.append((seed, target, r.outcome, r.reason, r.max_joint_speed))
     assert failures == []
+
+
+class _Blocker:
+    """Parks the cup low on the target's path ahead of it: the box runs into the cup's side."""
+
+    def __init__(self, pos: np.ndarray, target: int, frame: int = 220) -> None:
+        self.target = target
+        self.point = pos[target, frame].copy()
+        self.point[2] = 0.006 - Z + 0.004  # cup tip ~6 mm above the belt
+
+    def predict(self, observed: np.ndarray, lookahead_s: float):
+        scores = np.zeros(len(observed))
+        scores[self.target] = 1.0
+        return scores, self.point
+
+
+def test_target_struck_by_the_arm_is_knocked(scene: Scene) -> None:
+    pos = make_episode(7)
+    r = run_episode(pos, LINEAR, _Blocker(pos, LINEAR), scene=scene)
+    assert r.outcome == "knocked" and "by the arm" in r.reason and r.held is None
+
+
+def test_classify_outcome_knocked_and_hold_time() -> None:
+    boxes = np.array([[0.5, 0.0, 0.17], [0.6, 0.2, Z]])
+    cup = np.array([0.5, 0.0, 0.19])
+    assert classify_outcome(0, boxes, cup, 0, 0.09, held_s=HOLD_S) == ("success", "")
+    outcome, reason = classify_outcome(0, boxes, cup, 0, 0.09, held_s=0.2)
+    assert outcome == "fail_pick" and "0.20 s" in reason
+    assert classify_outcome(None, boxes, cup, 0, 0.09, knocked="box 0 knocked")[0] == "knocked"

@@ -176,7 +176,7 @@ def test_cli_grasp_json_rows(trained, capsys):
     assert {"class", "mode", "noise", "instruction_id", "instruction", "sequences", "success", "success_ci",
             "wrong_pick", "fail_pick"} <= set(row)
     assert row["noise"] == "low" and row["noise_sigma_m"] == 0.001 and row["class"] == "linear"
-    assert row["success"] + row["wrong_pick"] + row["fail_pick"] == pytest.approx(1.0)
+    assert row["success"] + row["wrong_pick"] + row["fail_pick"] + row["knocked"] == pytest.approx(1.0)
     assert out["config"]["step_latency"]["steps"] > 0
 
 
@@ -240,3 +240,22 @@ def test_gt_mode_needs_no_model(small_data):
         grasp_experiment(None, d, mode="model", sequences=1, progress=False)
     eps = load_split(d, "test")
     assert GroundTruthPredictor(eps.positions[0], 0).target_index == 0
+
+
+def test_cli_grasp_gui_without_display_is_one_line_error(trained, monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["grasp", "--run", str(trained / "run"), "--data", str(trained / "data"), "--mode", "gt",
+                 "--sequences", "1", "--gui"]) == 2
+    assert "--gui needs a display" in _err(capsys)
+
+
+def test_rows_record_fresh_sequences_and_their_seeds(small_data):
+    d, _, _ = small_data
+    res = grasp_experiment(None, d, mode="gt", sequences=2, progress=False,
+                           instructions=[instruction_for("x", "linear")])
+    row = res["rows"][0]
+    assert row["sequences"] == 2 and row["test_sequences"] == 1 and len(row["fresh_episode_seeds"]) == 1
+    assert not np.isin(row["fresh_episode_seeds"], load_split(d, "train").episode_seed).any()
+    lo, hi = row["success_ci"]
+    assert 0.0 <= lo <= row["success"] <= hi <= 1.0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pybullet as pb
 import pytest
 
 from ladybot.errors import LadybotError
@@ -39,16 +40,22 @@ def test_scene_loads_at_home_and_steps(scene: Scene) -> None:
     assert np.all(np.abs(obs.dq) < 0.05)
 
 
-def test_boxes_follow_trajectories_exactly() -> None:
-    t = 100
+def test_boxes_follow_trajectories_by_physics() -> None:
+    t = 200
     pos = _resting([(0.4, 0.0), (0.6, 0.25), (0.6, -0.25)], t)
-    pos[0, :, 1] = np.linspace(-0.2, 0.2, t)
+    pos[0, :, 1] = np.linspace(-0.2, 0.2, t)  # straight: rides a belt carriage
+    a = 10.5 * np.arange(t) / 240.0
+    pos[1, :, 0] += 0.04 * np.cos(a)  # circle of 4 cm at 10.5 rad/s: the force-limited drive
+    pos[1, :, 1] += 0.04 * np.sin(a)
     with Scene(pos) as s:
-        for _ in range(40):
-            s.step()
-        # state after step k holds frame k-1 driven plus one physics step; drive and compare
-        s.boxes.drive(s.frame, s.held)
-        np.testing.assert_allclose(s.boxes.centres(), pos[:, s.frame], atol=1e-9)
+        assert s.boxes.kinds == ["belt", "drive", "rest"]
+        err = []
+        for _ in range(150):
+            obs, terminated, _, info = s.step()
+            assert not terminated, info["fault"]
+            err.append(np.linalg.norm(obs.boxes - pos[:, obs.frame], axis=1))
+        assert np.max(err) < 5e-4, np.max(err, axis=0)
+        assert obs.knocked == () and info["knocked"] == {}
 
 
 def test_ik_reaches_workspace_corners_and_rejects_far_points(scene: Scene) -> None:
@@ -97,11 +104,11 @@ def test_suction_attaches_only_the_touching_box_and_releases(scene: Scene) -> No
 
 def test_box_leaving_workspace_is_a_fault() -> None:
     pos = _resting([(0.4, 0.0), (0.6, 0.25), (0.6, -0.25)], 50)
-    pos[2, 10:, 0] = 1.2
+    pos[2, :, 0] = np.linspace(0.6, 1.0, 50)  # the belt carries box 2 out at 1.96 m/s
     with Scene(pos) as s:
-        faults = [s.step()[3]["fault"] for _ in range(20)]
+        faults = [s.step()[3]["fault"] for _ in range(40)]
         first = next(i for i, f in enumerate(faults) if f is not None)
-        assert first >= 8 and faults[first].startswith("box 2 left the workspace")
+        assert first >= 20 and faults[first].startswith("box 2 left the workspace")
 
 
 def test_bad_trajectories_are_rejected(scene: Scene) -> None:
@@ -122,3 +129,88 @@ def test_render_returns_rgb_image(scene: Scene) -> None:
     assert img.shape == (48, 64, 3) and img.dtype == np.uint8
     assert img.std() > 5
     scene.set_markers(np.zeros((0, 3)))
+
+
+# ------------------------------------------------------------------ physical motion and suction
+def _ramp(y0: float, y1: float, t: int, start: int, v: float = 0.4, a: float = 2.0) -> np.ndarray:
+    """(t,) positions along y: at rest at y0 until ``start``, accelerating at ``a`` to ``v``,
+    then at ``v`` up to y1 (smooth enough for a box riding a belt by friction)."""
+    tt = np.maximum(np.arange(t) - start, 0) / 240.0
+    t_acc = v / a
+    s = np.where(tt < t_acc, 0.5 * a * tt**2, 0.5 * a * t_acc**2 + v * (tt - t_acc))
+    return np.minimum(y0 + s, y1)
+
+
+def test_arm_strikes_a_moving_box_off_its_trajectory() -> None:
+    t = 400
+    pos = _resting([(0.5, -0.25), (0.65, 0.3), (0.35, 0.3)], t)
+    pos[0, :, 1] = _ramp(-0.25, 0.3, t, start=120)  # the belt starts after the arm is in place
+    with Scene(pos) as s:
+        assert s.boxes.kinds[0] == "belt"
+        wall = np.array([0.5, 0.0, 0.012])  # cup tip 12 mm over the belt, in the box's path
+        for _ in range(120):
+            obs, terminated, _, info = s.step(Command(wall))
+            assert not terminated, info["fault"]
+        np.testing.assert_allclose(obs.boxes[0], pos[0, obs.frame], atol=1e-3)  # riding, on time
+        for _ in range(200):
+            obs, terminated, _, info = s.step(Command(wall))
+            assert not terminated, info["fault"]
+        assert obs.knocked == (0,)
+        assert "by the arm" in info["knocked"][0]
+        assert np.linalg.norm(obs.boxes[0] - pos[0, obs.frame]) > 0.05  # it left its trajectory
+
+
+def _hold_box_1(scene: Scene):
+    """Seal on the resting box 1 through the cup face and lift it 15 cm."""
+    obs = scene.reset()
+    top = 2 * Z
+    obs = _drive_to(scene, np.array([0.6, 0.25, top + 0.02]), 150)
+    for _ in range(80):
+        if obs.touching:
+            break
+        obs = _drive_to(scene, np.array([0.6, 0.25, top - 0.004]), 1)
+    obs = _drive_to(scene, np.array([0.6, 0.25, top + 0.15]), 150, suction=True)
+    assert obs.held == 1 and obs.boxes[1, 2] > Z + 0.1
+    return obs
+
+
+def test_pulling_a_held_box_beyond_the_seal_force_drops_it(scene: Scene) -> None:
+    from ladybot.sim.gripper import SEAL_FORCE
+
+    _hold_box_1(scene)
+    body = scene.boxes.bodies[1]
+    target = np.array([0.6, 0.25, 2 * Z + 0.15])
+
+    def pull(newton: float):
+        p, _ = pb.getBasePositionAndOrientation(body, physicsClientId=scene.client)
+        pb.applyExternalForce(body, -1, (0, 0, -newton), p, pb.WORLD_FRAME, physicsClientId=scene.client)
+        return scene.step(Command(target, True))
+
+    for _ in range(30):  # half the seal force (plus the box's weight) holds
+        obs, _, _, info = pull(0.5 * SEAL_FORCE)
+        assert obs.held == 1 and info["seal_broke"] is None
+    broke = None
+    for _ in range(10):
+        obs, _, _, info = pull(1.5 * SEAL_FORCE)
+        broke = broke or info["seal_broke"]
+    assert broke is not None and "pull" in broke and obs.held is None
+    for _ in range(60):
+        obs, *_ = scene.step(Command(target, True))
+    assert obs.boxes[1, 2] < Z + 0.01, "the dropped box fell back onto the belt"
+
+
+def test_side_wall_contact_does_not_seal(scene: Scene) -> None:
+    scene.reset()
+    x_face = 0.6 - 0.089 / 2  # box 2's face towards the robot
+    obs = _drive_to(scene, np.array([x_face - 0.03, -0.25, 0.012]), 200, suction=True)
+    touched = False
+    for i in range(60):
+        obs = _drive_to(scene, np.array([x_face - 0.025 + 0.0005 * i, -0.25, 0.012]), 2, suction=True)
+        touched |= 2 in obs.touching
+        assert obs.held is None, "sealed through the cup's side wall"
+        if touched:
+            break
+    assert touched, "the cup's wall never touched the box's side"
+    for _ in range(20):  # pressing on with suction on still does not seal
+        obs = _drive_to(scene, np.array([x_face - 0.015, -0.25, 0.012]), 1, suction=True)
+        assert obs.held is None

@@ -116,6 +116,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--device", default="cpu")
 
+    tu = sub.add_parser("tune", help="choose controller gains on the training split (grasp: alpha, beta, funnel)")
+    tu.add_argument("what", choices=("grasp",))
+    tu.add_argument("--data", required=True)
+    tu.add_argument("--out", required=True, help="JSON with the grid and the choice")
+    tu.add_argument("--episodes", type=int, default=8, help="training episodes per class (default 8)")
+
     rp = sub.add_parser("reproduce", help="every stage, table and figure; resumable and content-addressed")
     rp.add_argument("--out", default="out/reproduce")
     rp.add_argument("--profile", choices=("quick", "paper"), default="quick")
@@ -294,7 +300,15 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"data": cmd_data, "train": cmd_train, "eval": cmd_eval, "predict": cmd_predict, "grasp": cmd_grasp,
+def cmd_tune(a: argparse.Namespace) -> int:
+    from ladybot.experiments.tune import tune_grasp
+
+    res = tune_grasp(a.data, a.out, episodes=a.episodes, progress=True)
+    print(json.dumps(res["choice"]))
+    return 0
+
+
+COMMANDS = {"tune": cmd_tune, "data": cmd_data, "train": cmd_train, "eval": cmd_eval, "predict": cmd_predict, "grasp": cmd_grasp,
             "reproduce": cmd_reproduce}
 
 

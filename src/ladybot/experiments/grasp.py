@@ -260,7 +260,11 @@ def _run_rows(
                 "instruction_id": ins.id, "instruction": ins.text, "sequences": n,
                 "success": counts["success"] / n, "success_ci": [lo, hi],
                 "wrong_pick": counts["wrong_pick"] / n, "fail_pick": counts["fail_pick"] / n,
+                "knocked": counts["knocked"] / n,
                 "counts": counts,
+                "test_sequences": sum(lb.startswith("test:") for lb in labels),
+                "fresh_episode_seeds": [int(eps.episode_seed[j]) for j, lb in enumerate(labels)
+                                        if lb.startswith("fresh:")],
             })
     finally:
         bar.close()

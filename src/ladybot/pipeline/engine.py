@@ -266,7 +266,7 @@ class ReproduceConfig:
 
 
 PARTS = ("tabletop", "grasp", "hands")
-GRASP_SEQUENCES = 10  # per class and column, as in the paper (both profiles)
+GRASP_SEQUENCES = {"quick": 10, "paper": 100}  # per class and column: the paper ran 10; 100 gives +-0.05 intervals
 
 
 def build_graph(cfg: ReproduceConfig) -> Graph:
@@ -291,7 +291,7 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
                 if "grasp" in cfg.only and v != "no-language":
                     g.add(Job(f"grasp-{v}-s{s}", "grasp", {
                         "run": tr.name, "data": data.name, "seed": s, "device": cfg.device, "with_gt": v == "bag",
-                        "sequences": cfg.sequences or GRASP_SEQUENCES, "figure": v == "bag" and s == 0},
+                        "sequences": cfg.sequences or GRASP_SEQUENCES[cfg.profile], "figure": v == "bag" and s == 0},
                         (tr.name, data.name)))
         if "hands" in cfg.only:
             hdata = g.add(Job(f"data-hands-s{s}", "data-hands", {"seed": s, "fphab": cfg.fphab}))

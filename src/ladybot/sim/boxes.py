@@ -1,7 +1,26 @@
-"""The boxes: dynamic bodies and their drive along (N, T, 3) trajectories.
+"""The boxes: dynamic bodies moved by physics along (N, T, 3) trajectories.
 
-Boxes are dynamic bodies reset to their trajectory (position and velocity) every step until one
-is grasped; the grasped box is then left to the physics, held by the suction constraint alone.
+After :meth:`Boxes.reset` (the only moment a box is placed by hand, at its trajectory's frame 0
+with the trajectory's velocity), every box moves by contact forces alone:
+
+- a box whose path is a straight line rides a **belt carriage**: a 5 mm plate of the box's
+  footprint under it, moved along the path by a fixed constraint of at most
+  :data:`BELT_FORCE` (a belt's motor), carrying the box by friction (:data:`BOX_FRICTION` on
+  both). Box and plate do not collide with the static belt and table, so the box is held only
+  by the plate; once it is knocked off the plate it collides with them again.
+- a box on a curved path (the circular box) slides on the static belt, pulled along its path
+  by a fixed constraint of at most :data:`DRIVE_FORCE` (a force-limited drive, like an air
+  hockey puck on a tether); a push stronger than that moves it off its path.
+- a box at rest is a free body on the belt.
+
+PyBullet's user constraints close a fraction ERP = 0.2 of their position error per step; each
+drive's set point is placed at ``next + (1/ERP - 1) (next - now)`` so that the corrected step
+lands on the trajectory's next position while the force limit allows (tracking error ~0.02 mm
+on the belt, 0 on the drive, measured without contact).
+
+A driven box more than :data:`KNOCK_DISTANCE` from its trajectory (from the plate's centre on
+the belt) is **knocked**: its drive lets go, and the reason (what touched it, when, how far
+off) is kept in :attr:`Boxes.knocked`. The held box leaves its drive the same way.
 """
 
 from __future__ import annotations
@@ -13,8 +32,27 @@ from ladybot.errors import LadybotError
 from ladybot.sim.world import BOX_MASS, BOX_SIZE, DT
 
 BOX_FRICTION = 0.8
-"""Lateral friction coefficient of the boxes."""
+"""Lateral friction coefficient of boxes and belt plates (PyBullet multiplies the two)."""
 BOX_COLOURS = ((0.85, 0.2, 0.2, 1.0), (0.2, 0.45, 0.85, 1.0), (0.2, 0.7, 0.3, 1.0))
+PLATE_THICKNESS = 0.005
+"""Belt carriage plate thickness [m]; its top is the belt plane z = 0."""
+PLATE_MASS = 0.5
+"""Belt carriage plate mass [kg]."""
+BELT_FORCE = 100.0
+"""Force limit of the belt carriage's drive [N]."""
+DRIVE_FORCE = 5.0
+"""Force limit of the curved-path box's drive [N]: about twice what its path needs (sliding
+friction 0.8 x 0.187 kg x 9.81 = 1.5 N plus up to 1.1 N centripetal at 11 rad/s, 5 cm)."""
+KNOCK_DISTANCE = 0.01
+"""A driven box this far from its path [m] is knocked off it."""
+ERP = 0.2
+"""Error reduction of PyBullet's user constraints (its default), compensated in the set point."""
+STRAIGHT_TOL = 1e-6
+"""Largest distance of a path's points from its chord [m] for it to ride the belt."""
+MOVING_TOL = 1e-9
+"""Path length [m] under which a box is at rest."""
+
+REST, BELT, DRIVE = "rest", "belt", "drive"
 
 
 def check_trajectories(positions: np.ndarray, n_boxes: int | None = None) -> np.ndarray:
@@ -33,13 +71,43 @@ def check_trajectories(positions: np.ndarray, n_boxes: int | None = None) -> np.
     return positions
 
 
-class Boxes:
-    """The scene's boxes in ``client``, one body per trajectory of ``positions`` (N, T, 3) [m]."""
+def motion_kind(path: np.ndarray) -> str:
+    """How a (T, 3) path is driven: ``rest`` (it never moves), ``belt`` (a straight line) or
+    ``drive`` (anything else)."""
+    path = np.asarray(path, dtype=float)
+    span = path[-1] - path[0]
+    length = float(np.linalg.norm(span))
+    if float(np.max(np.linalg.norm(path - path[0], axis=1))) < MOVING_TOL:
+        return REST
+    if length < MOVING_TOL:
+        return DRIVE
+    u = span / length
+    rel = path - path[0]
+    off = rel - np.outer(rel @ u, u)
+    return BELT if float(np.max(np.linalg.norm(off, axis=1))) < STRAIGHT_TOL else DRIVE
 
-    def __init__(self, client: int, positions: np.ndarray) -> None:
+
+def drive_set_point(target: np.ndarray, now: np.ndarray, erp: float = ERP) -> np.ndarray:
+    """Constraint set point (3,) that moves a body at ``now`` (3,) onto ``target`` (3,) [m] in
+    one step of a constraint closing ``erp`` of its error."""
+    target = np.asarray(target, dtype=float)
+    return target + (1.0 / erp - 1.0) * (target - np.asarray(now, dtype=float))
+
+
+class Boxes:
+    """The scene's boxes in ``client``, one body per trajectory of ``positions`` (N, T, 3) [m].
+
+    static: body ids the belt plates (and riding boxes) pass through (the static belt, table,
+    pedestal); robot: the arm's body id (to name what knocked a box).
+    """
+
+    def __init__(self, client: int, positions: np.ndarray, static: tuple[int, ...] = (),
+                 robot: int | None = None) -> None:
         self.client = client
-        self.set_trajectories(check_trajectories(positions))
-        self.n = self.positions.shape[0]
+        self.static = tuple(static)
+        self.robot = robot
+        positions = check_trajectories(positions)
+        self.n = positions.shape[0]
         half = tuple(s / 2 for s in BOX_SIZE)
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=client)
         self.bodies: list[int] = []
@@ -47,28 +115,131 @@ class Boxes:
             vis = pb.createVisualShape(
                 pb.GEOM_BOX, halfExtents=half, rgbaColor=BOX_COLOURS[i % 3], physicsClientId=client
             )
-            body = pb.createMultiBody(BOX_MASS, col, vis, self.positions[i, 0], physicsClientId=client)
+            body = pb.createMultiBody(BOX_MASS, col, vis, positions[i, 0], physicsClientId=client)
             pb.changeDynamics(body, -1, lateralFriction=BOX_FRICTION, physicsClientId=client)
             self.bodies.append(body)
+        plate_half = (half[0], half[1], PLATE_THICKNESS / 2)
+        pcol = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=plate_half, physicsClientId=client)
+        pvis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=plate_half, rgbaColor=(0.3, 0.3, 0.3, 1),
+                                    physicsClientId=client)
+        self.plates: list[int] = []
+        for i in range(self.n):
+            plate = pb.createMultiBody(PLATE_MASS, pcol, pvis, (i, 5.0, -2.0), physicsClientId=client)
+            pb.changeDynamics(plate, -1, lateralFriction=BOX_FRICTION, physicsClientId=client)
+            for s in self.static:
+                pb.setCollisionFilterPair(plate, s, -1, -1, 0, physicsClientId=client)
+            self.plates.append(plate)
+        self._drives: dict[int, int] = {}  # box index -> constraint id (box or its plate)
+        self.knocked: dict[int, str] = {}
+        self.reset(positions)
 
-    def set_trajectories(self, positions: np.ndarray) -> None:
-        """New trajectories (N, T, 3) [m] (checked by the caller) and their velocities."""
+    # ----------------------------------------------------------------- episode
+    def reset(self, positions: np.ndarray) -> None:
+        """New trajectories (N, T, 3) [m] (checked by the caller): every box (and plate) placed
+        at frame 0 with the trajectory's velocity, its drive attached."""
+        c = self.client
+        for cid in self._drives.values():
+            pb.removeConstraint(cid, physicsClientId=c)
+        self._drives = {}
+        self.knocked = {}
         self.positions = positions
         self.velocities = np.gradient(positions, DT, axis=1)
+        self.kinds = [motion_kind(p) for p in positions]
+        for i, body in enumerate(self.bodies):
+            p0, v0 = self.positions[i, 0], self.velocities[i, 0]
+            pb.resetBasePositionAndOrientation(body, p0.tolist(), (0, 0, 0, 1), physicsClientId=c)
+            pb.resetBaseVelocity(body, v0.tolist(), (0, 0, 0), physicsClientId=c)
+            plate = self.plates[i]
+            riding = self.kinds[i] == BELT
+            for s in self.static:
+                pb.setCollisionFilterPair(body, s, -1, -1, 0 if riding else 1, physicsClientId=c)
+            if riding:
+                q0 = self._plate_at(p0)
+                pb.resetBasePositionAndOrientation(plate, q0.tolist(), (0, 0, 0, 1), physicsClientId=c)
+                pb.resetBaseVelocity(plate, v0.tolist(), (0, 0, 0), physicsClientId=c)
+                self._drives[i] = pb.createConstraint(
+                    plate, -1, -1, -1, pb.JOINT_FIXED, (0, 0, 0), (0, 0, 0), q0.tolist(), physicsClientId=c
+                )
+                pb.changeConstraint(self._drives[i], maxForce=BELT_FORCE, physicsClientId=c)
+            else:
+                parked = (float(i), 5.0, -2.0)
+                pb.resetBasePositionAndOrientation(plate, parked, (0, 0, 0, 1), physicsClientId=c)
+                pb.resetBaseVelocity(plate, (0, 0, 0), (0, 0, 0), physicsClientId=c)
+                if self.kinds[i] == DRIVE:
+                    self._drives[i] = pb.createConstraint(
+                        body, -1, -1, -1, pb.JOINT_FIXED, (0, 0, 0), (0, 0, 0), p0.tolist(),
+                        physicsClientId=c,
+                    )
+                    pb.changeConstraint(self._drives[i], maxForce=DRIVE_FORCE, physicsClientId=c)
+        self._parked = [pb.getBasePositionAndOrientation(p, physicsClientId=c)[0] for p in self.plates]
+
+    @staticmethod
+    def _plate_at(box_centre: np.ndarray) -> np.ndarray:
+        return np.asarray(box_centre, dtype=float) - [0.0, 0.0, BOX_SIZE[2] / 2 + PLATE_THICKNESS / 2]
+
+    def _target(self, i: int, frame: int) -> np.ndarray:
+        return self.positions[i, min(frame, self.positions.shape[1] - 1)]
 
     def drive(self, frame: int, held: int | None) -> None:
-        """Every box but ``held`` to its trajectory's frame ``frame`` (the last one, at rest,
-        once the trajectory has ended), with the trajectory's velocity."""
-        k = min(frame, self.positions.shape[1] - 1)
-        moving = frame < self.positions.shape[1]
-        for i, body in enumerate(self.bodies):
-            if i == held:
+        """Set every drive for the step from ``frame`` to ``frame + 1``; a box that is held or
+        has left its path by more than :data:`KNOCK_DISTANCE` leaves its drive first."""
+        c = self.client
+        now = self.centres()
+        if held is not None and held in self._drives:
+            self._let_go(held)
+        for i in list(self._drives):
+            target = self._target(i, frame)
+            if self.kinds[i] == BELT:
+                plate = np.array(pb.getBasePositionAndOrientation(self.plates[i], physicsClientId=c)[0])
+                off = float(np.linalg.norm(now[i, :2] - plate[:2]))
+                if off > KNOCK_DISTANCE or float(np.linalg.norm(now[i] - target)) > KNOCK_DISTANCE:
+                    self._knock(i, frame, now[i], target)
+                    continue
+                goal = self._plate_at(self._target(i, frame + 1))
+                pb.changeConstraint(self._drives[i], drive_set_point(goal, plate).tolist(),
+                                    maxForce=BELT_FORCE, physicsClientId=c)
+            else:
+                if float(np.linalg.norm(now[i] - target)) > KNOCK_DISTANCE:
+                    self._knock(i, frame, now[i], target)
+                    continue
+                goal = self._target(i, frame + 1)
+                pb.changeConstraint(self._drives[i], drive_set_point(goal, now[i]).tolist(),
+                                    (0, 0, 0, 1), maxForce=DRIVE_FORCE, physicsClientId=c)
+        # the belt keeps running under a box that left it; plates of boxes that left stop
+        # where they are (their constraint is gone), under the belt plane's collision filter
+
+    def _let_go(self, i: int) -> None:
+        c = self.client
+        if self.kinds[i] == DRIVE:
+            pb.removeConstraint(self._drives.pop(i), physicsClientId=c)
+        else:  # off the plate: the box meets the belt and table again; the plate stops
+            for s in self.static:
+                pb.setCollisionFilterPair(self.bodies[i], s, -1, -1, 1, physicsClientId=c)
+            pb.removeConstraint(self._drives.pop(i), physicsClientId=c)
+            plate = self.plates[i]
+            pb.resetBasePositionAndOrientation(plate, self._parked[i], (0, 0, 0, 1), physicsClientId=c)
+            pb.resetBaseVelocity(plate, (0, 0, 0), (0, 0, 0), physicsClientId=c)
+
+    def _knock(self, i: int, frame: int, now: np.ndarray, target: np.ndarray) -> None:
+        by = self._contacts(i)
+        off = float(np.linalg.norm(now - target))
+        self.knocked[i] = (f"box {i} knocked off its path at frame {frame} ({off * 1000:.0f} mm off)"
+                           + (f" by {', '.join(by)}" if by else " (no contact in the last step)"))
+        self._let_go(i)
+
+    def _contacts(self, i: int) -> list[str]:
+        names = []
+        for p in pb.getContactPoints(bodyA=self.bodies[i], physicsClientId=self.client):
+            other = p[2]
+            if other == self.robot:
+                name = "the arm"
+            elif other in self.bodies:
+                name = f"box {self.bodies.index(other)}"
+            else:
                 continue
-            v = self.velocities[i, k] if moving else np.zeros(3)
-            pb.resetBasePositionAndOrientation(
-                body, self.positions[i, k].tolist(), (0, 0, 0, 1), physicsClientId=self.client
-            )
-            pb.resetBaseVelocity(body, v.tolist(), (0, 0, 0), physicsClientId=self.client)
+            if name not in names:
+                names.append(name)
+        return names
 
     def centres(self) -> np.ndarray:
         """Simulated box centres (N, 3) [m]."""

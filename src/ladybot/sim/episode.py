@@ -3,18 +3,23 @@
 One episode (:func:`run_episode`): the arm waits at home until frame 50 (the first full window),
 then each control step
 
-1. builds the observed window, frames k-50..k of every box, from true positions plus Gaussian
-   noise (sigma per axis and frame, one draw per frame for the whole episode);
+1. builds the observed window, frames k-50..k of every box, from the box centres as simulated
+   (never from the script) plus Gaussian noise (sigma per axis and frame, one draw per frame
+   for the whole episode);
 2. computes the eq. 6 look-ahead from the cup to the currently chosen box's observed position
    (the box chosen at the previous step; at the first step, a pass at the longest look-ahead
    picks it);
 3. asks the predictor for box scores and the chosen box's position at that look-ahead;
-4. steps the controller (approach from above, descend, suction on touch, lift), solves IK and
-   commands the speed-limited motors, then steps the physics.
+4. steps the controller (approach from above, descend), with suction on while the cup touches
+   a box (the scene seals only through the cup face), solves IK and commands the speed-limited
+   motors, then steps the physics. Once a seal holds, the cup lifts straight up.
 
-The box must be held by frame 399; a ``lift_frames`` lift follows and the outcome is read:
-``success`` (target held), ``wrong_pick`` (a distractor held), ``fail_pick`` (nothing held;
-also any scene fault: IK out of reach, a box leaving the workspace, NaN physics), with a reason.
+The box must be sealed by frame 399. The outcome, with a reason: ``success`` (the target held,
+its centre above ``box_half_height + lift_height / 2`` and near the cup, for
+:data:`HOLD_S` = 0.5 s without a break), ``wrong_pick`` (a distractor held so), ``knocked`` (the
+target was knocked off its path by a contact before the grasp; the episode ends there),
+``fail_pick`` (nothing held long enough: no seal by the deadline, the seal broke, or a scene
+fault: IK out of reach, a box leaving the workspace, NaN physics).
 """
 
 from __future__ import annotations
@@ -42,7 +47,9 @@ WINDOW = 50
 """Frames of motion in a window; the observed window holds WINDOW + 1 positions."""
 DEADLINE_FRAME = 399
 """Last frame at which the box may be grasped."""
-OUTCOMES = ("success", "wrong_pick", "fail_pick")
+OUTCOMES = ("success", "wrong_pick", "fail_pick", "knocked")
+HOLD_S = 0.5
+"""How long the lifted box must stay held above the lift check height for a grasp to count [s]."""
 
 
 class Predictor(Protocol):
@@ -96,7 +103,7 @@ class GroundTruthPredictor:
 class EpisodeResult:
     """Outcome and per-control-step record of one episode (S control steps while approaching).
 
-    outcome: 'success' | 'wrong_pick' | 'fail_pick'; reason: '' on success, else why.
+    outcome: one of OUTCOMES; reason: '' on success, else why.
     held: index of the box held at the end (None if none); grasp_frame: frame suction attached.
     frames (S,) int; scores (S, N); predicted (S, 3) predicted future of the chosen box;
     chosen (S,) int; ee (S, 3) cup tip at the step; lookahead (S,) frames;
@@ -156,14 +163,19 @@ def classify_outcome(
     min_height: float,
     fault: str | None = None,
     max_cup_distance: float = 0.06,
+    held_s: float | None = None,
+    knocked: str | None = None,
 ) -> tuple[str, str]:
     """(outcome, reason) from the state after the lift.
 
     held: box attached to the suction (None if none); box_positions (N, 3) centres;
     cup_tip (3,); a box counts as held only if attached, its centre above ``min_height`` and
-    within ``max_cup_distance`` of the cup tip. ``fault`` (a scene fault message) makes it a
-    fail pick whatever is held.
+    within ``max_cup_distance`` of the cup tip, and (when ``held_s`` is given) for at least
+    :data:`HOLD_S` seconds. ``fault`` (a scene fault message) makes it a fail pick whatever is
+    held; ``knocked`` (why the target was knocked off its path) makes it ``knocked``.
     """
+    if knocked:
+        return "knocked", knocked
     if fault:
         return "fail_pick", fault
     if held is None:
@@ -174,6 +186,8 @@ def classify_outcome(
     dist = float(np.linalg.norm(p - np.asarray(cup_tip, dtype=float)))
     if dist > max_cup_distance:
         return "fail_pick", f"box {held} {dist:.3f} m from the cup after the lift"
+    if held_s is not None and held_s < HOLD_S - 1e-9:
+        return "fail_pick", f"box {held} held above the lift height for only {held_s:.2f} s"
     if held == target_index:
         return "success", ""
     return "wrong_pick", f"held box {held}, target was {target_index}"
@@ -264,6 +278,14 @@ def _simulate(
     t0 = time.perf_counter()
     frame_aware = isinstance(predictor, FrameAware)
     obs = scene.observe()
+    history = np.zeros_like(observed_all)  # simulated box centres, frame by frame
+    noise = observed_all - positions  # the condition's noise, one draw per box, frame and axis
+    history[:, 0] = obs.boxes
+    hold_frames = int(round(HOLD_S / config.dt))
+    min_height = config.box_half_height + 0.5 * config.lift_height
+    held_for = 0
+    knocked: str | None = None
+    broke: str | None = None
     while True:
         k = obs.frame
         scores = future = None
@@ -273,7 +295,7 @@ def _simulate(
                 fault = f"no box grasped by frame {deadline}"
                 break
             tic = time.perf_counter()
-            window = observed_all[:, k - WINDOW : k + 1]
+            window = history[:, k - WINDOW : k + 1] + noise[:, k - WINDOW : k + 1]
             p_ee = obs.cup
             if frame_aware:
                 predictor.set_frame(k)
@@ -288,12 +310,10 @@ def _simulate(
             )
             scores, future = _check_prediction(*predictor.predict(window, t_l), n)
             chosen = int(np.argmax(scores))
-            cmd = grasp_command(phase, p_ee, future, t_l, bool(obs.touching), None, config, prev_cmd)
+            cmd = grasp_command(phase, p_ee, future, t_l, False, None, config, prev_cmd)
             prev_cmd = cmd.position
-            if cmd.suction:  # the cup touches a box: suction on attaches it, the lift starts now
-                phase, lift_from, grasp_frame = Phase.LIFT, p_ee, k
-            else:
-                command = SceneCommand(cmd.position, False)
+            # suction on while the cup touches a box; the scene seals only through the face
+            command = SceneCommand(cmd.position, bool(obs.touching))
             lat_log.append(time.perf_counter() - tic)
             frames.append(k)
             scores_log.append(scores)
@@ -301,23 +321,39 @@ def _simulate(
             chosen_log.append(chosen)
             ee_log.append(p_ee)
             la_log.append(lookahead_frames(t_l, config.dt))
-        if phase is Phase.LIFT:
-            if lift_steps >= config.lift_frames:
+        elif phase is Phase.LIFT:
+            if held_for >= hold_frames or lift_steps >= config.lift_frames + hold_frames:
                 break
             cmd = grasp_command(phase, obs.cup, lift_from, 1.0, True, lift_from, config)
             command = SceneCommand(cmd.position, True)
             lift_steps += 1
         obs, terminated, _, info = scene.step(command)
+        if obs.frame < history.shape[1]:
+            history[:, obs.frame] = obs.boxes
         if terminated:
             fault = info["fault"]
             break
         max_speed = max(max_speed, float(np.max(np.abs(obs.dq))))
         if on_step is not None:
             on_step(scene, StepInfo(k, phase, scores, future))
+        if phase is Phase.APPROACH:
+            if target_index in obs.knocked and obs.held is None:
+                knocked = info["knocked"][target_index]
+                break
+            if obs.held is not None:
+                phase, lift_from, grasp_frame = Phase.LIFT, obs.cup, k
+        else:
+            if obs.held is None:
+                broke = info["seal_broke"] or "the seal broke"
+                break
+            p = obs.boxes[obs.held]
+            up = p[2] >= min_height and float(np.linalg.norm(p - obs.cup)) <= 0.06
+            held_for = held_for + 1 if up else 0
     held = obs.held
     outcome, reason = classify_outcome(
-        held, obs.boxes, obs.cup, target_index,
-        min_height=config.box_half_height + 0.5 * config.lift_height, fault=fault,
+        held, obs.boxes, obs.cup, target_index, min_height=min_height,
+        fault=fault or broke, held_s=held_for * config.dt if phase is Phase.LIFT else None,
+        knocked=knocked,
     )
     sim_frames = obs.frame
     return EpisodeResult(

@@ -1,12 +1,21 @@
-"""The suction cup: its link geometry, the contact query, attach and release (as Ravens' Suction).
+"""The suction cup: its link geometry, the contact query, the seal (as Ravens' Suction, stricter).
 
-The cup is a 5 cm cylinder of radius 2 cm fixed to the UR5's ``tool0``; its origin, the IK point,
-is the cup tip. Its contact is compliant, like a suction cup's bellows. Suction on attaches the
-box the cup touches with a fixed constraint of bounded force; suction off removes it.
+The cup is a rigid 5 cm cylinder of radius 2 cm fixed to the UR5's ``tool0``; its origin, the IK
+point, is the centre of the cup's face (the tip), its z axis the cup axis, pointing out of the
+face. With suction on, a seal forms only through the face: a contact point of the cup with a box
+that lies on the face (within :data:`FACE_TOLERANCE` of its plane, inside its disc of radius
+:data:`CUP_RADIUS`) and whose normal is within :data:`SEAL_ANGLE` of the cup axis. A side-wall
+contact never seals. The seal is a fixed constraint (the cup stops colliding with the box it
+holds); it breaks when the force it transmits along the cup axis (a pull, not a push) exceeds
+:data:`SEAL_FORCE` or the sealed face tilts more than :data:`SEAL_TILT` against the cup face,
+and on suction off.
 """
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import pybullet as pb
 
 CUP_RADIUS = 0.02
@@ -15,12 +24,18 @@ CUP_LENGTH = 0.05
 """Suction cup length from ``tool0`` to the tip [m]."""
 CUP_MASS = 0.05
 """Suction cup mass [kg]."""
-SUCTION_MAX_FORCE = 60.0
-"""Strength of the suction constraint [N]."""
-CUP_CONTACT_STIFFNESS = 5000.0
-CUP_CONTACT_DAMPING = 100.0
-"""The cup's contact is compliant [N/m, N s/m], like a suction cup's bellows: a rigid cup
-meeting a box that is driven along its trajectory kicks the wrist over 180 deg/s."""
+SEAL_FORCE = 40.0
+"""Largest force the seal holds [N]: a 2 cm cup at 60 kPa vacuum holds 75 N ideally
+(pi 0.02^2 m^2 x 60 kPa); derated by half for leakage over a cardboard face. The box weighs 1.8 N."""
+SEAL_TILT = math.radians(15.0)
+"""Largest tilt of the sealed face against the cup face before the lip opens [rad]."""
+SEAL_ANGLE = math.radians(20.0)
+"""Largest angle between a contact normal and the cup axis for the face to seal [rad]."""
+FACE_TOLERANCE = 0.002
+"""Distance of a contact point from the face plane for it to lie on the face [m]."""
+SEAL_CONSTRAINT_FORCE = 2.0 * SEAL_FORCE
+"""Force limit of the seal constraint itself [N]: above the seal force, so that the seal
+breaks by the rule above, not by the solver giving way."""
 CUP_LINK = "suction_cup"
 """Name of the cup link in the arm's URDF."""
 TOUCH_TOLERANCE = 0.002
@@ -67,11 +82,32 @@ class SuctionGripper:
         self.cup_link = cup_link
         self.targets: list[int] = []
         self.held: int | None = None
+        self.broke: str | None = None
         self._constraint: int | None = None
-        pb.changeDynamics(
-            robot, cup_link, contactStiffness=CUP_CONTACT_STIFFNESS,
-            contactDamping=CUP_CONTACT_DAMPING, physicsClientId=client,
-        )
+        self._face_normal: np.ndarray | None = None  # sealed face's normal in the box frame
+
+    def cup_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """Cup-tip position (3,) [m] and rotation matrix (3, 3) (columns: cup x, y, axis)."""
+        st = pb.getLinkState(self.robot, self.cup_link, computeForwardKinematics=True,
+                             physicsClientId=self.client)
+        rot = np.array(pb.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+        return np.array(st[4]), rot
+
+    def face_contacts(self, i: int) -> list[tuple]:
+        """Contact points of the cup with box ``i`` that can seal (see the module docstring)."""
+        tip, rot = self.cup_frame()
+        axis = rot[:, 2]
+        out = []
+        for p in pb.getContactPoints(self.robot, self.targets[i], linkIndexA=self.cup_link,
+                                     physicsClientId=self.client):
+            if p[8] > TOUCH_TOLERANCE:
+                continue
+            local = rot.T @ (np.array(p[5]) - tip)
+            normal = np.array(p[7])  # on the box, pointing from the box to the cup
+            on_face = abs(local[2]) <= FACE_TOLERANCE and math.hypot(local[0], local[1]) <= CUP_RADIUS
+            if on_face and float(-normal @ axis) >= math.cos(SEAL_ANGLE):
+                out.append(p)
+        return out
 
     def touching(self, tolerance: float = TOUCH_TOLERANCE) -> list[int]:
         """Indices of boxes the cup touches (contact distance <= tolerance [m]), closest first.
@@ -90,16 +126,16 @@ class SuctionGripper:
         return [i for _, i in sorted(found)]
 
     def activate(self) -> int | None:
-        """Switch suction on: attach the box the cup touches (fixed constraint), if any.
+        """Suction on: seal on the closest touching box whose contact is through the cup face.
 
-        Returns the attached box index or None. No-op returning the held box if already on.
+        Returns the held box index or None. No-op returning the held box if already sealed.
         """
         if self._constraint is not None:
             return self.held
-        touching = self.touching()
-        if not touching:
+        sealing = [i for i in self.touching() if self.face_contacts(i)]
+        if not sealing:
             return None
-        i = touching[0]
+        i = sealing[0]
         body = self.targets[i]
         c = self.client
         cup = pb.getLinkState(self.robot, self.cup_link, physicsClientId=c)
@@ -111,15 +147,51 @@ class SuctionGripper:
             self.robot, self.cup_link, body, -1, pb.JOINT_FIXED, (0, 0, 0),
             rel_pos, (0, 0, 0), rel_orn, (0, 0, 0, 1), physicsClientId=c,
         )
-        pb.changeConstraint(self._constraint, maxForce=SUCTION_MAX_FORCE, physicsClientId=c)
+        pb.changeConstraint(self._constraint, maxForce=SEAL_CONSTRAINT_FORCE, physicsClientId=c)
+        # the sealed box rests against the lip through the constraint alone: a rigid contact
+        # fighting the constraint over the contact's penetration would load the seal
+        pb.setCollisionFilterPair(self.robot, body, self.cup_link, -1, 0, physicsClientId=c)
+        # the sealed face's normal in the box frame: the cup axis reversed
+        _, rot = self.cup_frame()
+        box_rot = np.array(pb.getMatrixFromQuaternion(box_orn)).reshape(3, 3)
+        self._face_normal = box_rot.T @ (-rot[:, 2])
         self.held = i
+        self.broke = None
         return i
+
+    def check_seal(self, frame: int) -> str | None:
+        """After a physics step: break the seal if it pulled more than :data:`SEAL_FORCE` or
+        tilted more than :data:`SEAL_TILT`; returns why it broke (None if it holds or is off)."""
+        if self._constraint is None:
+            return None
+        c = self.client
+        state = pb.getConstraintState(self._constraint, physicsClientId=c)
+        _, rot = self.cup_frame()
+        # the constraint's force along the cup axis: > 0 pulls the box off the face (pressing
+        # the box against the face, < 0, never breaks a seal)
+        force = float(np.asarray(state[:3]) @ rot[:, 2])
+        _, box_orn = pb.getBasePositionAndOrientation(self.targets[self.held], physicsClientId=c)
+        box_rot = np.array(pb.getMatrixFromQuaternion(box_orn)).reshape(3, 3)
+        tilt = math.acos(float(np.clip((box_rot @ self._face_normal) @ -rot[:, 2], -1.0, 1.0)))
+        why = None
+        if force > SEAL_FORCE:
+            why = f"seal on box {self.held} broke at frame {frame}: pull {force:.0f} N > {SEAL_FORCE:.0f} N"
+        elif tilt > SEAL_TILT:
+            why = (f"seal on box {self.held} broke at frame {frame}: tilt {math.degrees(tilt):.0f} deg > "
+                   f"{math.degrees(SEAL_TILT):.0f} deg")
+        if why is not None:
+            self.release()
+            self.broke = why
+        return why
 
     def release(self) -> None:
         """Switch suction off: remove the constraint; the box is left to the physics."""
         if self._constraint is not None:
             pb.removeConstraint(self._constraint, physicsClientId=self.client)
+            pb.setCollisionFilterPair(self.robot, self.targets[self.held], self.cup_link, -1, 1,
+                                      physicsClientId=self.client)
         self._constraint = None
+        self._face_normal = None
         self.held = None
 
     @property

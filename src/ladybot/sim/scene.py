@@ -49,7 +49,7 @@ class Observation:
     frame: frames simulated since the reset; boxes (N, 3): simulated box centres [m];
     cup (3,): cup-tip position [m]; q, dq (6,): joint positions [rad] and velocities [rad/s];
     held: the box the suction holds (None if none); touching: boxes the cup touches, closest
-    first.
+    first; knocked: boxes knocked off their paths since the reset.
     """
 
     frame: int
@@ -59,6 +59,7 @@ class Observation:
     dq: np.ndarray
     held: int | None
     touching: tuple[int, ...]
+    knocked: tuple[int, ...] = ()
 
 
 class Scene:
@@ -81,7 +82,10 @@ class Scene:
             self.gripper = SuctionGripper(self.client, self.arm.robot, self.arm.cup_link)
             self.arm.load_twin()
             self.static = add_static_bodies(self.client)
-            self.boxes = Boxes(self.client, positions)
+            self.boxes = Boxes(
+                self.client, positions,
+                static=(self.static.pedestal, self.static.table, self.static.belt), robot=self.arm.robot,
+            )
             self.gripper.targets = self.boxes.bodies
             self.markers = camera.Markers(self.client)
             self.home_q = self.arm.compute_home()
@@ -104,19 +108,21 @@ class Scene:
     def reset(self, positions: np.ndarray | None = None) -> Observation:
         """Arm at home, suction off, boxes at frame 0; optionally new (N, T, 3) trajectories
         (same N) so one scene serves many episodes. Returns the first observation."""
-        if positions is not None:
-            self.boxes.set_trajectories(check_trajectories(positions, self.n_boxes))
+        positions = self.boxes.positions if positions is None else check_trajectories(positions, self.n_boxes)
         self.gripper.release()
+        self.gripper.broke = None
         self.arm.reset_joints(self.home_q)
         self.frame = 0
-        self.boxes.drive(0, None)
+        self.boxes.reset(positions)
         return self.observe()
 
     def step(self, command: Command | None = None) -> tuple[Observation, bool, bool, dict]:
         """Apply ``command`` (None: keep the joint goal, suction off), then one physics step.
 
         Returns (observation, terminated, truncated, info); ``terminated`` on a scene fault,
-        with ``info["fault"]`` its message (else None).
+        with ``info["fault"]`` its message (else None); ``info["seal_broke"]``: why the seal
+        broke in this step (else None); ``info["knocked"]``: {box: reason} of the boxes knocked
+        off their paths since the reset.
         """
         command = command or Command()
         try:
@@ -130,12 +136,14 @@ class Scene:
             self.arm.drive()
             pb.stepSimulation(physicsClientId=self.client)
             self.frame += 1
+            broke = self.gripper.check_seal(self.frame)
             self.check()
             fault = None
         except SceneFault as exc:
-            fault = str(exc)
+            fault, broke = str(exc), None
         truncated = self.max_frames is not None and self.frame >= self.max_frames
-        return self.observe(), fault is not None, truncated, {"fault": fault}
+        info = {"fault": fault, "seal_broke": broke, "knocked": dict(self.boxes.knocked)}
+        return self.observe(), fault is not None, truncated, info
 
     def observe(self) -> Observation:
         """The current :class:`Observation`."""
@@ -143,6 +151,7 @@ class Scene:
         return Observation(
             frame=self.frame, boxes=self.boxes.centres(), cup=self.arm.cup_position(), q=q, dq=dq,
             held=self.gripper.held, touching=tuple(self.gripper.touching()),
+            knocked=tuple(sorted(self.boxes.knocked)),
         )
 
     def check(self, margin: float = 0.08) -> None:

@@ -11,9 +11,13 @@ the episode loop and the experiments import them from here.
 
 from __future__ import annotations
 
+import os
+import sys
 from dataclasses import dataclass
 
 import pybullet as pb
+
+from ladybot.errors import LadybotError
 
 DT = 1.0 / 240.0
 """Control and simulation period [s] (240 Hz)."""
@@ -30,16 +34,34 @@ WORKSPACE_Y = (-0.40, 0.40)
 """Workspace bounds of box centres [m]."""
 GRAVITY = -9.81
 """Gravity along z [m/s^2]."""
+SOLVER_ITERATIONS = 50
+"""Constraint-solver iterations per step (PyBullet's default, set explicitly)."""
 PEDESTAL_HEIGHT = 0.75
 """Height of the robot's pedestal and of the table's legs [m]."""
 
 
+def has_display() -> bool:
+    """Whether a GUI window can open: a display on Linux/BSD (X11 or Wayland); always elsewhere."""
+    if sys.platform.startswith(("linux", "freebsd", "openbsd")):
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True
+
+
 def connect(gui: bool = False) -> int:
-    """A fresh PyBullet client (GUI or headless DIRECT) with gravity and the fixed step DT."""
+    """A fresh PyBullet client (GUI or headless DIRECT) with gravity and the fixed step DT.
+
+    Raises LadybotError for ``gui`` without a display (PyBullet would abort the process)."""
+    if gui and not has_display():
+        raise LadybotError("--gui needs a display, and none is set (no DISPLAY or WAYLAND_DISPLAY); "
+                           "run headless without --gui, or under xvfb-run")
     client = pb.connect(pb.GUI if gui else pb.DIRECT)
+    if client < 0:
+        raise LadybotError("PyBullet could not open its " + ("GUI" if gui else "physics server"))
     pb.resetSimulation(physicsClientId=client)
     pb.setGravity(0, 0, GRAVITY, physicsClientId=client)
-    pb.setPhysicsEngineParameter(fixedTimeStep=DT, numSubSteps=0, physicsClientId=client)
+    pb.setPhysicsEngineParameter(
+        fixedTimeStep=DT, numSubSteps=0, numSolverIterations=SOLVER_ITERATIONS, physicsClientId=client
+    )
     pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, physicsClientId=client)
     return client
 
