@@ -3,12 +3,14 @@
     python benchmarks/bench_grasp.py --out bench_grasp.json [--episodes 6]
     python benchmarks/bench_grasp.py --tune --out tune.json     # the alpha/beta grid
 
-Latency is one control step of the loop (window build + prediction + eq. 6/7 controller + IK +
-motor command + contact query), measured inside ``run_episode`` with the ground-truth
-predictor (a stand-in for LaDyNet, whose own latency the learning side measures); the parts
-are also timed on their own. The real-time factor is simulated time over wall time for whole
-episodes (control included), headless (DIRECT). ``--tune`` runs the alpha/beta grid with the
-ground-truth predictor on training seeds (1000..) and reports success and grasp frames.
+    python benchmarks/bench_grasp.py --run runs/bag --out bench_grasp_model.json  # model mode
+
+Latency is one control step of the loop (window build + prediction + eq. 6/7 controller + IK),
+measured inside ``run_episode`` with the ground-truth predictor or, with ``--run``, LaDyNet;
+the parts are also timed on their own. The real-time factor is simulated time over wall time
+for whole episodes, each with its scene reset, control and physics, headless (DIRECT).
+``--tune`` runs the old alpha/beta grid with the ground-truth predictor on the generator's seeds
+1000.. (superseded by ``ladybot tune grasp``, which uses a data folder's training split).
 """
 
 from __future__ import annotations
@@ -70,18 +72,38 @@ def _stats(x: np.ndarray) -> dict[str, float]:
             "mean_ms": float(np.mean(x) * 1e3), "n": int(x.size)}
 
 
-def bench(episodes: int) -> dict:
-    """Latency and real-time factor over ``episodes`` episodes x 2 targets."""
+def _predictors(run: str | None):
+    """target -> predictor factory: LaDyNet from ``run`` (canonical instructions) or GT."""
+    if run is None:
+        return lambda pos, target: GroundTruthPredictor(pos, target)
+    import torch
+
+    from ladybot.experiments.grasp import LaDyNetPredictor, default_instructions
+    from ladybot.tasks.tabletop import open_run
+
+    torch.set_num_threads(1)
+    lr = open_run(run, "cpu")
+    ins = default_instructions()  # linear (box 0 here), circular (box 1)
+    models = [LaDyNetPredictor(lr, ins[0]), LaDyNetPredictor(lr, ins[1])]
+    return lambda pos, target: models[target]
+
+
+def bench(episodes: int, run: str | None = None) -> dict:
+    """Latency and real-time factor over ``episodes`` episodes x 2 targets; model mode with
+    ``run`` (a table-top run directory), else GT. The real-time factor's wall time includes
+    each episode's scene reset."""
     scene = Scene(_episode(0))
     cfg = ControllerConfig()
+    make = _predictors(run)
     lat, sim_s, wall_s, outcomes = [], 0.0, 0.0, []
     for seed in range(episodes):
         pos = _episode(500 + seed)
         for target in (0, 1):
-            r = run_episode(pos, target, GroundTruthPredictor(pos, target), cfg, scene=scene)
+            tic = time.perf_counter()
+            r = run_episode(pos, target, make(pos, target), cfg, scene=scene)
+            wall_s += time.perf_counter() - tic  # reset + episode
             lat.append(r.latency_s)
             sim_s += r.sim_frames * DT
-            wall_s += r.wall_s
             outcomes.append(r.outcome)
     # parts on their own
     rng = np.random.default_rng(0)
@@ -121,7 +143,9 @@ def bench(episodes: int) -> dict:
         "real_time_factor": sim_s / wall_s,
         "budget_ms": DT * 1e3,
         "episodes": len(outcomes),
-        "gt_success": outcomes.count("success") / len(outcomes),
+        "mode": "gt" if run is None else "model",
+        "success": outcomes.count("success") / len(outcomes),
+        "real_time_factor_includes": "scene reset + episode (control, physics)",
         "machine": f"{platform.processor() or platform.machine()} {platform.python_version()}",
         "config": {"alpha": cfg.alpha, "beta": cfg.beta},
     }
@@ -160,6 +184,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="JSON file to write")
     ap.add_argument("--episodes", type=int, default=6, help="episodes (x2 targets) to time")
+    ap.add_argument("--run", help="a table-top run: time model mode (LaDyNet) instead of GT")
     ap.add_argument("--tune", action="store_true", help="run the alpha/beta grid instead")
     ap.add_argument("--tune-seeds", type=int, default=30, help="training seeds for --tune")
     args = ap.parse_args()
@@ -167,14 +192,14 @@ def main() -> None:
         res = tune(range(1000, 1000 + args.tune_seeds), [0.25, 0.5, 1.0, 1.5],
                    [1 / 240, 0.02, 0.05, 0.1])
     else:
-        res = bench(args.episodes)
+        res = bench(args.episodes, args.run)
         print(f"{'measure':<18}{'median ms':>10}{'p99 ms':>10}")
         keys = ("control_step", "controller_only", "ik_and_command", "physics_step",
                 "render_320x240")
         for key in keys:
             print(f"{key:<18}{res[key]['median_ms']:>10.3f}{res[key]['p99_ms']:>10.3f}")
         print(f"real-time factor (headless, control included): {res['real_time_factor']:.1f}x;"
-              f" budget {res['budget_ms']:.2f} ms/step; GT success {res['gt_success']:.2f}"
+              f" budget {res['budget_ms']:.2f} ms/step; {res['mode']} success {res['success']:.2f}"
               f" over {res['episodes']} episodes")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=2))

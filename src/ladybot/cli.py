@@ -120,7 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("what", choices=("grasp",))
     tu.add_argument("--data", required=True)
     tu.add_argument("--out", required=True, help="JSON with the grid and the choice")
-    tu.add_argument("--episodes", type=int, default=8, help="training episodes per class (default 8)")
+    tu.add_argument("--episodes", type=int, default=16, help="training episodes per class (default 16)")
+    tu.add_argument("--noise", type=float, default=0.01, help="prediction noise sigma in m (default 0.01)")
 
     rp = sub.add_parser("reproduce", help="every stage, table and figure; resumable and content-addressed")
     rp.add_argument("--out", default="out/reproduce")
@@ -303,7 +304,7 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
 def cmd_tune(a: argparse.Namespace) -> int:
     from ladybot.experiments.tune import tune_grasp
 
-    res = tune_grasp(a.data, a.out, episodes=a.episodes, progress=True)
+    res = tune_grasp(a.data, a.out, episodes=a.episodes, noise=a.noise, progress=True)
     print(json.dumps(res["choice"]))
     return 0
 

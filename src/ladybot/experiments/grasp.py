@@ -444,8 +444,8 @@ def _one_table(title: str, rows: Sequence[dict], paper: dict, columns: Sequence[
         col = grasp_column(r)
         if col in columns:
             cells[(r["class"], col)] = r
-    lines = [f"**{title}** — success / wrong pick / fail pick per sequence; ours with (successes/n; Wilson 95 % "
-             "interval of the success rate).", "",
+    lines = [f"**{title}** — success / wrong pick / fail pick per sequence (fail includes the target knocked "
+             "off its path); ours with (successes/n; Wilson 95 % interval of the success rate).", "",
              "| | " + " | ".join(_HEADERS[c] for c in columns) + " |",
              "|---|" + "---|" * len(columns)]
     for cls in TARGET_CLASSES:
@@ -457,8 +457,10 @@ def _one_table(title: str, rows: Sequence[dict], paper: dict, columns: Sequence[
                 continue
             k = round(r["success"] * r["sequences"])
             lo, hi = r["success_ci"]
-            ours.append(f"{r['success']:.2f} / {r['wrong_pick']:.2f} / {r['fail_pick']:.2f} "
-                        f"({k}/{r['sequences']}; {lo:.2f}–{hi:.2f})")
+            knocked = r.get("knocked", 0.0)  # a fail pick by contact: counted in the fail column
+            kn = f"; {round(knocked * r['sequences'])} knocked" if knocked else ""
+            ours.append(f"{r['success']:.2f} / {r['wrong_pick']:.2f} / {r['fail_pick'] + knocked:.2f} "
+                        f"({k}/{r['sequences']}; {lo:.2f}–{hi:.2f}{kn})")
         lines.append(f"| {cls} (ours) | " + " | ".join(ours) + " |")
         ref = [" / ".join(f"{v:.1f}" for v in paper[cls][c]) if c in paper[cls] else "—" for c in columns]
         lines.append(f"| {cls} (paper) | " + " | ".join(ref) + " |")
@@ -490,7 +492,8 @@ def rows_text(rows: Sequence[dict]) -> str:
         lo, hi = r["success_ci"]
         out.append(f"{r['class']:<8} {r['mode']:<5} noise={r['noise']:<6} {r['instruction_id']:<9} "
                    f"success {r['success']:.2f} [{lo:.2f}, {hi:.2f}]  wrong {r['wrong_pick']:.2f}  "
-                   f"fail {r['fail_pick']:.2f}  (n={r['sequences']})  \"{r['instruction']}\"")
+                   f"fail {r['fail_pick']:.2f}  knocked {r.get('knocked', 0.0):.2f}  (n={r['sequences']})  "
+                   f"\"{r['instruction']}\"")
     return "\n".join(out)
 
 

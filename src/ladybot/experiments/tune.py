@@ -1,13 +1,22 @@
 """``ladybot tune grasp``: the controller's alpha, beta and descent funnel, chosen on training data.
 
-The grid runs the closed loop in GT mode (true target, true future) on episodes of the data
-folder's **training split only** (the first ``episodes`` per target class, in file order), so no
-test sequence ever informs a choice. Every grid point's counts are written with the choice.
+The grid runs the closed loop on episodes of the data folder's **training split only** (the
+first ``episodes`` per target class, in file order), so no test sequence ever informs a choice,
+and needs no trained model: the predictor is the ground truth (true target, true future) with
+its predicted position perturbed by N(0, sigma) per axis and control step (``noise``, default
+the high condition's sigma = 1 cm). With exact predictions every grid point grasps everything,
+so the choice would only reward speed; a learned predictor's output jitters by about a
+centimetre per step, which is what makes a narrow descent funnel or a long lead fail. Every
+grid point's counts are written with the choice.
 
-Choice rule: the most successes over all tuned episodes; ties broken by the smallest median
-grasp frame (the earliest grasp leaves the most margin before the frame-399 deadline), then by
-the grid order. The committed defaults of :class:`~ladybot.sim.controller.ControllerConfig`
-equal the output of ``ladybot tune grasp --data <the default 120-episode data set>``
+Choice rule: the most successes over all tuned episodes; ties broken by the mean successes of
+the point's grid neighbours (one step in one parameter: a point inside a plateau, not on its
+edge, is the one that survives a predictor a little worse than the tuning one), then by the
+smallest median grasp frame, then by the grid order. (This tie-break was set after a first
+8-episode grid tied three points at 16/16, one of them on the grid's corner.)
+
+The committed defaults of :class:`~ladybot.sim.controller.ControllerConfig` equal the output of
+``ladybot tune grasp --data <the default 120-episode data set>``
 (``benchmarks/results_tune_grasp.json``).
 """
 
@@ -34,6 +43,22 @@ FUNNELS = ((0.012, 0.06), (0.025, 0.08))
 """(descend_radius, funnel_radius) pairs tried [m]."""
 
 
+class PerturbedGroundTruth:
+    """The true target and its true future position plus N(0, sigma) [m] per axis and call."""
+
+    def __init__(self, positions: np.ndarray, target: int, sigma: float, rng: np.random.Generator) -> None:
+        self.gt = GroundTruthPredictor(positions, target)
+        self.sigma = float(sigma)
+        self.rng = rng
+
+    def set_frame(self, frame: int) -> None:
+        self.gt.set_frame(frame)
+
+    def predict(self, observed: np.ndarray, lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
+        scores, future = self.gt.predict(observed, lookahead_s)
+        return scores, future + self.rng.normal(0.0, self.sigma, 3)
+
+
 def _training_sequences(data_dir: str | Path, episodes: int) -> list[tuple[np.ndarray, int, str]]:
     from ladybot.experiments.grasp import check_episodes
 
@@ -49,27 +74,43 @@ def _training_sequences(data_dir: str | Path, episodes: int) -> list[tuple[np.nd
     return out
 
 
+def neighbour_mean(grid: list[dict], row: dict) -> float:
+    """Mean successes of the rows one grid step from ``row`` in one parameter (by ``index``)."""
+    near = [r["successes"] for r in grid
+            if sum(abs(a - b) for a, b in zip(r["index"], row["index"], strict=True)) == 1]
+    return float(np.mean(near)) if near else float(row["successes"])
+
+
 def choose(grid: list[dict]) -> dict:
-    """The grid row the module's choice rule picks."""
+    """The grid row the module's choice rule picks (rows need successes, index, order and
+    grasp_frame_median)."""
     if not grid:
         raise LadybotError("empty tuning grid")
     big = float("inf")
-    return min(grid, key=lambda r: (-r["successes"], r["grasp_frame_median"] if r["grasp_frame_median"] is not None
-                                    else big, r["order"]))
+
+    def key(r: dict) -> tuple:
+        frame = r["grasp_frame_median"] if r["grasp_frame_median"] is not None else big
+        return -r["successes"], -neighbour_mean(grid, r), frame, r["order"]
+
+    return min(grid, key=key)
 
 
 def tune_grasp(
     data_dir: str | Path,
     out: str | Path | None = None,
     *,
-    episodes: int = 8,
+    episodes: int = 16,
     alphas: tuple[float, ...] = ALPHAS,
     betas: tuple[float, ...] = BETAS,
     funnels: tuple[tuple[float, float], ...] = FUNNELS,
+    noise: float = 0.01,
+    seed: int = 0,
     progress: bool = False,
 ) -> dict:
     """Run the grid on ``episodes`` training episodes per class; write and return
     ``{"grid": [...], "choice": {...}, "config": {...}}`` (``out``: JSON path, optional)."""
+    if noise < 0 or not np.isfinite(noise):
+        raise LadybotError(f"tuning noise must be >= 0 m, got {noise}")
     if episodes < 1:
         raise LadybotError(f"need at least 1 tuning episode per class, got {episodes}")
     meta = read_meta(data_dir)
@@ -78,30 +119,36 @@ def tune_grasp(
     grid = []
     scene = Scene(seqs[0][0])
     try:
-        for order, (a, b, (dr, fr)) in enumerate(itertools.product(alphas, betas, funnels)):
+        points = itertools.product(enumerate(alphas), enumerate(betas), enumerate(funnels))
+        for order, ((ia, a), (ib, b), (jf, (dr, fr))) in enumerate(points):
             cfg = replace(base, alpha=a, beta=b, descend_radius=dr, funnel_radius=fr)
             counts: dict[str, dict[str, int]] = {c: {} for c in TARGET_CLASSES}
             frames = []
-            for pos, target, cls in seqs:
-                r = run_episode(pos, target, GroundTruthPredictor(pos, target), cfg, scene=scene)
+            for j, (pos, target, cls) in enumerate(seqs):
+                pred = PerturbedGroundTruth(pos, target, noise, np.random.default_rng([seed, j]))
+                r = run_episode(pos, target, pred, cfg, scene=scene)
                 counts[cls][r.outcome] = counts[cls].get(r.outcome, 0) + 1
                 if r.grasp_frame is not None:
                     frames.append(r.grasp_frame)
             successes = sum(c.get("success", 0) for c in counts.values())
-            grid.append({"order": order, "alpha": a, "beta": b, "descend_radius": dr, "funnel_radius": fr,
+            grid.append({"order": order, "index": [ia, ib, jf], "alpha": a, "beta": b, "descend_radius": dr, "funnel_radius": fr,
                          "successes": successes, "episodes": len(seqs), "counts": counts,
                          "grasp_frame_median": float(np.median(frames)) if frames else None})
             if progress:
                 print(f"alpha {a} beta {b} funnel ({dr}, {fr}): {successes}/{len(seqs)}", flush=True)
     finally:
         scene.close()
+    for r in grid:
+        r["neighbour_mean"] = neighbour_mean(grid, r)
     best = choose(grid)
     res = {
         "grid": grid,
         "choice": {k: best[k] for k in ("alpha", "beta", "descend_radius", "funnel_radius")},
         "config": {"data": str(data_dir), "data_hash": meta["hash"], "split": "train",
-                   "episodes_per_class": episodes, "mode": "gt", "base_controller": asdict(base),
-                   "rule": "most successes, then smallest median grasp frame, then grid order"},
+                   "episodes_per_class": episodes, "mode": "gt+prediction noise", "prediction_noise_m": noise,
+                   "seed": seed, "base_controller": asdict(base),
+                   "rule": "most successes, then mean successes of the grid neighbours, then smallest "
+                           "median grasp frame, then grid order"},
     }
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)

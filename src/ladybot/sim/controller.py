@@ -31,29 +31,19 @@ box top once it is close horizontally, so it never sweeps into a box's side. The
 (:func:`descent_floor`), so the cup meets the box softly. Suction switches on when the scene's
 contact query finds the cup touching a box; then the cup lifts straight up.
 
-Chosen values and how: ``alpha = 0.5 s/m`` and ``beta = 0.05 s`` (a 0.1 m lead). Picked with
-the ground-truth predictor on training seeds only (``benchmarks/bench_grasp.py --tune``: 30
-episodes from seeds 1000..1029, each with its linear and its circular box as target, a grid
-alpha in {0.25, 0.5, 1.0, 1.5} s/m x beta in {1/240, 0.02, 0.05, 0.1} s). beta = 1/240 s leaves
-the arm too slow to reach the box by frame 399 (linear/circular success 0.97/0.87 at alpha 0.5,
-0/0.37 at 1.0, 0/0.03 at 1.5); every beta >= 0.02 grasped all 60 at every alpha, grasps coming
-earlier as beta grows and alpha shrinks (median frame 247 at (1.5, 0.02), 163 at (0.25, 0.1)),
-joint speeds never above 3.111 rad/s. (0.5, 0.05) sits inside that plateau with all its
-neighbours at 60/60, grasps by frame 169 (median) and 220 (latest), well before 399, and keeps
-the command lead moderate, which matters once predictions are noisy. The tests' sequences
-(seeds 0..) are disjoint from these.
-
-The funnel (``descend_radius = 0.025 m``, ``funnel_radius = 0.08 m``, first 0.012 / 0.06 m) was
-then widened in model mode, on the training split's episodes only (``ladybot.grasping``; the
-quick-profile bag and no-bag models, 48 + 48 training episodes, high noise sigma = 0.01 m):
-the predicted position, anchored on the noisy observed position, jitters by about a centimetre
-per step, and with a 12 mm descent radius the aim kept leaving the descent zone, so the cup
-hovered past frame 399 (bag model, 12 + 12 episodes: linear/circular 9/12 and 4/12 grasped).
-Tried (descend, funnel) = (0.012, 0.06), (0.02, 0.06), (0.03, 0.06), (0.02, 0.1), (0.03, 0.1)
-on those 24 (23 or 24/24 for each wider one), then (0.02, 0.1), (0.03, 0.1), (0.025, 0.08)
-on all 96: (0.025, 0.08) grasped 95/96 (bag, high noise), 94/96 (no-bag, high noise), 95/96
-(bag, no noise) and 96/96 in gt mode, no wrong picks, median grasp frame 129..167; the others
-were within two episodes of it. A 25 mm offset still lands the cup on the 89 x 110 mm top face.
+Chosen values and how: ``alpha = 0.25 s/m``, ``beta = 0.1 s`` (a 0.4 m lead),
+``descend_radius = 0.025 m``, ``funnel_radius = 0.08 m``: the output of
+``ladybot tune grasp --data <default 120-episode data set>`` (``ladybot.experiments.tune``;
+``benchmarks/results_tune_grasp.json`` holds its grid). It runs on the training split only, 16
+episodes per class, with the ground-truth predictor whose prediction carries N(0, 1 cm) per
+step, since model predictions jitter by about a centimetre. The grid is alpha {0.25, 0.5, 1.0}
+x beta {0.02, 0.05, 0.1} x funnel {(0.012, 0.06), (0.025, 0.08)}. The narrow funnel grasped
+6..21 of 32 at every (alpha, beta): the jittering aim keeps leaving a 12 mm descent zone, so
+the cup hovers past frame 399. The wide funnel grasped 28..32 everywhere except (1.0, 0.02),
+which got 20. (0.25, 0.1) was the only point at 32/32 and also grasped earliest (median frame
+120). Its neighbours got 30, 31 and 16, so with 32 episodes the top points differ by one or
+two, which is within noise. (The earlier choice, (0.5, 0.05) from a noise-free GT grid on the
+generator's own seeds, is not reproducible from any data folder and was replaced.)
 """
 
 from __future__ import annotations
@@ -88,8 +78,8 @@ class ControllerConfig:
     dt: control period [s].
     """
 
-    alpha: float = 0.5
-    beta: float = 0.05
+    alpha: float = 0.25
+    beta: float = 0.1
     approach_height: float = 0.08
     descend_radius: float = 0.025
     funnel_radius: float = 0.08
