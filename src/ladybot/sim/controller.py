@@ -31,19 +31,18 @@ box top once it is close horizontally, so it never sweeps into a box's side. The
 (:func:`descent_floor`), so the cup meets the box softly. Suction switches on when the scene's
 contact query finds the cup touching a box; then the cup lifts straight up.
 
-Chosen values and how: ``alpha = 0.25 s/m``, ``beta = 0.1 s`` (a 0.4 m lead),
+Chosen values and how: ``alpha = 0.5 s/m``, ``beta = 0.05 s`` (a 0.1 m lead),
 ``descend_radius = 0.025 m``, ``funnel_radius = 0.08 m``: the output of
 ``ladybot tune grasp --data <default 120-episode data set>`` (``ladybot.experiments.tune``;
 ``benchmarks/results_tune_grasp.json`` holds its grid). It runs on the training split only, 16
 episodes per class, with the ground-truth predictor whose prediction carries N(0, 1 cm) per
 step, since model predictions jitter by about a centimetre. The grid is alpha {0.25, 0.5, 1.0}
 x beta {0.02, 0.05, 0.1} x funnel {(0.012, 0.06), (0.025, 0.08)}. The narrow funnel grasped
-6..21 of 32 at every (alpha, beta): the jittering aim keeps leaving a 12 mm descent zone, so
-the cup hovers past frame 399. The wide funnel grasped 28..32 everywhere except (1.0, 0.02),
-which got 20. (0.25, 0.1) was the only point at 32/32 and also grasped earliest (median frame
-120). Its neighbours got 30, 31 and 16, so with 32 episodes the top points differ by one or
-two, which is within noise. (The earlier choice, (0.5, 0.05) from a noise-free GT grid on the
-generator's own seeds, is not reproducible from any data folder and was replaced.)
+9..24 of 32 at every (alpha, beta): the jittering aim keeps leaving a 12 mm descent zone, so
+the cup hovers past frame 399. With the wide funnel, 7 of the 9 points grasped 32/32; the two
+others are (1.0, 0.02) with 26 and (1.0, 0.1) with 31. The plateau tie-break
+(``ladybot.experiments.tune``) picks (0.5, 0.05), the tied point whose grid neighbours do best
+(30.4 of 32 on average). Its median grasp frame is 122, well before the frame-399 deadline.
 """
 
 from __future__ import annotations
@@ -78,8 +77,8 @@ class ControllerConfig:
     dt: control period [s].
     """
 
-    alpha: float = 0.25
-    beta: float = 0.1
+    alpha: float = 0.5
+    beta: float = 0.05
     approach_height: float = 0.08
     descend_radius: float = 0.025
     funnel_radius: float = 0.08

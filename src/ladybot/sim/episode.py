@@ -48,6 +48,9 @@ WINDOW = 50
 DEADLINE_FRAME = 399
 """Last frame at which the box may be grasped."""
 OUTCOMES = ("success", "wrong_pick", "fail_pick", "knocked")
+HELD_DISTANCE = 0.08
+"""Largest cup-tip to box-centre distance of a held box [m]: the seal may sit anywhere on the
+top face, up to the box's half-diagonal (0.073 m) from its centre."""
 HOLD_S = 0.5
 """How long the lifted box must stay held above the lift check height for a grasp to count [s]."""
 
@@ -162,7 +165,7 @@ def classify_outcome(
     target_index: int,
     min_height: float,
     fault: str | None = None,
-    max_cup_distance: float = 0.06,
+    max_cup_distance: float = HELD_DISTANCE,
     held_s: float | None = None,
     knocked: str | None = None,
 ) -> tuple[str, str]:
@@ -347,7 +350,7 @@ def _simulate(
                 broke = info["seal_broke"] or "the seal broke"
                 break
             p = obs.boxes[obs.held]
-            up = p[2] >= min_height and float(np.linalg.norm(p - obs.cup)) <= 0.06
+            up = p[2] >= min_height and float(np.linalg.norm(p - obs.cup)) <= HELD_DISTANCE
             held_for = held_for + 1 if up else 0
     held = obs.held
     outcome, reason = classify_outcome(

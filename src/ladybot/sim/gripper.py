@@ -4,7 +4,7 @@ The cup is a rigid 5 cm cylinder of radius 2 cm fixed to the UR5's ``tool0``; it
 point, is the centre of the cup's face (the tip), its z axis the cup axis, pointing out of the
 face. With suction on, a seal forms only through the face: a contact point of the cup with a box
 that lies on the face (within :data:`FACE_TOLERANCE` of its plane, inside its disc of radius
-:data:`CUP_RADIUS`) and whose normal is within :data:`SEAL_ANGLE` of the cup axis. A side-wall
+:data:`CUP_RADIUS` + :data:`FACE_TOLERANCE`) and whose normal is within :data:`SEAL_ANGLE` of the cup axis. A side-wall
 contact never seals. The seal is a fixed constraint (the cup stops colliding with the box it
 holds); it breaks when the force it transmits along the cup axis (a pull, not a push) exceeds
 :data:`SEAL_FORCE` or the sealed face tilts more than :data:`SEAL_TILT` against the cup face,
@@ -32,7 +32,9 @@ SEAL_TILT = math.radians(15.0)
 SEAL_ANGLE = math.radians(20.0)
 """Largest angle between a contact normal and the cup axis for the face to seal [rad]."""
 FACE_TOLERANCE = 0.002
-"""Distance of a contact point from the face plane for it to lie on the face [m]."""
+"""Distance of a contact point from the face plane, and beyond the disc's radius, for it to lie
+on the face [m]: Bullet reports a flat face's contacts at its rim, up to ~2 mm outside it (its
+collision margin), so a disc of exactly CUP_RADIUS misses most face-on contacts."""
 SEAL_CONSTRAINT_FORCE = 2.0 * SEAL_FORCE
 """Force limit of the seal constraint itself [N]: above the seal force, so that the seal
 breaks by the rule above, not by the solver giving way."""
@@ -104,7 +106,8 @@ class SuctionGripper:
                 continue
             local = rot.T @ (np.array(p[5]) - tip)
             normal = np.array(p[7])  # on the box, pointing from the box to the cup
-            on_face = abs(local[2]) <= FACE_TOLERANCE and math.hypot(local[0], local[1]) <= CUP_RADIUS
+            on_face = (abs(local[2]) <= FACE_TOLERANCE
+                       and math.hypot(local[0], local[1]) <= CUP_RADIUS + FACE_TOLERANCE)
             if on_face and float(-normal @ axis) >= math.cos(SEAL_ANGLE):
                 out.append(p)
         return out
