@@ -78,11 +78,12 @@ def _predictors(run: str | None):
         return lambda pos, target: GroundTruthPredictor(pos, target)
     import torch
 
-    from ladybot.experiments.grasp import LaDyNetPredictor, default_instructions
-    from ladybot.tasks.tabletop import open_run
+    from ladybot.experiments.grasp import default_instructions
+    from ladybot.predictors.ladynet import LaDyNetPredictor
+    from ladybot.predictors.network import open_run
 
     torch.set_num_threads(1)
-    lr = open_run(run, "cpu")
+    lr = open_run(run, "tabletop", "cpu")
     ins = default_instructions()  # linear (box 0 here), circular (box 1)
     models = [LaDyNetPredictor(lr, ins[0]), LaDyNetPredictor(lr, ins[1])]
     return lambda pos, target: models[target]

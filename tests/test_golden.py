@@ -54,3 +54,29 @@ def test_hands_eval_unchanged(tmp_path, capsys):
                  "--device", "cpu", "--threads", "1"]) == 0
     got = _run_json(capsys, ["eval", "hands", "--run", r, "--data", h, "--json", "--device", "cpu"])
     assert _numbers(got) == _numbers(json.loads((GOLDEN / "hands.json").read_text()))
+
+
+TIMING_KEYS = {"median_ms", "p99_ms", "step_latency_median_s", "wall_s"}
+
+
+def _untimed(obj):
+    """The object without timing/latency fields (they vary run to run); config stays compared."""
+    if isinstance(obj, dict):
+        return {k: _untimed(v) for k, v in obj.items() if k not in TIMING_KEYS}
+    if isinstance(obj, list):
+        return [_untimed(v) for v in obj]
+    return obj
+
+
+def test_grasp_unchanged(tmp_path, monkeypatch, capsys) -> None:
+    """``grasp.json`` (model mode) and ``grasp_gt.json`` (gt mode), rows and config (controller
+    defaults, sequence counts) minus timings, from ``ladybot data tabletop --out d --episodes 10
+    --seed 3``, ``train ... --profile quick --epochs 2 --seed 1``, ``grasp --sequences 2 --json``."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["data", "tabletop", "--out", "d", "--episodes", "10", "--seed", "3"]) == 0
+    assert main(["train", "tabletop", "--data", "d", "--out", "r", "--profile", "quick", "--epochs", "2",
+                 "--seed", "1", "--device", "cpu", "--threads", "1"]) == 0
+    for mode, name in (("model", "grasp.json"), ("gt", "grasp_gt.json")):
+        got = _run_json(capsys, ["grasp", "--run", "r", "--data", "d", "--sequences", "2", "--mode", mode, "--json"])
+        want = json.loads((GOLDEN / name).read_text())
+        assert _untimed(got) == _untimed(want), name

@@ -331,6 +331,8 @@ def _simulate(
             command = SceneCommand(cmd.position, True)
             lift_steps += 1
         obs, terminated, _, info = scene.step(command)
+        if scores is not None:  # this step's latency includes the IK the scene solved for it
+            lat_log[-1] += info["ik_s"]
         if obs.frame < history.shape[1]:
             history[:, obs.frame] = obs.boxes
         if terminated:

@@ -15,6 +15,7 @@ belt, floor), the UR5 (``arm``: loading, IK, limited joint reference, motors), i
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,16 +123,19 @@ class Scene:
         Returns (observation, terminated, truncated, info); ``terminated`` on a scene fault,
         with ``info["fault"]`` its message (else None); ``info["seal_broke"]``: why the seal
         broke in this step (else None); ``info["knocked"]``: {box: reason} of the boxes knocked
-        off their paths since the reset.
+        off their paths since the reset; ``info["ik_s"]``: wall time of this step's IK [s].
         """
         command = command or Command()
+        ik_s = 0.0
         try:
             if command.suction:
                 self.gripper.activate()
             else:
                 self.gripper.release()
             if command.target is not None:
+                tic = time.perf_counter()
                 self.arm.command_position(command.target)
+                ik_s = time.perf_counter() - tic
             self.boxes.drive(self.frame, self.gripper.held)
             self.arm.drive()
             pb.stepSimulation(physicsClientId=self.client)
@@ -142,7 +146,7 @@ class Scene:
         except SceneFault as exc:
             fault, broke = str(exc), None
         truncated = self.max_frames is not None and self.frame >= self.max_frames
-        info = {"fault": fault, "seal_broke": broke, "knocked": dict(self.boxes.knocked)}
+        info = {"fault": fault, "seal_broke": broke, "knocked": dict(self.boxes.knocked), "ik_s": ik_s}
         return self.observe(), fault is not None, truncated, info
 
     def observe(self) -> Observation:
