@@ -131,11 +131,13 @@ def cmd_data(a: argparse.Namespace) -> int:
 
 def cmd_train(a: argparse.Namespace) -> int:
     from ladybot.tasks import get_task
+    from ladybot.training.checkpoint import check_run_folder
     from ladybot.training.config import resolve_config
     from ladybot.training.loop import train
 
     task = get_task(a.task)
     cfg = resolve_config(task.name, a.profile, **_train_overrides(a))
+    check_run_folder(Path(a.out), "any")  # before any data or encoder is loaded
     index = train(task, a.data, a.out, cfg, **task.cli_train_options(a))
     folds = f"; folds {', '.join(index['folds'])}" if index["folds"] else ""
     print(f"trained {a.out} ({cfg.variant}, profile {cfg.profile}, {cfg.epochs} epochs{folds})")
@@ -186,9 +188,12 @@ def cmd_grasp(a: argparse.Namespace) -> int:
 
     from ladybot.data.episodes import TARGET_CLASSES
     from ladybot.experiments.grasp import figure3, grasp_experiment, instruction_for, record_episode, rows_text, select_sequences
+    from ladybot.io import figure_path
     from ladybot.language.instructions import read_instruction_file
 
     torch.set_num_threads(1)  # batch-of-1 inference in a 240 Hz loop: one thread is fastest and steadiest
+    if a.figure:
+        a.figure = str(figure_path(a.figure, "figure3.png"))
     if a.sequences < 1:
         raise LadybotError("--sequences must be at least 1")
     if a.cls is not None and a.instruction is None:
@@ -228,19 +233,40 @@ def cmd_grasp(a: argparse.Namespace) -> int:
 
 def cmd_reproduce(a: argparse.Namespace) -> int:
     from ladybot.pipeline.backends import make_backend
-    from ladybot.pipeline.stages import ReproduceConfig, parts, reproduce
+    from ladybot.pipeline.engine import failed_stages
+    from ladybot.pipeline.stages import ReproduceConfig, build_graph, parts, reproduce
+    from ladybot.pipeline.view import StageView
+    from ladybot.quiet import quiet_third_party
 
     only = tuple(p.strip() for p in a.only.split(",") if p.strip())
     bad = [p for p in only if p not in parts()]
     if bad or not only:
         raise LadybotError(f"--only takes a comma-separated subset of {', '.join(parts())}, got {a.only!r}")
-    if a.seeds < 1:
-        raise LadybotError("--seeds must be at least 1")
+    if a.epochs is not None:
+        from ladybot.validate import EPOCHS_MAX, check_int
+
+        check_int("--epochs", a.epochs, 1, EPOCHS_MAX)
+    if a.fphab and "hands" in only:
+        from ladybot.data.fphab import find_fphab_tree
+
+        find_fphab_tree(a.fphab)  # a wrong path is one clear error now, not failed stages later
+    if a.device not in ("cpu", "auto") and not a.device.startswith("cuda"):
+        raise LadybotError(f"unknown device {a.device!r} (cpu, cuda or auto)")
     cfg = ReproduceConfig(profile=a.profile, seeds=a.seeds, only=only, encoder=a.encoder, device=a.device,
                           episodes=a.episodes, epochs=a.epochs, sequences=a.sequences, fphab=a.fphab)
-    md = reproduce(a.out, cfg, make_backend(a.backend, a.workers), log=lambda m: print(m, file=sys.stderr))
+    quiet_third_party()
+    backend = make_backend(a.backend, a.workers)
+    with StageView(a.out, [j.name for j in build_graph(cfg).jobs]) as view:
+        backend.tick = view.poll
+        md = reproduce(a.out, cfg, backend, log=view.log, on_event=view.event)
     print(md)
     print(f"\nreport: {Path(a.out) / 'report.md'} and {Path(a.out) / 'report.html'}", file=sys.stderr)
+    failed = failed_stages(a.out)
+    if failed:
+        first = next(iter(failed.items()))
+        print(f"ladybot: error: {len(failed)} stage(s) failed ({first[0]}: {first[1]}); the report shows what "
+              "finished; fix the cause and re-run to finish the rest", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -256,13 +282,39 @@ COMMANDS = {"tune": cmd_tune, "data": cmd_data, "train": cmd_train, "eval": cmd_
             "reproduce": cmd_reproduce}
 
 
+def _not_utf8(argv: list[str]) -> str | None:
+    """The first argument that is not valid UTF-8 (Python keeps such bytes as surrogates)."""
+    for arg in argv:
+        try:
+            arg.encode("utf-8")
+        except UnicodeEncodeError:
+            return arg
+    return None
+
+
+def _error(msg: str) -> int:
+    print(f"ladybot: error: {msg}".encode("utf-8", "backslashreplace").decode("utf-8"), file=sys.stderr)
+    return 2
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    bad = _not_utf8(argv)
+    if bad is not None:
+        return _error(f"argument {ascii(bad)} is not valid UTF-8 text; use UTF-8 names for paths and instructions")
     args = build_parser().parse_args(argv)
     try:
+        from ladybot.quiet import quiet_third_party
+        from ladybot.validate import check_args
+
+        quiet_third_party()  # the encoder's "Loading weights" bars; ladybot's own bars stay
+        check_args(args)
         return COMMANDS[args.cmd](args)
     except LadybotError as e:
-        print(f"ladybot: error: {e}", file=sys.stderr)
-        return 2
+        return _error(str(e))
+    except OSError as e:  # read-only folder, full disk, a path that is a file: nothing half-written stays
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        return _error(f"{where}{e.strerror or e} (nothing was left half-written; fix this and re-run)")
     except KeyboardInterrupt:
         print("ladybot: interrupted (finished epochs and stages are kept; re-run to resume)", file=sys.stderr)
         return 130
