@@ -1,0 +1,172 @@
+"""The paper's controller with any closed-loop predictor as a Gymnasium policy (obs -> action).
+
+:class:`ControllerPolicy` does per observation what :func:`ladybot.sim.episode.run_episode`
+does per control step: ask the predictor for box scores and the chosen box's position at the
+eq. 6 look-ahead (at the first step, a pass at the longest look-ahead picks the box), take the
+eq. 7 step towards the approach aim (``ladybot.sim.controller.grasp_command``), suction on while
+the cup touches a box; once the observation says a box is held, lift straight up with suction
+on. Call ``reset()`` after every ``env.reset()``.
+
+Predictors: anything with ``predict(observed (N, W+1, 3), lookahead_s) -> (scores (N,),
+position (3,))`` (the closed-loop predictor protocol; ``reset()`` and ``set_frame(k)`` are called
+when present), or a factory ``instruction text -> predictor`` (one predictor per instruction,
+cached), e.g. :func:`ladynet_policy`. :class:`EnvGroundTruth` is the paper's "GT poses" mode
+read from the environment. A user's own policy is any callable ``obs -> action``; :func:`rollout`
+runs one episode of either.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ladybot.errors import LadybotError
+from ladybot.sim.controller import ControllerConfig, Phase, grasp_command, lookahead_time
+from ladybot.sim.episode import FrameAware, GroundTruthPredictor, Predictor
+
+Policy = Callable[[dict], dict]
+"""A Gymnasium policy for ``ladybot/GraspMovingBox-v0``: observation dict -> action dict."""
+
+
+class ControllerPolicy:
+    """The eq. 6/7 controller driven by ``predictor`` (or a factory per instruction text).
+
+    config: controller parameters (its lift must be the env's: same ``lift_height``).
+    After each call, ``scores`` (N,) and ``predicted`` (3,) hold the step's prediction (None
+    while lifting), for figures and videos.
+    """
+
+    def __init__(self, predictor: Predictor | Callable[[str], Predictor], config: ControllerConfig | None = None) -> None:
+        self.config = config or ControllerConfig()
+        if hasattr(predictor, "predict"):
+            self._fixed: Predictor | None = predictor
+            self._factory = None
+        elif callable(predictor):
+            self._fixed, self._factory = None, predictor
+        else:
+            raise LadybotError("predictor must have predict(observed, lookahead_s) or be a factory text -> predictor")
+        self._cache: dict[str, Predictor] = {}
+        self.predictor: Predictor | None = self._fixed
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new episode (and reset the predictor if it has state)."""
+        self.phase = Phase.APPROACH
+        self.chosen: int | None = None
+        self.prev_command: np.ndarray | None = None
+        self.lift_from: np.ndarray | None = None
+        self.scores: np.ndarray | None = None
+        self.predicted: np.ndarray | None = None
+        self._reset_pending = True
+
+    def _predictor_for(self, instruction: str) -> Predictor:
+        if self._fixed is not None:
+            return self._fixed
+        if instruction not in self._cache:
+            self._cache[instruction] = self._factory(instruction)
+        return self._cache[instruction]
+
+    def __call__(self, obs: dict) -> dict:
+        """One control step: observation dict -> ``{"target": (3,) [m], "suction": 0/1}``."""
+        cfg = self.config
+        p_ee = np.asarray(obs["cup"], dtype=float)
+        if self.phase is Phase.APPROACH and np.any(obs["held"]):
+            self.phase, self.lift_from = Phase.LIFT, p_ee.copy()
+        if self.phase is Phase.LIFT:
+            self.scores = self.predicted = None
+            cmd = grasp_command(Phase.LIFT, p_ee, self.lift_from, 1.0, True, self.lift_from, cfg)
+            return {"target": cmd.position, "suction": 1}
+        pred = self._predictor_for(str(obs["instruction"]))
+        if self._reset_pending:
+            if hasattr(pred, "reset"):
+                pred.reset()
+            self._reset_pending = False
+        self.predictor = pred
+        window = np.asarray(obs["poses"], dtype=float)
+        n = window.shape[0]
+        if isinstance(pred, FrameAware):
+            pred.set_frame(int(obs["frame"]))
+        if self.chosen is None:
+            s0, _ = _checked(pred.predict(window, cfg.max_lookahead_frames * cfg.dt), n)
+            self.chosen = int(np.argmax(s0))
+        t_l = lookahead_time(p_ee, window[self.chosen, -1], cfg.alpha, cfg.min_lookahead_frames,
+                             cfg.max_lookahead_frames, cfg.dt)
+        scores, future = _checked(pred.predict(window, t_l), n)
+        self.chosen = int(np.argmax(scores))
+        cmd = grasp_command(Phase.APPROACH, p_ee, future, t_l, False, None, cfg, self.prev_command)
+        self.prev_command = cmd.position
+        self.scores, self.predicted = scores, future
+        return {"target": cmd.position, "suction": int(np.any(obs["touching"]))}
+
+
+class EnvGroundTruth:
+    """The paper's "GT poses" predictor read from an env: the true target and its true future.
+
+    env: the environment (wrapped or not); each ``reset()`` (the policy calls it at the first
+    step of an episode) reads the current episode's trajectories and target.
+    """
+
+    def __init__(self, env: Any) -> None:
+        self.env = env.unwrapped
+        self._gt: GroundTruthPredictor | None = None
+
+    def reset(self) -> None:
+        self._gt = GroundTruthPredictor(self.env.positions, self.env.target_index)
+
+    def set_frame(self, frame: int) -> None:
+        self._require().set_frame(frame)
+
+    def predict(self, observed: np.ndarray, lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
+        return self._require().predict(observed, lookahead_s)
+
+    def _require(self) -> GroundTruthPredictor:
+        if self._gt is None:
+            raise LadybotError("EnvGroundTruth: reset() after env.reset() first")
+        return self._gt
+
+
+def ground_truth_policy(env: Any, config: ControllerConfig | None = None) -> ControllerPolicy:
+    """The controller with the ground-truth predictor of ``env`` (the paper's GT mode)."""
+    return ControllerPolicy(EnvGroundTruth(env), config)
+
+
+def ladynet_policy(loaded_run: Any, config: ControllerConfig | None = None) -> ControllerPolicy:
+    """The controller with LaDyNet from a loaded table-top run, one predictor per instruction
+    (each embeds its instruction once)."""
+    from ladybot.predictors.ladynet import LaDyNetPredictor
+
+    return ControllerPolicy(lambda text: LaDyNetPredictor(loaded_run, text), config)
+
+
+def rollout(
+    env: Any, policy: Policy, *, seed: int | None = None, options: dict | None = None,
+    on_step: Callable[[Any, dict, dict], None] | None = None,
+) -> dict:
+    """Run one episode of ``policy`` in ``env``; returns the last info plus ``steps`` and
+    ``return``. ``policy.reset()`` is called after ``env.reset`` when it exists; ``on_step(env,
+    obs, info)`` after the reset and after every step."""
+    obs, info = env.reset(seed=seed, options=options)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    if on_step is not None:
+        on_step(env, obs, info)
+    total, steps = 0.0, 0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        total += float(reward)
+        steps += 1
+        if on_step is not None:
+            on_step(env, obs, info)
+        if terminated or truncated:
+            return {**info, "steps": steps, "return": total, "terminated": bool(terminated),
+                    "truncated": bool(truncated)}
+
+
+def _checked(pred: tuple[np.ndarray, np.ndarray], n: int) -> tuple[np.ndarray, np.ndarray]:
+    scores = np.asarray(pred[0], dtype=float).reshape(-1)
+    future = np.asarray(pred[1], dtype=float).reshape(-1)
+    if scores.shape != (n,) or future.shape != (3,):
+        raise LadybotError(f"predictor must return scores ({n},) and a position (3,), got {scores.shape}, {future.shape}")
+    return scores, future
