@@ -93,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--mode", choices=("model", "gt"), default="model")
     g.add_argument("--json", action="store_true", help='print {"rows", "config"} as JSON')
     g.add_argument("--gui", action="store_true", help="watch in the PyBullet GUI")
-    g.add_argument("--record", help="write a GIF of the first sequence to this path")
+    g.add_argument("--record", help="write a video of the first sequence to this path (.mp4 or .gif)")
     g.add_argument("--figure", help="write Figure 3 of the first sequence to this PNG")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--device", default="cpu")

@@ -189,7 +189,10 @@ class GraspMovingBoxEnv(gym.Env):
         # one draw for the trajectory's frames (as run_episode), then the frames past its end
         noise = np.zeros((n, self.max_frames + 1, 3))
         if sigma > 0:
-            noise[:, :t_len] = rng.normal(0.0, sigma, size=pos.shape)[:, : self.max_frames + 1]
+            # (pos + draw) - pos, not the draw itself: run_episode's rounding, so that a
+            # policy sees bit for bit the window run_episode's predictor sees
+            draw = (pos + rng.normal(0.0, sigma, size=pos.shape)) - pos
+            noise[:, :t_len] = draw[:, : self.max_frames + 1]
             if self.max_frames + 1 > t_len:
                 noise[:, t_len:] = rng.normal(0.0, sigma, size=(n, self.max_frames + 1 - t_len, 3))
         self._noise = noise

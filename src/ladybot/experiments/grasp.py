@@ -500,11 +500,41 @@ def record_episode(
     instruction: Instruction | str | None = None, mode: str = "model", noise: str | float | None = "none",
     seed: int = 0, device: str = "cpu", every: int = 4, size: tuple[int, int] = (240, 180),
 ) -> dict:
-    """GIF of one test-split episode rendered headless every ``every``-th frame at ``size`` (W, H)."""
-    t = _traced_episode(run_dir, data_dir, episode, instruction, mode, noise, seed, device, (), every, size, size)
-    path = record_gif(t["gif"], out, fps=FPS / every / 4)  # 4x slower than real time
-    r = t["result"]
-    return {"path": path, "frames": len(t["gif"]), "outcome": r.outcome, "reason": r.reason}
+    """MP4 (``.mp4``) or GIF (``.gif``) of one test-split episode, run through the Gymnasium
+    environment (:mod:`ladybot.envs`) with the paper's controller, rendered headless at ``size``
+    (W, H) every ``every``-th frame, 4x slower than real time. The noise draw is the experiments'
+    (``default_rng([seed, episode])``)."""
+    import gymnasium as gym
+
+    from ladybot.envs import ENV_ID
+    from ladybot.envs.policy import ControllerPolicy, ground_truth_policy
+    from ladybot.envs.recording import record_episode as record_env_episode
+
+    if mode not in MODES:
+        raise LadybotError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    test = load_split(data_dir, "test")
+    check_episodes(test, f"{data_dir}/test.npz")
+    if not 0 <= episode < len(test):
+        raise LadybotError(f"episode {episode} out of range (the test split has {len(test)})")
+    cls = TARGET_CLASSES[int(test.target_class[episode])]
+    text = load_bags("tabletop").canonical[cls] if instruction is None else (
+        instruction if isinstance(instruction, str) else instruction.text)
+    lr = None
+    if run_dir is not None:
+        lr = open_run(run_dir, device)
+        check_run(lr)
+    _check_data(lr if mode == "model" else None, data_dir)
+    if mode == "model" and lr is None:
+        raise LadybotError("model mode needs a run")
+    env = gym.make(ENV_ID, render_mode="rgb_array", data_dir=data_dir, noise=noise, render_size=size)
+    try:
+        policy = ControllerPolicy(LaDyNetPredictor(lr, text)) if mode == "model" else ground_truth_policy(env)
+        r = record_env_episode(env, policy, out, options={"episode": episode, "instruction": text,
+                                                          "noise_seed": [seed, episode]},
+                               fps=FPS / every / 4, slowdown=4.0)
+    finally:
+        env.close()
+    return {"path": r["path"], "frames": r["video_frames"], "outcome": r["outcome"], "reason": r["reason"]}
 
 
 def figure3(
@@ -572,7 +602,9 @@ def figure3(
     out = {"path": str(out_png), "episode": episode, "instruction": ins.text, "outcome": r.outcome,
            "reason": r.reason, "grasp_frame": r.grasp_frame, "steps": [s for s in snap if s in t["snaps"]]}
     if record:
-        out["record"] = record_gif(t["gif"], record, fps=FPS / record_every / 4)
+        from ladybot.envs.recording import write_video
+
+        out["record"] = write_video(t["gif"], record, fps=FPS / record_every / 4)  # .mp4 or .gif
     return out
 
 

@@ -1,0 +1,248 @@
+"""The Gymnasium environment ``ladybot/GraspMovingBox-v0``: registration, check_env, spaces and
+rules, equivalence with ``run_episode`` (GT and model mode), recording MP4 and GIF."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import gymnasium as gym
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+
+import ladybot.envs
+from ladybot.data.episodes import load_split
+from ladybot.envs.grasp_env import TARGET_HIGH, TARGET_LOW
+from ladybot.envs.policy import ControllerPolicy, ground_truth_policy, ladynet_policy, rollout
+from ladybot.envs.recording import record_episode, write_video
+from ladybot.errors import LadybotError
+from ladybot.language.instructions import load_bags
+from ladybot.model.ladynet import ModelSpec, build_model
+from ladybot.predictors.ladynet import LaDyNetPredictor
+from ladybot.predictors.network import LoadedRun
+from ladybot.sim.arm import HOME
+from ladybot.sim.episode import GroundTruthPredictor, run_episode
+from ladybot.training.runs import Run
+from ladybot.windows.base import TABLETOP_WINDOW
+
+torch.set_num_threads(1)
+ENV = ladybot.envs.ENV_ID
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make(ENV)
+    yield e
+    e.close()
+
+
+def _fake_run(encoder) -> LoadedRun:
+    """An untrained 3-box, 50-frame model with an identity normaliser and the fake encoder."""
+    spec = ModelSpec(pose_features=3 * 50 * 3, embed_dim=encoder.dim, n_select=3, out_dim=3, hidden=(16,), window=50)
+    torch.manual_seed(0)
+    model = build_model(spec)
+    model.fitted.fill_(1.0)
+    run = Run(Path("fake-run"), {"train": {}}, model.eval(), torch.device("cpu"))
+    return LoadedRun(run, replace(TABLETOP_WINDOW, window=50), encoder, ("linear", "circular"), "tabletop")
+
+
+# ------------------------------------------------------------------------------------------ gymnasium
+def test_make_and_check_env_pass():
+    e = gym.make(ENV, render_mode="rgb_array", render_size=(32, 24))
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(e.unwrapped)
+        # the one remaining advice: metres are not a [-1, 1] action range (by design)
+        other = [str(w.message) for w in caught if "symmetric and normalized" not in str(w.message)]
+        assert other == []
+        e.reset(seed=0)
+        img = e.render()
+        assert img.shape == (24, 32, 3) and img.dtype == np.uint8 and img.std() > 0
+    finally:
+        e.close()
+
+
+def test_reset_observation_is_the_simulated_window(env):
+    obs, info = env.reset(seed=4, options={"noise": "none"})
+    u = env.unwrapped
+    assert env.observation_space.contains(obs)
+    assert obs["frame"] == 50 and obs["poses"].shape == (3, 51, 3)
+    # the newest pose is the box as simulated (noise none), not the script
+    assert np.array_equal(obs["poses"][:, -1], u.scene.boxes.centres())
+    assert info["instruction"] == obs["instruction"] == load_bags("tabletop").canonical["linear"]
+    assert info["sequence"] == "generated:seed=4:0" and info["target_class"] == "linear"
+    assert int(np.sum(obs["held"])) == 0
+    # same seed, same episode; another seed, another one
+    again, _ = env.reset(seed=4)
+    assert np.array_equal(again["poses"], obs["poses"])
+    other, _ = env.reset(seed=5)
+    assert not np.allclose(other["poses"], obs["poses"])
+
+
+def test_noise_is_added_to_the_observation_only(env):
+    clean, _ = env.reset(seed=2, options={"noise": "none"})
+    noisy, info = env.reset(seed=2, options={"noise": "high", "noise_seed": 1})
+    assert info["noise_sigma_m"] == 0.01
+    d = noisy["poses"] - clean["poses"]
+    assert 0.007 < d.std() < 0.013  # sigma 0.01 m per axis and frame
+    assert np.array_equal(env.unwrapped.scene.boxes.centres(), clean["poses"][:, -1])  # the physics is the same
+
+
+def test_staying_home_is_truncated_at_the_deadline(env):
+    obs, info = env.reset(seed=0)
+    steps, reward = 0, 0.0
+    while True:
+        obs, r, terminated, truncated, info = env.step({"target": HOME, "suction": 0})
+        steps += 1
+        reward += r
+        if terminated or truncated:
+            break
+    assert truncated and not terminated and reward == 0.0
+    assert info["outcome"] == "fail_pick" and info["reason"] == "no box grasped by frame 399"
+    assert obs["frame"] == 400 and steps == 350
+    with pytest.raises(LadybotError, match="reset"):
+        env.step({"target": HOME, "suction": 0})
+
+
+def test_actions_are_clipped_and_checked(env):
+    env.reset(seed=0)
+    _, _, terminated, _, info = env.step({"target": HOME + [0.0, 0.0, 1.0], "suction": 0})  # z 1.3 -> 0.6 m
+    assert info["action_clipped"] and not terminated
+    _, _, _, _, info = env.step({"target": HOME, "suction": 0})
+    assert not info["action_clipped"]
+    with pytest.raises(LadybotError, match="target"):
+        env.step({"target": [np.nan, 0, 0], "suction": 0})
+    with pytest.raises(LadybotError, match="dict"):
+        env.step([0.4, 0.0, 0.2])
+    assert np.all(TARGET_LOW < HOME) and np.all(HOME < TARGET_HIGH)
+
+
+def test_reset_options(env, small_data, tmp_path):
+    d, _, _ = small_data
+    with pytest.raises(LadybotError, match="data_dir"):
+        env.reset(options={"episode": 0})
+    with pytest.raises(LadybotError, match="unknown reset options"):
+        env.reset(options={"sequence": 0})
+    with pytest.raises(LadybotError, match="printable ASCII"):
+        env.reset(seed=0, options={"instruction": "pick the box \u2192 now"})
+    e = gym.make(ENV, data_dir=d)
+    try:
+        obs, info = e.reset(options={"episode": 1, "target_class": "circular", "instruction": "grab  the spinning one"})
+        test = load_split(d, "test")
+        assert np.array_equal(e.unwrapped.positions, test.positions[1])
+        assert info["sequence"] == "test:1" and info["target_class"] == "circular"
+        assert info["target_index"] == int(test.box_of_class(1)[1])
+        assert obs["instruction"] == "grab the spinning one"
+        with pytest.raises(LadybotError, match="out of range"):
+            e.reset(options={"episode": len(test)})
+    finally:
+        e.close()
+
+
+# ------------------------------------------------------------------------------------------ equivalence
+def _logged_rollout(env, policy, **kw):
+    pred = []
+
+    def on_step(e, obs, info):
+        if policy.predicted is not None:
+            pred.append(policy.predicted)
+
+    r = rollout(env, policy, on_step=on_step, **kw)
+    return r, np.array(pred)
+
+
+def test_gt_policy_through_the_env_equals_run_episode(env):
+    """The paper's controller + GT predictor through the env gives run_episode's episode exactly."""
+    r, pred = _logged_rollout(env, ground_truth_policy(env), seed=1, options={"noise": "high", "noise_seed": [0, 1]})
+    u = env.unwrapped
+    e = run_episode(u.positions, u.target_index, GroundTruthPredictor(u.positions, u.target_index),
+                    noise_sigma=0.01, rng=np.random.default_rng([0, 1]))
+    assert (r["outcome"], r["reason"], r["grasp_frame"]) == (e.outcome, e.reason, e.grasp_frame)
+    assert r["outcome"] == "success" and r["return"] == 1.0 and r["terminated"]
+    assert u.frame == e.sim_frames
+    assert np.array_equal(pred, e.predicted)  # every control step's prediction, bit for bit
+
+
+def test_model_policy_through_the_env_equals_run_episode(env, fake_encoder):
+    lr = _fake_run(fake_encoder)
+    text = "pick the sliding box"
+    policy = ladynet_policy(lr)
+    r, pred = _logged_rollout(env, policy, seed=6, options={"noise": "low", "noise_seed": 3, "instruction": text})
+    u = env.unwrapped
+    e = run_episode(u.positions, u.target_index, LaDyNetPredictor(lr, text), noise_sigma=0.001,
+                    rng=np.random.default_rng(3))
+    assert (r["outcome"], r["reason"], r["grasp_frame"]) == (e.outcome, e.reason, e.grasp_frame)
+    assert u.frame == e.sim_frames
+    assert np.array_equal(pred, e.predicted)
+    assert policy.predictor.embed_calls == 1  # the instruction was embedded once for the whole episode
+
+
+def test_a_user_policy_plugs_in(env):
+    calls = []
+
+    def policy(obs):
+        calls.append(obs["frame"])
+        return {"target": np.array([0.45, 0.0, 0.25]), "suction": 0}
+
+    r = rollout(env, policy, seed=3)
+    assert r["truncated"] and r["outcome"] == "fail_pick" and calls[0] == 50 and len(calls) == r["steps"]
+    with pytest.raises(LadybotError, match="predictor"):
+        ControllerPolicy(42)
+
+
+# ------------------------------------------------------------------------------------------ recording
+def test_ten_second_mp4_of_one_sequence(tmp_path):
+    """10 s at 24 fps of one GT episode, slow motion (~9x), a new 64x48 image every 4 video frames."""
+    e = gym.make(ENV, render_mode="rgb_array", render_size=(64, 48))
+    try:
+        out = record_episode(e, ground_truth_policy(e), tmp_path / "ep.mp4", seed=0, duration_s=10.0, fps=24, hold=4)
+    finally:
+        e.close()
+    path = Path(out["path"])
+    assert path.is_file() and path.stat().st_size > 2_000
+    assert out["video_frames"] == 240 and out["frames_simulated"] == out["frames_expected"]
+    assert out["outcome"] == "success" and out["slowdown"] > 5
+    reader = imageio.get_reader(path)
+    try:
+        meta = reader.get_meta_data()
+        assert reader.count_frames() == 240
+        assert meta["fps"] == 24 and meta["duration"] == pytest.approx(10.0, abs=0.05)
+        assert meta["codec"] == "h264" and meta["size"] == (64, 48)
+        first, last = reader.get_data(0), reader.get_data(239)
+    finally:
+        reader.close()
+    assert np.abs(first.astype(int) - last.astype(int)).mean() > 1.0  # the arm moved
+
+
+def test_gif_is_kept_and_formats_are_checked(tmp_path):
+    frames = [np.full((16, 20, 3), v, np.uint8) for v in (0, 120, 240)]
+    gif = write_video(frames, tmp_path / "a.gif", fps=10)
+    assert len(imageio.mimread(gif)) == 3
+    with pytest.raises(LadybotError, match="format"):
+        write_video(frames, tmp_path / "a.avi")
+    with pytest.raises(LadybotError, match="even"):
+        write_video([np.zeros((15, 20, 3), np.uint8)], tmp_path / "a.mp4")
+
+
+def test_grasp_record_goes_through_the_env(small_data, tmp_path):
+    """``ladybot grasp --record x.mp4``'s recorder: one test-split episode through the env, GT mode."""
+    from ladybot.experiments.grasp import record_episode as grasp_record
+
+    d, _, _ = small_data
+    out = grasp_record(None, d, tmp_path / "gt.mp4", episode=0, mode="gt", noise="low", every=12, size=(64, 48))
+    reader = imageio.get_reader(out["path"])
+    try:
+        assert reader.count_frames() == out["frames"] > 10
+        assert reader.get_meta_data()["fps"] == pytest.approx(240 / 12 / 4)
+    finally:
+        reader.close()
+    test = load_split(d, "test")
+    target = int(test.box_of_class(int(test.target_class[0]))[0])
+    e = run_episode(test.positions[0], target, GroundTruthPredictor(test.positions[0], target), noise_sigma=0.001,
+                    rng=np.random.default_rng([0, 0]))
+    assert (out["outcome"], out["reason"]) == (e.outcome, e.reason)
