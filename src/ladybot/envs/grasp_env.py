@@ -272,9 +272,11 @@ class GraspMovingBoxEnv(gym.Env):
 
     def _observation(self, obs: Observation) -> dict:
         k = obs.frame
-        lo = k - WINDOW
-        idx = np.clip(np.arange(lo, k + 1), 0, None)  # only after an early fault can k < W
-        poses = self._history[:, idx] + self._noise[:, idx]
+        if k >= WINDOW:
+            poses = self._history[:, k - WINDOW : k + 1] + self._noise[:, k - WINDOW : k + 1]
+        else:  # only after a fault in the warm-up: frame 0 repeated before the start
+            idx = np.clip(np.arange(k - WINDOW, k + 1), 0, None)
+            poses = self._history[:, idx] + self._noise[:, idx]
         held = np.zeros(N_BOXES, np.int8)
         if obs.held is not None:
             held[obs.held] = 1
