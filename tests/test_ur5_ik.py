@@ -13,7 +13,7 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from ladybot.sim.scene import HOME, TOOL_DOWN, _arm_info, _load_ur5, _ur5_with_cup_urdf, robot_data_share
+from ladybot.sim.arm import HOME, TOOL_DOWN, UR5Arm, robot_data_share, ur5_with_cup_urdf
 from ladybot.sim.ur5_ik import (
     A2,
     A3,
@@ -50,15 +50,16 @@ def share():
 
 @pytest.fixture(scope="module")
 def arm(share) -> UR5Kinematics:
-    return UR5Kinematics.from_urdf_string(_ur5_with_cup_urdf(share))
+    return UR5Kinematics.from_urdf_string(ur5_with_cup_urdf(share))
 
 
 @pytest.fixture(scope="module")
 def bullet(share):
     """(client, body, arm info) of the scene's UR5 + cup URDF in a private DIRECT client."""
     client = pb.connect(pb.DIRECT)
-    body = _load_ur5(client, share)
-    yield client, body, _arm_info(client, body)
+    ur5 = UR5Arm(client)  # loads the scene's URDF and reads its joints, limits and cup link
+    yield client, ur5.robot, ur5
+    ur5.close()
     pb.disconnect(physicsClientId=client)
 
 
@@ -103,16 +104,16 @@ def test_fk_matches_pybullet(arm: UR5Kinematics, bullet) -> None:
 
 
 def test_urdf_that_is_not_this_ur5_is_refused(share) -> None:
-    text = _ur5_with_cup_urdf(share).replace('xyz="0.0 -0.1197 0.425"', 'xyz="0.0 -0.1197 0.5"')
+    text = ur5_with_cup_urdf(share).replace('xyz="0.0 -0.1197 0.425"', 'xyz="0.0 -0.1197 0.5"')
     with pytest.raises(ValueError, match="does not match"):
         UR5Kinematics.from_urdf_string(text)
     with pytest.raises(ValueError, match="no joint chain"):
-        UR5Kinematics.from_urdf_string(_ur5_with_cup_urdf(share), "no_such_link")
+        UR5Kinematics.from_urdf_string(ur5_with_cup_urdf(share), "no_such_link")
 
 
 def test_from_urdf_file(tmp_path, share, arm: UR5Kinematics) -> None:
     path = tmp_path / "ur5.urdf"
-    path.write_text(_ur5_with_cup_urdf(share))
+    path.write_text(ur5_with_cup_urdf(share))
     np.testing.assert_array_equal(UR5Kinematics.from_urdf(path).tool_T, arm.tool_T)
 
 
