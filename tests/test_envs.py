@@ -122,6 +122,25 @@ def test_actions_are_clipped_and_checked(env):
     assert np.all(TARGET_LOW < HOME) and np.all(HOME < TARGET_HIGH)
 
 
+def test_joint_command_mode():
+    e = gym.make(ENV, action_mode="joints")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the [-1, 1] action advice, checked above
+            check_env(e.unwrapped, skip_render_check=True)
+        obs, _ = e.reset(seed=0)
+        goal = obs["q"] + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])  # swing the base by 0.3 rad
+        for _ in range(120):  # 0.5 s
+            obs, _, terminated, truncated, _ = e.step({"q": goal, "suction": 0})
+            assert not (terminated or truncated)
+        assert np.abs(obs["q"] - goal).max() < 0.01
+        assert abs(np.arctan2(obs["cup"][1], obs["cup"][0])) > 0.25  # the cup swung with it
+    finally:
+        e.close()
+    with pytest.raises(LadybotError, match="action_mode"):
+        gym.make(ENV, action_mode="torques")
+
+
 def test_reset_options(env, small_data, tmp_path):
     d, _, _ = small_data
     with pytest.raises(LadybotError, match="data_dir"):

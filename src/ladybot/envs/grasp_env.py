@@ -14,18 +14,26 @@ Observation (``Dict``):
 
 - ``poses`` (N, W+1, 3) float64 [m]: the observed window, box centres as simulated at frames
   k-W..k plus the condition's Gaussian noise (one draw per box, frame and axis per episode);
-- ``cup`` (3,) [m]: suction-cup tip; ``q`` (6,) [rad], ``dq`` (6,) [rad/s]: joint state;
+- ``cup`` (3,) [m]: suction-cup tip; ``q`` (6,) [rad], ``dq`` (6,) [rad/s]: joint state
+  (positions bounded by +-:data:`POSITION_BOUND`, speeds by +-:data:`SPEED_BOUND`);
 - ``held`` (N,) 0/1: the box the suction holds (one-hot, all 0 if none); ``touching`` (N,) 0/1:
   boxes the cup touches now;
 - ``frame``: frames simulated since the reset (k);
 - ``instruction``: the instruction as raw text (a :class:`gymnasium.spaces.Text` of printable
   ASCII, at most 256 characters; no embedding: a policy embeds it with the encoder it wants).
 
-Action (``Dict``): ``target`` (3,) float64 cup-tip position [m], within :data:`TARGET_LOW` ..
-:data:`TARGET_HIGH` (the workspace + 0.15 m in x and y, -0.05..0.6 m in z; outside it is clipped
-and ``info["action_clipped"]`` says so), reached through IK and the speed- and
-acceleration-limited joint reference; ``suction`` 0/1: off (release) or on (seal a box the cup
-face touches, or keep holding).
+Action (``Dict``), by ``action_mode``:
+
+- ``cup`` (default): ``target`` (3,) float64 cup-tip position [m], within :data:`TARGET_LOW` ..
+  :data:`TARGET_HIGH` (the workspace + 0.15 m in x and y, -0.05..0.6 m in z; outside it is
+  clipped and ``info["action_clipped"]`` says so), reached through IK (tool pointing down) and
+  the speed- and acceleration-limited joint reference; an unreachable target ends the episode
+  as a scene fault;
+- ``joints``: ``q`` (6,) float64 joint goal [rad] in [-pi, pi] (the URDF's limits), tracked by
+  the same limited reference (no IK);
+
+and in both ``suction`` 0/1: off (release) or on (seal a box the cup face touches, or keep
+holding).
 
 Outcome (``info["outcome"]``, with ``info["reason"]``, at the last step), as in the experiments:
 
@@ -80,6 +88,7 @@ POSITION_BOUND = 5.0
 """Bound of observed positions [m]: a box leaves the workspace (a scene fault) long before."""
 SPEED_BOUND = 100.0
 """Bound of observed joint speeds [rad/s] (the motors are capped at pi)."""
+ACTION_MODES = ("cup", "joints")
 CUP_MAX_DISTANCE = 0.06
 """A held box counts as lifted only within this distance of the cup tip [m] (as the experiments)."""
 
@@ -92,7 +101,8 @@ class GraspMovingBoxEnv(gym.Env):
     check of generated sequences); split: its split (default ``test``); noise: the default noise
     condition; render_size: (W, H) pixels; camera: view kwargs of
     :func:`ladybot.sim.camera.render`; lift_height [m] and lift_frames: the lift the success
-    check expects (the paper controller's defaults).
+    check expects (the paper controller's defaults); action_mode: ``cup`` (cup-tip targets) or
+    ``joints`` (joint goals).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(FPS)}
@@ -107,9 +117,13 @@ class GraspMovingBoxEnv(gym.Env):
         camera: dict | None = None,
         lift_height: float = ControllerConfig.lift_height,
         lift_frames: int = ControllerConfig.lift_frames,
+        action_mode: str = "cup",
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise LadybotError(f"render_mode must be None or rgb_array, got {render_mode!r}")
+        if action_mode not in ACTION_MODES:
+            raise LadybotError(f"action_mode must be one of {', '.join(ACTION_MODES)}, got {action_mode!r}")
+        self.action_mode = action_mode
         if lift_height <= 0 or lift_frames < 1:
             raise LadybotError("lift_height > 0 and lift_frames >= 1 needed")
         self.render_mode = render_mode
@@ -135,10 +149,11 @@ class GraspMovingBoxEnv(gym.Env):
             "frame": spaces.Discrete(self.max_frames + 1),
             "instruction": spaces.Text(MAX_INSTRUCTION, min_length=1, charset=INSTRUCTION_CHARSET),
         })
-        self.action_space = spaces.Dict({
-            "target": spaces.Box(TARGET_LOW, TARGET_HIGH, (3,), np.float64),
-            "suction": spaces.Discrete(2),
-        })
+        if action_mode == "cup":
+            command = {"target": spaces.Box(TARGET_LOW, TARGET_HIGH, (3,), np.float64)}
+        else:
+            command = {"q": spaces.Box(-np.pi, np.pi, (6,), np.float64)}
+        self.action_space = spaces.Dict({**command, "suction": spaces.Discrete(2)})
         self.scene: Scene | None = None
         self.sequence: Sequence | None = None
         self._done = True
@@ -229,7 +244,12 @@ class GraspMovingBoxEnv(gym.Env):
         if self._pending is not None:
             outcome, reason, trunc = self._pending
             return self._finish(self._obs, outcome, reason, trunc, {})
-        target, suction, clipped = _parse_action(action)
+        if self.action_mode == "cup":
+            target, suction, clipped = _parse_action(action, "target", TARGET_LOW, TARGET_HIGH)
+        else:
+            q, suction, clipped = _parse_action(action, "q", np.full(6, -np.pi), np.full(6, np.pi))
+            self.scene.arm.command_joints(q)  # the joint goal; target None below keeps it
+            target = None
         obs, terminated, _, info = self.scene.step(Command(target, suction))
         if obs.frame < self._history.shape[1]:
             self._history[:, obs.frame] = obs.boxes
@@ -323,14 +343,14 @@ def _check_instruction(text: Any) -> str:
     return text
 
 
-def _parse_action(action: Any) -> tuple[np.ndarray, bool, bool]:
-    """(target (3,) clipped to the bounds [m], suction, whether it was clipped)."""
+def _parse_action(action: Any, key: str, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, bool, bool]:
+    """(action[key] clipped to [low, high], suction, whether it was clipped)."""
     try:
-        target = np.asarray(action["target"], dtype=np.float64).reshape(3)
+        value = np.asarray(action[key], dtype=np.float64).reshape(len(low))
         suction = bool(int(np.asarray(action["suction"]).reshape(())))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
-        raise LadybotError(f"action must be a dict with 'target' (3,) [m] and 'suction' 0/1 ({exc})") from None
-    if not np.all(np.isfinite(target)):
-        raise LadybotError(f"action target must be finite, got {target}")
-    clipped = np.clip(target, TARGET_LOW, TARGET_HIGH)
-    return clipped, suction, bool(np.any(clipped != target))
+        raise LadybotError(f"action must be a dict with {key!r} ({len(low)},) and 'suction' 0/1 ({exc})") from None
+    if not np.all(np.isfinite(value)):
+        raise LadybotError(f"action {key} must be finite, got {value}")
+    clipped = np.clip(value, low, high)
+    return clipped, suction, bool(np.any(clipped != value))
