@@ -109,6 +109,21 @@ def test_staying_home_is_truncated_at_the_deadline(env):
         env.step({"target": HOME, "suction": 0})
 
 
+def test_blocking_the_target_s_path_knocks_it(env):
+    """A cup parked on the target's path at box height: the box runs into it and is knocked."""
+    obs, info = env.reset(seed=0)
+    u = env.unwrapped
+    block = u.positions[u.target_index, 220].copy()
+    block[2] = 0.0175
+    while True:
+        obs, reward, terminated, truncated, info = env.step({"target": block, "suction": 0})
+        if terminated or truncated:
+            break
+    assert terminated and reward == 0.0 and info["outcome"] == "knocked"
+    assert info["reason"].startswith(f"box {u.target_index} knocked off its path") and "by the arm" in info["reason"]
+    assert obs["frame"] < 220  # it ended when the box left its path, before the box reached the cup's frame
+
+
 def test_actions_are_clipped_and_checked(env):
     env.reset(seed=0)
     _, _, terminated, _, info = env.step({"target": HOME + [0.0, 0.0, 1.0], "suction": 0})  # z 1.3 -> 0.6 m
