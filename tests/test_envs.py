@@ -73,7 +73,7 @@ def test_reset_observation_is_the_simulated_window(env):
     assert env.observation_space.contains(obs)
     assert obs["frame"] == 50 and obs["poses"].shape == (3, 51, 3)
     # the newest pose is the box as simulated (noise none), not the script
-    assert np.array_equal(obs["poses"][:, -1], u.scene.boxes.centres())
+    assert np.array_equal(obs["poses"][:, -1], u.scene.observe().boxes)
     assert info["instruction"] == obs["instruction"] == load_bags("tabletop").canonical["linear"]
     assert info["sequence"] == "generated:seed=4:0" and info["target_class"] == "linear"
     assert int(np.sum(obs["held"])) == 0
@@ -90,7 +90,7 @@ def test_noise_is_added_to_the_observation_only(env):
     assert info["noise_sigma_m"] == 0.01
     d = noisy["poses"] - clean["poses"]
     assert 0.007 < d.std() < 0.013  # sigma 0.01 m per axis and frame
-    assert np.array_equal(env.unwrapped.scene.boxes.centres(), clean["poses"][:, -1])  # the physics is the same
+    assert np.array_equal(env.unwrapped.scene.observe().boxes, clean["poses"][:, -1])  # the physics is the same
 
 
 def test_staying_home_is_truncated_at_the_deadline(env):

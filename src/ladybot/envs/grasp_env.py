@@ -198,7 +198,7 @@ class GraspMovingBoxEnv(gym.Env):
         self.instruction = _check_instruction(text)
         sigma = parse_noise(opts.get("noise"), self.noise_sigma)
         self.episode_noise_sigma = sigma
-        rng = np.random.default_rng(opts["noise_seed"]) if "noise_seed" in opts else self.np_random
+        rng = self.np_random if opts.get("noise_seed") is None else np.random.default_rng(opts["noise_seed"])
         pos = seq.positions
         n, t_len = pos.shape[:2]
         # one draw for the trajectory's frames (as run_episode), then the frames past its end
@@ -222,11 +222,13 @@ class GraspMovingBoxEnv(gym.Env):
         self._held_for = 0
         self._pending: tuple[str, str, bool] | None = None
         self._done = False
+        self._knocked: dict[int, str] = {}
         obs = self.scene.observe()
         self._history[:, 0] = obs.boxes
         for _ in range(WINDOW):  # the paper's wait at home for the first full window
             obs, terminated, _, info = self.scene.step(Command())
             self._history[:, obs.frame] = obs.boxes
+            self._knocked = dict(info["knocked"])
             if terminated:
                 self._pending = (*classify_outcome(None, obs.boxes, obs.cup, self.target_index,
                                                    self.min_height, fault=info["fault"]), False)
@@ -254,6 +256,7 @@ class GraspMovingBoxEnv(gym.Env):
         if obs.frame < self._history.shape[1]:
             self._history[:, obs.frame] = obs.boxes
         self._obs = obs
+        self._knocked = dict(info["knocked"])
         extra = {"action_clipped": clipped, "seal_broke": info["seal_broke"], "fault": info["fault"]}
         if terminated:
             return self._finish(obs, *self._classify(obs, fault=info["fault"]), False, extra)
@@ -314,7 +317,7 @@ class GraspMovingBoxEnv(gym.Env):
             "outcome": outcome, "reason": reason, "instruction": self.instruction,
             "target_index": self.target_index, "target_class": TARGET_CLASSES[self.target_class],
             "sequence": seq.source, "episode_seed": seq.episode_seed, "noise_sigma_m": self.episode_noise_sigma,
-            "grasp_frame": self._grasp_frame, "knocked": dict(self.scene.boxes.knocked), **extra,
+            "grasp_frame": self._grasp_frame, "knocked": dict(self._knocked), **extra,
         }
 
     # ----------------------------------------------------------------- rendering, lifetime
