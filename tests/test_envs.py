@@ -180,19 +180,23 @@ def test_reset_options(env, small_data, tmp_path):
 
 # ------------------------------------------------------------------------------------------ equivalence
 def _logged_rollout(env, policy, **kw):
-    pred = []
+    """rollout, keeping every control step's prediction and whether the env clipped the action."""
+    pred, clipped = [], []
 
     def on_step(e, obs, info):
         if policy.predicted is not None:
             pred.append(policy.predicted)
+        clipped.append(bool(info.get("action_clipped", False)))
 
     r = rollout(env, policy, on_step=on_step, **kw)
-    return r, np.array(pred)
+    return r, np.array(pred), any(clipped)
 
 
 def test_gt_policy_through_the_env_equals_run_episode(env):
     """The paper's controller + GT predictor through the env gives run_episode's episode exactly."""
-    r, pred = _logged_rollout(env, ground_truth_policy(env), seed=1, options={"noise": "high", "noise_seed": [0, 1]})
+    r, pred, clipped = _logged_rollout(env, ground_truth_policy(env), seed=1,
+                                       options={"noise": "high", "noise_seed": [0, 1]})
+    assert not clipped
     u = env.unwrapped
     e = run_episode(u.positions, u.target_index, GroundTruthPredictor(u.positions, u.target_index),
                     noise_sigma=0.01, rng=np.random.default_rng([0, 1]))
@@ -203,14 +207,19 @@ def test_gt_policy_through_the_env_equals_run_episode(env):
 
 
 def test_model_policy_through_the_env_equals_run_episode(env, fake_encoder):
+    """Model mode (an untrained LaDyNet: it aims off the boxes and ends in an IK fault), low noise:
+    the same episode as run_episode while the env clips no action (run_episode never clips)."""
     lr = _fake_run(fake_encoder)
     text = "pick the sliding box"
     policy = ladynet_policy(lr)
-    r, pred = _logged_rollout(env, policy, seed=6, options={"noise": "low", "noise_seed": 3, "instruction": text})
+    r, pred, clipped = _logged_rollout(env, policy, seed=3, options={"noise": "low", "noise_seed": 3,
+                                                                     "instruction": text})
+    assert not clipped, "the untrained model aimed outside the action bounds; pick another seed"
     u = env.unwrapped
     e = run_episode(u.positions, u.target_index, LaDyNetPredictor(lr, text), noise_sigma=0.001,
                     rng=np.random.default_rng(3))
     assert (r["outcome"], r["reason"], r["grasp_frame"]) == (e.outcome, e.reason, e.grasp_frame)
+    assert r["reason"].startswith("ik: cannot reach") and r["terminated"]
     assert u.frame == e.sim_frames
     assert np.array_equal(pred, e.predicted)
     assert policy.predictor.embed_calls == 1  # the instruction was embedded once for the whole episode

@@ -3,7 +3,9 @@
 The physics is :class:`ladybot.sim.scene.Scene` (belt, force-limited drives, suction seal); the
 rules are the closed-loop experiment's (:mod:`ladybot.sim.episode`), so the paper's controller
 run through this environment (:class:`ladybot.envs.policy.ControllerPolicy`) gives the same
-outcome as :func:`ladybot.sim.episode.run_episode` on the same sequence (tested).
+outcome as :func:`ladybot.sim.episode.run_episode` on the same sequence, step for step, as
+long as no target leaves the action bounds (the env clips it there, run_episode does not;
+``info["action_clipped"]`` says when; tested in GT and model mode).
 
 Episode. ``reset`` places the boxes at frame 0, the arm at home, and simulates the first
 :data:`WINDOW` = 50 frames with the arm holding home and the suction off (the paper's wait for
