@@ -16,6 +16,7 @@ from gymnasium.utils.env_checker import check_env
 
 import ladybot.envs
 from ladybot.data.episodes import load_split
+from ladybot.envs.evaluate import evaluate_policy
 from ladybot.envs.grasp_env import TARGET_HIGH, TARGET_LOW
 from ladybot.envs.policy import ControllerPolicy, ground_truth_policy, ladynet_policy, rollout
 from ladybot.envs.recording import record_episode, write_video
@@ -236,6 +237,23 @@ def test_a_user_policy_plugs_in(env):
     assert r["truncated"] and r["outcome"] == "fail_pick" and calls[0] == 50 and len(calls) == r["steps"]
     with pytest.raises(LadybotError, match="predictor"):
         ControllerPolicy(42)
+
+
+def test_evaluate_policy_scores_the_paper_policy_and_a_user_s(env, small_data):
+    gt = evaluate_policy(env, ground_truth_policy(env), seeds=[0, 1], options={"noise": "low"})
+    assert gt["n"] == 2 and gt["counts"]["success"] == 2 and gt["success_ci"][0] > 0.3
+    assert [r["sequence"] for r in gt["episodes"]] == ["generated:seed=0:0", "generated:seed=1:1"]
+    home = evaluate_policy(env, lambda obs: {"target": HOME, "suction": 0}, seeds=[0])
+    assert home["counts"]["fail_pick"] == 1 and home["success"] == 0.0
+    d, _, _ = small_data
+    e = gym.make(ENV, data_dir=d)
+    try:
+        res = evaluate_policy(e, ground_truth_policy(e), episodes=[0])
+        assert res["episodes"][0]["sequence"] == "test:0" and res["n"] == 1
+    finally:
+        e.close()
+    with pytest.raises(LadybotError, match="exactly one"):
+        evaluate_policy(env, ground_truth_policy(env))
 
 
 # ------------------------------------------------------------------------------------------ recording

@@ -7,7 +7,8 @@
     obs, info = env.reset(seed=0)
 
 See :mod:`ladybot.envs.grasp_env` (spaces, rules), :mod:`ladybot.envs.policy` (the paper's
-controller as a policy) and :mod:`ladybot.envs.recording` (MP4/GIF through the env).
+controller as a policy, ``rollout``), :mod:`ladybot.envs.evaluate` (outcome rates of any
+policy) and :mod:`ladybot.envs.recording` (MP4/GIF through the env).
 """
 
 from __future__ import annotations
