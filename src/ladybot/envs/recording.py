@@ -65,9 +65,10 @@ def record_episode(
 ) -> dict:
     """Run one episode of ``policy`` in ``env`` (``render_mode="rgb_array"``) and write its video.
 
-    fps: video frame rate; slowdown: simulated seconds shown per video second ^-1 (4: four times
-    slower than real time); duration_s: instead, stretch the whole episode (reset frame to last
-    step) to exactly this many seconds of video. markers: show the policy's predicted position
+    fps: video frame rate; slowdown: video seconds per simulated second (4: four times slower
+    than real time); duration_s: instead, stretch the whole episode (reset frame to last step) to
+    exactly this many seconds of video (with ``seed`` None a seed is drawn from the env's
+    generator, so both runs see the same sequence and noise). markers: show the policy's predicted position
     (its ``predicted`` attribute, as :class:`~ladybot.envs.policy.ControllerPolicy` keeps) as a
     white sphere. Returns path, video frames, fps, duration [s], slowdown, frames simulated,
     outcome and reason.
@@ -84,6 +85,8 @@ def record_episode(
     if duration_s is not None:
         if not (np.isfinite(duration_s) and duration_s > 0):
             raise LadybotError(f"duration_s must be positive, got {duration_s}")
+        if seed is None:
+            seed = int(base.np_random.integers(0, 2**31 - 1))
         dry = rollout(env, policy, seed=seed, options=options)
         expected = base.frame
         n_video = max(1, int(round(duration_s * fps)))
