@@ -11,9 +11,12 @@ paper's controller), times:
 - real-time factor of each (simulated seconds / wall seconds), and whether every episode's
   outcome and grasp frame agree;
 - ``render``: one ``rgb_array`` image at 64x48 and 320x240 [ms];
-- ``mp4_10s``: a 10 s, 24 fps MP4 (a new 64x48 image every 4 video frames), wall [s].
+- ``mp4_10s``: a 10 s, 24 fps MP4 (a new 64x48 image every 4 video frames), wall [s];
+- with ``--evaluate S``: the GT policy through the env (:func:`ladybot.envs.evaluate.evaluate_policy`)
+  on generated seeds 0..S-1 (even: linear target, odd: circular) at noise none and high,
+  outcome counts per class, Wilson interval and the reasons of the failures.
 
-    python benchmarks/bench_env.py --episodes 10 --out benchmarks/results_env.json
+    python benchmarks/bench_env.py --episodes 20 --evaluate 100 --out benchmarks/results_env.json
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ from ladybot.sim.world import FPS
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--evaluate", type=int, default=0, help="GT-policy seeds to score through the env")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
 
@@ -106,9 +110,32 @@ def main() -> None:
         "mp4_10s": {"wall_s": rec_wall, "bytes": rec_bytes, "video_frames": rec["video_frames"],
                     "slowdown": rec["slowdown"], "size": [64, 48], "hold": 4},
     }
+    if a.evaluate:
+        res["gt_policy_eval"] = _evaluate(a.evaluate)
     print(json.dumps(res, indent=2))
     if a.out:
         Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
+
+
+def _evaluate(seeds: int) -> dict:
+    from ladybot.envs.evaluate import evaluate_policy
+
+    env = gym.make(ladybot.envs.ENV_ID)
+    out = {}
+    try:
+        for noise in ("none", "high"):
+            r = evaluate_policy(env, ground_truth_policy(env), seeds=range(seeds), options={"noise": noise})
+            by: dict[str, dict[str, int]] = {}
+            for e in r["episodes"]:
+                cls = "linear" if e["seed"] % 2 == 0 else "circular"
+                by.setdefault(cls, {})
+                by[cls][e["outcome"]] = by[cls].get(e["outcome"], 0) + 1
+            out[noise] = {"n": r["n"], "counts": r["counts"], "success_ci": r["success_ci"], "by_class": by,
+                          "failures": [{"seed": e["seed"], "outcome": e["outcome"], "reason": e["reason"]}
+                                       for e in r["episodes"] if e["outcome"] != "success"]}
+    finally:
+        env.close()
+    return out
 
 
 if __name__ == "__main__":
