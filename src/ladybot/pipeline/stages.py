@@ -17,7 +17,8 @@ from ladybot.io import write_json
 from ladybot.pipeline.engine import Graph, Job, check_out, run_graph
 
 GRASP_SEQUENCES = {"quick": 10, "paper": 100}
-"""Grasp sequences per class and column by profile: the paper ran 10; 100 gives +-0.05 intervals."""
+"""Grasp sequences per class and column by profile: the paper ran 10 (10/10 is still compatible
+with a true rate of 0.72); the paper profile runs 100, whose Wilson intervals are about +-0.05."""
 
 
 def _stage(name: str) -> str:
@@ -187,7 +188,8 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
                         options=task.reproduce_eval_options)), (tr.name, data_job.name)))
                 if grasp_here and v != "no-language":
                     g.add(Job(f"grasp-{v}-s{s}", _stage("grasp"), asdict(GraspStage(
-                        v, s, tr.name, data_job.name, with_gt=v == "bag", sequences=cfg.sequences or GRASP_SEQUENCES[cfg.profile],
+                        v, s, tr.name, data_job.name, with_gt=v == "bag",
+                        sequences=cfg.sequences or GRASP_SEQUENCES[cfg.profile],
                         device=cfg.device, figure=v == "bag" and s == 0)), (tr.name, data_job.name)))
     return g
 
