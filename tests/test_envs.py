@@ -208,19 +208,23 @@ def test_gt_policy_through_the_env_equals_run_episode(env):
 
 
 def test_model_policy_through_the_env_equals_run_episode(env, fake_encoder):
-    """Model mode (an untrained LaDyNet: it aims off the boxes and ends in an IK fault), low noise:
-    the same episode as run_episode while the env clips no action (run_episode never clips)."""
+    """Model mode (an untrained LaDyNet whose pose head is zeroed, so it aims at the observed
+    position of the box it scores highest: inside the action bounds), low noise: the same episode
+    as run_episode (which never clips, so the comparison holds while the env clips nothing)."""
     lr = _fake_run(fake_encoder)
+    with torch.no_grad():
+        lr.model.pose_head.weight.zero_()
+        lr.model.pose_head.bias.zero_()
     text = "pick the sliding box"
     policy = ladynet_policy(lr)
     r, pred, clipped = _logged_rollout(env, policy, seed=3, options={"noise": "low", "noise_seed": 3,
                                                                      "instruction": text})
-    assert not clipped, "the untrained model aimed outside the action bounds; pick another seed"
+    assert not clipped
     u = env.unwrapped
     e = run_episode(u.positions, u.target_index, LaDyNetPredictor(lr, text), noise_sigma=0.001,
                     rng=np.random.default_rng(3))
     assert (r["outcome"], r["reason"], r["grasp_frame"]) == (e.outcome, e.reason, e.grasp_frame)
-    assert r["reason"].startswith("ik: cannot reach") and r["terminated"]
+    assert r["terminated"] or r["truncated"]
     assert u.frame == e.sim_frames
     assert np.array_equal(pred, e.predicted)
     assert policy.predictor.embed_calls == 1  # the instruction was embedded once for the whole episode

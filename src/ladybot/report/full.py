@@ -55,33 +55,18 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
     if failed:
         parts += ["## Failed stages", ""] + [f"- `{n}`: {e}" for n, e in failed] + [""]
     for name, task in TASKS.items():
-        if name not in cfg.only:
-            continue
         by_variant = {v: task.aggregate(r) for v in VARIANTS if (r := results("evaluate", name, v))}
-        if not by_variant:
-            continue
-        figure = next((r["figure"]["path"] for r in results("evaluate", name) if r.get("figure")), None)
-        if cfg.seeds > 1:
-            parts += [f"{task.title}: figures are means over {cfg.seeds} seeds; ± is the standard deviation over "
-                      "seeds (each seed: its own data, model and noise draws).", ""]
-        parts += [task.report_section(by_variant, figure), ""]
-    if "grasp" in cfg.only:
-        from ladybot.experiments.grasp import grasp_tables
-
-        bag, nobag = results("grasp", "tabletop", "bag"), results("grasp", "tabletop", "no-bag")
-        if bag or nobag:
-            parts += ["## Closed loop: grasping moving boxes in PyBullet", ""]
+        if name in cfg.only and by_variant:
+            figure = next((r["figure"]["path"] for r in results("evaluate", name) if r.get("figure")), None)
             if cfg.seeds > 1:
-                parts += [f"Rates pooled over {cfg.seeds} seeds (each seed: its own data, model and noise draws).", ""]
-            parts += [grasp_tables([r for x in bag for r in x["rows"]] or None,
-                                   [r for x in nobag for r in x["rows"]] or None), ""]
-            lat = [x["config"]["step_latency"] for x in bag + nobag if "median_ms" in x["config"].get("step_latency", {})]
-            if lat:
-                parts += [f"Control step (window + LaDyNet + controller + IK), model mode: median "
-                          f"{lat[0]['median_ms']:.2f} ms, p99 {lat[0]['p99_ms']:.2f} ms (240 Hz leaves 4.17 ms).", ""]
-            fig = next((x.get("figure") for x in bag if x.get("figure")), None)
-            if fig:
-                parts += [f"![Figure 3: a grasp sequence, predicted future positions and selection confidence]({fig})", ""]
+                parts += [f"{task.title}: figures are means over {cfg.seeds} seeds; ± is the standard deviation "
+                          "over seeds (each seed: its own data, model and noise draws).", ""]
+            parts += [task.report_section(by_variant, figure), ""]
+        for experiment, (of_task, section) in EXPERIMENT_SECTIONS.items():
+            if of_task == name and experiment in cfg.only:
+                text = section(results, cfg)
+                if text:
+                    parts += [text, ""]
     for section in EXTRA_SECTIONS:
         text = section(out, cfg, outcomes)
         if text:
@@ -93,4 +78,29 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
     return md
 
 
-EXTRA_SECTIONS: list = []  # (out, cfg, outcomes) -> markdown; grasp and hand sections register here
+def grasp_section(results, cfg) -> str:
+    """Tables 3 and 5 from the grasp stages, the control-step latency and Figure 3."""
+    from ladybot.experiments.grasp import grasp_tables
+
+    bag, nobag = results("grasp", "tabletop", "bag"), results("grasp", "tabletop", "no-bag")
+    if not (bag or nobag):
+        return ""
+    parts = ["## Closed loop: grasping moving boxes in PyBullet", ""]
+    if cfg.seeds > 1:
+        parts += [f"Rates pooled over {cfg.seeds} seeds (each seed: its own data, model and noise draws).", ""]
+    parts += [grasp_tables([r for x in bag for r in x["rows"]] or None,
+                           [r for x in nobag for r in x["rows"]] or None), ""]
+    lat = [x["config"]["step_latency"] for x in bag + nobag if "median_ms" in x["config"].get("step_latency", {})]
+    if lat:
+        parts += [f"Control step (window + LaDyNet + controller + IK), model mode: median "
+                  f"{lat[0]['median_ms']:.2f} ms, p99 {lat[0]['p99_ms']:.2f} ms (240 Hz leaves 4.17 ms).", ""]
+    fig = next((x.get("figure") for x in bag if x.get("figure")), None)
+    if fig:
+        parts += [f"![Figure 3: a grasp sequence, predicted future positions and selection confidence]({fig})", ""]
+    return "\n".join(parts)
+
+
+EXPERIMENT_SECTIONS: dict = {"grasp": ("tabletop", grasp_section)}
+"""Experiment name -> (the task whose models it runs, its section): placed after that task's section."""
+
+EXTRA_SECTIONS: list = []  # (out, cfg, outcomes) -> markdown, after the tasks and experiments
