@@ -98,10 +98,17 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--mode", choices=("model", "gt"), default="model")
     g.add_argument("--json", action="store_true", help='print {"rows", "config"} as JSON')
     g.add_argument("--gui", action="store_true", help="watch in the PyBullet GUI")
-    g.add_argument("--record", help="write a GIF of the first sequence to this path")
+    g.add_argument("--record", help="write a video of the first sequence to this path (.mp4 or .gif)")
     g.add_argument("--figure", help="write Figure 3 of the first sequence to this PNG")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--device", default="cpu")
+
+    tu = sub.add_parser("tune", help="choose controller gains on the training split (grasp: alpha, beta, funnel)")
+    tu.add_argument("what", choices=("grasp",))
+    tu.add_argument("--data", required=True)
+    tu.add_argument("--out", required=True, help="JSON with the grid and the choice")
+    tu.add_argument("--episodes", type=int, default=16, help="training episodes per class (default 16)")
+    tu.add_argument("--noise", type=float, default=0.01, help="prediction noise sigma in m (default 0.01)")
 
     rp = sub.add_parser("reproduce", help="every stage, table and figure; resumable and content-addressed")
     rp.add_argument("--out", default="out/reproduce")
@@ -268,6 +275,14 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(a: argparse.Namespace) -> int:
+    from ladybot.experiments.tune import tune_grasp
+
+    res = tune_grasp(a.data, a.out, episodes=a.episodes, noise=a.noise, progress=True)
+    print(json.dumps(res["choice"]))
+    return 0
+
+
 def cmd_export(a: argparse.Namespace) -> int:
     from ladybot.predictors.export import export_onnx
 
@@ -276,7 +291,7 @@ def cmd_export(a: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"data": cmd_data, "train": cmd_train, "eval": cmd_eval, "predict": cmd_predict, "grasp": cmd_grasp,
+COMMANDS = {"tune": cmd_tune, "data": cmd_data, "train": cmd_train, "eval": cmd_eval, "predict": cmd_predict, "grasp": cmd_grasp,
             "reproduce": cmd_reproduce, "export": cmd_export}
 
 
