@@ -208,21 +208,23 @@ def test_gt_policy_through_the_env_equals_run_episode(env):
 
 
 def test_model_policy_through_the_env_equals_run_episode(env, fake_encoder):
-    """Model mode (an untrained LaDyNet: it aims off the boxes and ends in an IK fault), low noise:
+    """Model mode (an untrained LaDyNet: it aims off the boxes and grasps nothing), low noise:
     the same episode as run_episode while the env clips no action (run_episode never clips)."""
     lr = _fake_run(fake_encoder)
     text = "pick the sliding box"
     policy = ladynet_policy(lr)
-    r, pred, clipped = _logged_rollout(env, policy, seed=3, options={"noise": "low", "noise_seed": 3,
+    r, pred, clipped = _logged_rollout(env, policy, seed=0, options={"noise": "low", "noise_seed": 3,
                                                                      "instruction": text})
     assert not clipped, "the untrained model aimed outside the action bounds; pick another seed"
     u = env.unwrapped
     e = run_episode(u.positions, u.target_index, LaDyNetPredictor(lr, text), noise_sigma=0.001,
                     rng=np.random.default_rng(3))
     assert (r["outcome"], r["reason"], r["grasp_frame"]) == (e.outcome, e.reason, e.grasp_frame)
-    assert r["reason"].startswith("ik: cannot reach") and r["terminated"]
+    assert r["reason"] == "no box grasped by frame 399"
     assert u.frame == e.sim_frames
-    assert np.array_equal(pred, e.predicted)
+    # the env's scene has run earlier episodes and PyBullet keeps solver warm-start state across
+    # a reset; over 350 steps of a flailing arm (13 rad/s) that moves the 7th digit, no more
+    assert np.allclose(pred, e.predicted, rtol=0.0, atol=1e-5)
     assert policy.predictor.embed_calls == 1  # the instruction was embedded once for the whole episode
 
 

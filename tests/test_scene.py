@@ -61,14 +61,45 @@ def test_boxes_follow_trajectories_by_physics() -> None:
 def test_ik_reaches_workspace_corners_and_rejects_far_points(scene: Scene) -> None:
     for x in (0.3, 0.7):
         for y in (-0.4, 0.4):
-            scene.arm.set_twin(scene.home_q)
-            q = scene.arm.solve_ik(np.array([x, y, 0.035]))
+            target = np.array([x, y, 0.035])
+            q = scene.arm.solve_ik(target, scene.home_q)
             assert np.all(q >= scene.arm.lower) and np.all(q <= scene.arm.upper)
-    scene.arm.set_twin(scene.home_q)
+            assert np.linalg.norm(scene.arm.cup_fk(q) - target) < 1e-9
     with pytest.raises(SceneFault, match="ik: cannot reach"):
-        scene.arm.solve_ik(np.array([1.5, 0.0, 0.1]))
+        scene.arm.solve_ik(np.array([1.5, 0.0, 0.1]), scene.home_q)
     obs, terminated, _, info = scene.step(Command(np.array([1.5, 0.0, 0.1])))
     assert terminated and info["fault"].startswith("ik: cannot reach")
+
+
+def test_arm_ik_is_the_closed_form_nearest_branch_within_limits(scene: Scene) -> None:
+    """The arm's IK path is UR5Kinematics' nearest in-limit branch, built from this URDF (it
+    agrees with the DH default), and the simulated arm's own FK puts the cup at its answer."""
+    from ladybot.sim.arm import TOOL_DOWN
+    from ladybot.sim.ur5_ik import UR5Kinematics, nearest_solution
+
+    arm = scene.arm
+    default = UR5Kinematics.default()
+    rng = np.random.default_rng(4)
+    for target in rng.uniform([0.3, -0.4, 0.02], [0.7, 0.4, 0.3], size=(40, 3)):
+        q = arm.solve_ik(target, scene.home_q)
+        ref = default.ik(target, TOOL_DOWN, scene.home_q)
+        assert ref is not None and np.allclose(q, ref, atol=1e-9)
+        assert np.all(q >= arm.lower) and np.all(q <= arm.upper)
+        # the vectorised selection over all 8 branches picks the same one
+        qs, valid = default.all_solutions(target, TOOL_DOWN)
+        assert np.allclose(nearest_solution(qs, valid, scene.home_q, arm.lower, arm.upper), q, atol=1e-9)
+    # PyBullet's forward kinematics of the commanded solution (the arm teleported there)
+    target = np.array([0.55, 0.2, 0.05])
+    q = arm.command_position(target)
+    arm.reset_joints(q)
+    assert np.linalg.norm(arm.cup_position() - target) < 1e-6
+    assert np.linalg.norm(arm.cup_fk(q) - target) < 1e-9
+    # a solution that jumps branches is refused, not commanded
+    flipped = scene.home_q.copy()
+    flipped[0] += 2.5
+    with pytest.raises(SceneFault, match="another branch"):
+        arm.solve_ik(np.array([0.45, 0.0, 0.3]), flipped)
+    scene.reset()
 
 
 def _drive_to(scene: Scene, target: np.ndarray, steps: int, suction: bool = False):

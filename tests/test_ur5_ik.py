@@ -303,3 +303,17 @@ def test_bad_shapes_raise(arm: UR5Kinematics) -> None:
         arm.ik(np.zeros(3), np.zeros(5), np.zeros(6))
     with pytest.raises(ValueError):
         UR5Kinematics(np.eye(4), np.eye(4), np.ones(6), -np.ones(6))
+
+
+def test_position_solver_equals_ik(arm: UR5Kinematics) -> None:
+    """The fixed-orientation fast path gives ik's answer (and its None out of reach)."""
+    solve = arm.position_solver(TOOL_DOWN)
+    rng = np.random.default_rng(7)
+    q_ref = np.array([0.0, -1.9, 1.9, -1.57, -1.57, 0.0])
+    for p in rng.uniform([-0.9, -0.9, -0.3], [0.9, 0.9, 0.9], size=(300, 3)):
+        a, b = arm.ik(p, TOOL_DOWN, q_ref), solve(p, q_ref)
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert np.abs(a - b).max() < 1e-12
+            assert np.linalg.norm(arm.fk(b)[:3, 3] - p) < 1e-9
+    assert solve([np.nan, 0.0, 0.2], q_ref) is None

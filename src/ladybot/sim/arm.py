@@ -4,9 +4,14 @@ The UR5 comes from ``example-robot-data`` (``ur5_joint_limited_robot.urdf``: eve
 [-pi, pi], inside the real arm's +-2 pi), with the suction cup link (``ladybot.sim.gripper``)
 added at ``tool0``. Joints are driven by position motors with the URDF efforts and a velocity
 cap of pi rad/s (the datasheet's 180 deg/s), tracking a joint reference that moves towards the
-IK goal at most 0.95 pi rad/s and 40 rad/s^2. Inverse kinematics runs on a kinematic twin of the
-arm in a second, private physics client, so the check that IK reached the point (forward
-kinematics of the solution) never disturbs the simulated arm.
+IK goal at most 0.95 pi rad/s and 40 rad/s^2. Inverse kinematics is closed-form
+(:mod:`ladybot.sim.ur5_ik`, the UR5's DH model checked against this URDF when the arm loads):
+exact (forward kinematics of the solution reaches the target to ~1e-12 m), the in-limit branch
+nearest the measured joints, ~15 us a call instead of ~0.1-0.4 ms for PyBullet's damped least
+squares on a kinematic twin (see benchmarks/bench_ik.py). A target out of reach faults (there
+is no tolerance: PyBullet's IK accepted a 1 cm miss); so does a solution that would move some
+joint by more than :data:`MAX_IK_JOINT_STEP` in one command (a branch or 2 pi flip near the
+joint limits, not a motion).
 """
 
 from __future__ import annotations
@@ -23,7 +28,8 @@ from ladybot.errors import LadybotError
 from ladybot.sim.checks import SceneFault
 from ladybot.sim.controller import joint_reference_step
 from ladybot.sim.gripper import CUP_LINK, cup_urdf
-from ladybot.sim.world import DT, disconnect
+from ladybot.sim.ur5_ik import UR5Kinematics
+from ladybot.sim.world import DT
 
 JOINT_SPEED_LIMIT = math.pi
 """UR5 datasheet joint speed, 180 deg/s [rad/s]."""
@@ -44,7 +50,13 @@ TOOL_DOWN = (1.0, 0.0, 0.0, 0.0)
 HOME = np.array([0.45, 0.0, 0.30])
 """Cup-tip home position above the workspace [m]."""
 REST_POSE = (0.0, -1.9, 1.9, -1.57, -1.57, 0.0)
-"""Elbow-up rest pose [rad] that seeds the home configuration."""
+"""Elbow-up rest pose [rad]: home is the IK branch nearest it."""
+MAX_IK_JOINT_STEP = 2.0
+"""Largest joint change [rad] one IK command may ask from the measured joints. A cup target
+moves a few mm per control step, so the nearest branch moves each joint by far less (the
+largest change in the grasp tests and a 100-sequence GT run is under 0.6 rad, from home to
+the first approach target); more means a jump to another branch or a 2 pi copy of a joint
+near its +-pi limit, which is refused (a scene fault) instead of commanded."""
 _URDF_REL = "example-robot-data/robots/ur_description/urdf/ur5_joint_limited_robot.urdf"
 
 
@@ -77,7 +89,7 @@ def load_ur5(client: int, share: Path) -> int:
 
 
 class UR5Arm:
-    """The simulated UR5 in ``client`` and its kinematic twin (for IK) in a private client.
+    """The simulated UR5 in ``client`` and its closed-form kinematics ``kin``.
 
     joints: the 6 revolute joint indices; lower, upper, effort (6,): URDF limits [rad] and
     efforts [N m]; cup_link: the cup's link index; home_q (6,): the home configuration.
@@ -86,13 +98,16 @@ class UR5Arm:
     def __init__(self, client: int) -> None:
         self.client = client
         self._share = robot_data_share()
-        self._ik_client = pb.connect(pb.DIRECT)
+        text = ur5_with_cup_urdf(self._share)
+        self.robot = load_ur5(client, self._share)
+        self._read_joints()
         try:
-            self.robot = load_ur5(client, self._share)
-            self._read_joints()
-        except Exception:
-            disconnect(self._ik_client)
-            raise
+            kin = UR5Kinematics.from_urdf_string(text, CUP_LINK)
+        except ValueError as exc:
+            raise LadybotError(f"the UR5 URDF does not match the UR5 DH model: {exc}") from exc
+        # the limits PyBullet enforces, so IK never commands what the motors cannot reach
+        self.kin = UR5Kinematics(kin.base_T, kin.tool_T, self.lower, self.upper)
+        self._solve = self.kin.position_solver(TOOL_DOWN)
 
     def _read_joints(self) -> None:
         joints, lower, upper, effort, cup = [], [], [], [], -1
@@ -110,22 +125,15 @@ class UR5Arm:
         self.joints = tuple(joints)
         self.lower, self.upper, self.effort = np.array(lower), np.array(upper), np.array(effort)
         self.cup_link = cup
-        self._ranges = self.upper - self.lower
-
-    def load_twin(self) -> None:
-        """Load the kinematic twin and compute the home configuration."""
-        self._twin = load_ur5(self._ik_client, self._share)
+        self._forces = [float(f) for f in self.effort]
 
     def compute_home(self) -> np.ndarray:
-        """Home configuration (6,): IK for :data:`HOME` from the elbow-up rest pose."""
-        self.set_twin(np.array(REST_POSE))
-        self.solve_ik(HOME, iterations=20, rest_pose=True)
-        self.home_q = self.solve_ik(HOME, iterations=20)
+        """Home configuration (6,): the IK branch for :data:`HOME` nearest :data:`REST_POSE`."""
+        self.home_q = self.solve_ik(HOME, np.array(REST_POSE), max_step=None)
         return self.home_q
 
     def close(self) -> None:
-        """Disconnect the IK client (the main client belongs to the scene)."""
-        disconnect(self._ik_client)
+        """Nothing to release (the physics client belongs to the scene); kept for the scene."""
 
     # ----------------------------------------------------------------- state
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -149,57 +157,35 @@ class UR5Arm:
         self.command_joints(q)
 
     # ----------------------------------------------------------------- IK
-    def set_twin(self, q: np.ndarray) -> None:
-        """Put the twin at ``q`` (6,) [rad] (seed of the next IK)."""
-        for j, qj in zip(self.joints, q, strict=True):
-            pb.resetJointState(self._twin, j, float(qj), physicsClientId=self._ik_client)
-
-    def _twin_cup(self) -> np.ndarray:
-        st = pb.getLinkState(
-            self._twin, self.cup_link, computeForwardKinematics=True, physicsClientId=self._ik_client
-        )
-        return np.array(st[4])
-
     def solve_ik(
-        self, target: np.ndarray, iterations: int = 6, tolerance: float = 0.01,
-        rest_pose: bool = False,
+        self, target: np.ndarray, q_ref: np.ndarray, max_step: float | None = MAX_IK_JOINT_STEP
     ) -> np.ndarray:
-        """Joint positions (6,) within the joint limits putting the cup tip at ``target`` (3,)
-        with the tool pointing down, seeded from the twin's current configuration: up to
-        ``iterations`` passes of PyBullet's damped least squares (10 steps each), re-seeded
-        from the last solution and clipped to the limits, stopping once forward kinematics is
-        within 0.5 mm. ``rest_pose`` adds the null-space pull towards an elbow-up rest pose
-        (used once, for home; it leaves a ~1.5 mm residual, so it is not used per step).
+        """Joint positions (6,) [rad] within the joint limits putting the cup tip at ``target``
+        (3,) [m] with the tool pointing down: the closed-form branch nearest ``q_ref`` (6,).
 
-        Raises SceneFault when the solution's forward kinematics misses by more than
-        ``tolerance`` metres (out of reach).
+        Raises SceneFault when the target is out of reach (or no branch fits the limits), or
+        when some joint would move more than ``max_step`` [rad] from ``q_ref`` (None: no guard).
         """
         target = np.asarray(target, dtype=float)
-        extra = {}
-        if rest_pose:
-            extra = dict(
-                lowerLimits=self.lower.tolist(), upperLimits=self.upper.tolist(),
-                jointRanges=self._ranges.tolist(), restPoses=list(REST_POSE),
-            )
-        q = None
-        err = np.inf
-        for _ in range(iterations):
-            sol = pb.calculateInverseKinematics(
-                self._twin, self.cup_link, target.tolist(), TOOL_DOWN,
-                maxNumIterations=10, residualThreshold=1e-5, physicsClientId=self._ik_client,
-                **extra,
-            )
-            q = np.clip(np.array(sol[:6]), self.lower, self.upper)
-            self.set_twin(q)
-            err = float(np.linalg.norm(self._twin_cup() - target))
-            if err < 5e-4:
-                break
-        if not np.isfinite(err) or err > tolerance:
+        q_ref = np.asarray(q_ref, dtype=float)
+        q = self._solve(target.tolist(), q_ref.tolist())
+        if q is None:
             raise SceneFault(
-                f"ik: cannot reach ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}), "
-                f"miss {err * 1000:.1f} mm"
+                f"ik: cannot reach ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}) "
+                "within the joint limits"
             )
+        if max_step is not None:
+            step = float(np.max(np.abs(q - q_ref)))
+            if step > max_step:
+                raise SceneFault(
+                    f"ik: ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}) needs a {step:.2f} rad "
+                    f"joint move > {max_step:.2f} rad (another branch)"
+                )
         return q
+
+    def cup_fk(self, q: np.ndarray) -> np.ndarray:
+        """Cup-tip position (3,) [m] at joints ``q`` (6,) [rad] by forward kinematics."""
+        return self.kin.fk(q)[:3, 3]
 
     # ----------------------------------------------------------------- motors
     def command_joints(self, q: np.ndarray) -> None:
@@ -208,12 +194,13 @@ class UR5Arm:
         (URDF efforts, velocity cap pi rad/s) track that reference."""
         self._q_goal = np.clip(np.asarray(q, dtype=float), self.lower, self.upper)
 
-    def command_position(self, target: np.ndarray) -> np.ndarray:
-        """IK for the cup tip at ``target`` (3,) seeded from the arm's state; sets the joint
-        goal and returns it (6,). Raises SceneFault when out of reach."""
-        q_now, _ = self.joint_state()
-        self.set_twin(q_now)
-        q = self.solve_ik(target)
+    def command_position(self, target: np.ndarray, q_now: np.ndarray | None = None) -> np.ndarray:
+        """IK for the cup tip at ``target`` (3,), the branch nearest the measured joints ``q_now``
+        (6,) (None: read them now); sets the joint goal and returns it (6,). Raises SceneFault
+        (see :meth:`solve_ik`)."""
+        if q_now is None:
+            q_now, _ = self.joint_state()
+        q = self.solve_ik(target, q_now)
         self.command_joints(q)
         return q
 

@@ -81,7 +81,6 @@ class Scene:
         try:
             self.arm = UR5Arm(self.client)
             self.gripper = SuctionGripper(self.client, self.arm.robot, self.arm.cup_link)
-            self.arm.load_twin()
             self.static = add_static_bodies(self.client)
             self.boxes = Boxes(
                 self.client, positions,
@@ -174,7 +173,7 @@ class Scene:
 
     # ----------------------------------------------------------------- lifetime
     def close(self) -> None:
-        """Disconnect both physics clients (idempotent)."""
+        """Disconnect the physics client (idempotent)."""
         if self._closed:
             return
         self._closed = True

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -493,3 +494,25 @@ class UR5Kinematics:
             return None
         R06, p06 = self._flange_target(position, orientation)
         return _solve_nearest(R06.tolist(), p06.tolist(), np.asarray(q_ref, dtype=float).tolist(), *self._limits)
+
+    def position_solver(self, orientation: np.ndarray) -> Callable[[Sequence[float], Sequence[float]], np.ndarray | None]:
+        """:meth:`ik` for one fixed tool ``orientation`` (quaternion (4,) or rotation (3, 3)):
+        returns ``solve(position, q_ref)`` -> q (6,) or None, the same solution with the flange
+        rotation and the base/tool offsets precomputed and the flange position on plain floats
+        (the per-step path of the simulated arm, whose cup always points down)."""
+        R06, _ = self._flange_target(np.zeros(3), orientation)
+        rows = R06.tolist()
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = self._base_rt.tolist()
+        o0, o1, o2 = (self._base_rt @ self.base_T[:3, 3] + R06 @ self.tool_T[:3, 3]).tolist()
+        lower, upper = self._limits
+        isfinite = math.isfinite
+
+        def solve(position: Sequence[float], q_ref: Sequence[float]) -> np.ndarray | None:
+            x, y, z = (float(v) for v in position)
+            if not (isfinite(x) and isfinite(y) and isfinite(z)):
+                return None
+            p = [m00 * x + m01 * y + m02 * z - o0, m10 * x + m11 * y + m12 * z - o1,
+                 m20 * x + m21 * y + m22 * z - o2]
+            return _solve_nearest(rows, p, [float(v) for v in q_ref], lower, upper)
+
+        return solve
