@@ -56,7 +56,7 @@ def test_hands_eval_unchanged(tmp_path, capsys):
     assert _numbers(got) == _numbers(json.loads((GOLDEN / "hands.json").read_text()))
 
 
-TIMING_KEYS = {"median_ms", "p99_ms", "step_latency_median_s", "wall_s"}
+TIMING_KEYS = {"median_ms", "p99_ms", "step_latency_median_s", "wall_s", "real_time_factor"}
 
 
 def _untimed(obj):

@@ -245,3 +245,39 @@ def test_side_wall_contact_does_not_seal(scene: Scene) -> None:
     for _ in range(20):  # pressing on with suction on still does not seal
         obs = _drive_to(scene, np.array([x_face - 0.015, -0.25, 0.012]), 1, suction=True)
         assert obs.held is None
+
+
+def test_skipping_far_boxes_in_the_contact_query_changes_nothing(scene: Scene) -> None:
+    """touching() with the cup and box positions (the scene's per-step path, which skips boxes
+    beyond TOUCH_RANGE) equals the full query on every box, down to a touch."""
+    from ladybot.sim.gripper import TOUCH_RANGE
+
+    scene.reset()
+    top, seen = 2 * Z, 0
+    for target, steps in (((0.6, 0.25, top + 0.02), 150), ((0.6, 0.25, top - 0.004), 60)):
+        for _ in range(steps):
+            obs, *_ = scene.step(Command(np.array(target)))
+            assert scene.gripper.touching() == list(obs.touching)
+            far = np.linalg.norm(obs.boxes - obs.cup, axis=1) > TOUCH_RANGE
+            seen += bool(far.any() and obs.touching)
+    assert obs.touching == (1,) and seen > 0, "the test reached a touch with other boxes skipped"
+    scene.reset()
+
+
+def test_motor_speed_cap_holds_through_the_one_call_motor_command() -> None:
+    """drive() sends the motors in one setJointMotorControlArray call, which cannot set the
+    speed cap; the cap set when the arm loaded still holds motors pulled 0.8-1.2 rad away."""
+    from ladybot.sim.arm import MOTOR_SPEED_CAP
+
+    with Scene(_resting([(0.4, 0.0)])) as s:
+        arm = s.arm
+        vmax, goal = 0.0, (arm.home_q + [1.2, 0.8, -1.2, 1.2, 1.2, 1.2]).tolist()
+        for _ in range(120):
+            pb.setJointMotorControlArray(
+                arm.robot, arm.joints, pb.POSITION_CONTROL, targetPositions=goal,
+                targetVelocities=[0.0] * 6, forces=arm._forces, positionGains=arm._kp,
+                velocityGains=arm._kd, physicsClientId=s.client,
+            )
+            pb.stepSimulation(physicsClientId=s.client)
+            vmax = max(vmax, float(np.abs(arm.joint_state()[1]).max()))
+        assert MOTOR_SPEED_CAP * 0.95 < vmax < MOTOR_SPEED_CAP * 1.01

@@ -44,7 +44,7 @@ from ladybot.report.paper import GRASP_COLUMNS, TABLE3, TABLE5
 from ladybot.sim.controller import ControllerConfig
 from ladybot.sim.episode import DEADLINE_FRAME, OUTCOMES, GroundTruthPredictor, StepInfo, run_episode, wilson_interval
 from ladybot.sim.scene import Scene
-from ladybot.sim.world import FPS
+from ladybot.sim.world import DT, FPS
 from ladybot.tasks.tabletop import TabletopTask
 from ladybot.windows.base import NOISE_LEVELS, parse_noise
 
@@ -166,7 +166,9 @@ def _run_rows(
                 pred = predictor_model if predictor_model is not None else GroundTruthPredictor(pos, int(targets[j]))
                 rng = np.random.default_rng([seed, j])
                 on_step = _gui_pacer(config.dt) if gui else None
+                tic = time.perf_counter()
                 r = run_episode(pos, int(targets[j]), pred, config, sigma, rng, scene=scene, on_step=on_step)
+                wall = time.perf_counter() - tic  # the scene's reset included
                 counts[r.outcome] += 1
                 latencies.append(r.latency_s)
                 episodes.append({
@@ -175,6 +177,7 @@ def _run_rows(
                     "outcome": r.outcome, "reason": r.reason, "held": r.held, "grasp_frame": r.grasp_frame,
                     "max_joint_speed": r.max_joint_speed,
                     "step_latency_median_s": float(np.median(r.latency_s)) if r.latency_s.size else None,
+                    "sim_frames": r.sim_frames, "wall_s": wall,
                 })
                 bar.update(1)
             n = len(eps)
@@ -202,12 +205,18 @@ def _gui_pacer(dt: float) -> Callable[[Scene, StepInfo], None]:
     return pace
 
 
-def _latency_summary(latencies: list[np.ndarray]) -> dict:
+def _latency_summary(latencies: list[np.ndarray], episodes: list[dict] | None = None) -> dict:
+    """Control-step latency (median, p99 [ms]) and, from ``episodes``' simulated frames and wall
+    times (each with its scene reset), the real-time factor: simulated time / wall time."""
     lat = np.concatenate(latencies) if latencies else np.zeros(0)
     if lat.size == 0:
         return {"steps": 0}
-    return {"steps": int(lat.size), "median_ms": float(np.median(lat) * 1e3),
-            "p99_ms": float(np.percentile(lat, 99) * 1e3)}
+    out = {"steps": int(lat.size), "median_ms": float(np.median(lat) * 1e3),
+           "p99_ms": float(np.percentile(lat, 99) * 1e3)}
+    wall = sum(e.get("wall_s", 0.0) for e in episodes or [])
+    if wall > 0:
+        out["real_time_factor"] = sum(e["sim_frames"] for e in episodes) * DT / wall
+    return out
 
 
 def _config(lr: LoadedRun | None, run_dir, data_dir, meta: dict, seed: int, sequences: int, ccfg: ControllerConfig,
@@ -298,7 +307,7 @@ def grasp_experiment(
         scene.close()
     cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
     cfg.update(mode=mode, noise=rows[0]["noise"], noise_sigma_m=rows[0]["noise_sigma_m"],
-               step_latency=_latency_summary(lat))
+               step_latency=_latency_summary(lat, episodes))
     return {"rows": rows, "episodes": episodes, "config": cfg}
 
 
@@ -342,7 +351,8 @@ def grasp_suite(
         if scene is not None:
             scene.close()
     cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
-    cfg.update(with_gt=with_gt, step_latency=_latency_summary(lat_model))
+    cfg.update(with_gt=with_gt,
+               step_latency=_latency_summary(lat_model, [e for e in episodes if e["mode"] == "model"]))
     return {"rows": rows, "episodes": episodes, "config": cfg}
 
 

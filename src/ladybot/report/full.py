@@ -77,8 +77,11 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
                                    [r for x in nobag for r in x["rows"]] or None), ""]
             lat = [x["config"]["step_latency"] for x in bag + nobag if "median_ms" in x["config"].get("step_latency", {})]
             if lat:
+                rtf = lat[0].get("real_time_factor")
+                rtf_text = f"; headless real-time factor {rtf:.1f}x, scene resets included" if rtf else ""
                 parts += [f"Control step (window + LaDyNet + controller + IK), model mode: median "
-                          f"{lat[0]['median_ms']:.2f} ms, p99 {lat[0]['p99_ms']:.2f} ms (240 Hz leaves 4.17 ms).", ""]
+                          f"{lat[0]['median_ms']:.2f} ms, p99 {lat[0]['p99_ms']:.2f} ms (240 Hz leaves 4.17 ms)"
+                          f"{rtf_text}.", ""]
             fig = next((x.get("figure") for x in bag if x.get("figure")), None)
             if fig:
                 parts += [f"![Figure 3: a grasp sequence, predicted future positions and selection confidence]({fig})", ""]

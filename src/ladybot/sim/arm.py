@@ -54,8 +54,8 @@ REST_POSE = (0.0, -1.9, 1.9, -1.57, -1.57, 0.0)
 MAX_IK_JOINT_STEP = 2.0
 """Largest joint change [rad] one IK command may ask from the measured joints. A cup target
 moves a few mm per control step, so the nearest branch moves each joint by far less (the
-largest change in the grasp tests and a 100-sequence GT run is under 0.6 rad, from home to
-the first approach target); more means a jump to another branch or a 2 pi copy of a joint
+largest change over GT mode's 100 sequences per class was 0.59 rad, from home to the first
+approach target); more means a jump to another branch or a 2 pi copy of a joint
 near its +-pi limit, which is refused (a scene fault) instead of commanded."""
 _URDF_REL = "example-robot-data/robots/ur_description/urdf/ur5_joint_limited_robot.urdf"
 
@@ -100,6 +100,7 @@ class UR5Arm:
         self._share = robot_data_share()
         text = ur5_with_cup_urdf(self._share)
         self.robot = load_ur5(client, self._share)
+        self._seen: np.ndarray | None = None
         self._read_joints()
         try:
             kin = UR5Kinematics.from_urdf_string(text, CUP_LINK)
@@ -126,6 +127,8 @@ class UR5Arm:
         self.lower, self.upper, self.effort = np.array(lower), np.array(upper), np.array(effort)
         self.cup_link = cup
         self._forces = [float(f) for f in self.effort]
+        self._kp, self._kd = [POSITION_GAIN] * 6, [VELOCITY_GAIN] * 6
+        self._init_motors()
 
     def compute_home(self) -> np.ndarray:
         """Home configuration (6,): the IK branch for :data:`HOME` nearest :data:`REST_POSE`."""
@@ -137,9 +140,16 @@ class UR5Arm:
 
     # ----------------------------------------------------------------- state
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Arm joint positions (6,) [rad] and velocities (6,) [rad/s]."""
+        """Arm joint positions (6,) [rad] and velocities (6,) [rad/s] (the positions are kept to
+        seed the next IK until the physics steps, :meth:`stepped`, or the arm is reset)."""
         states = pb.getJointStates(self.robot, self.joints, physicsClientId=self.client)
-        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+        q = np.array([s[0] for s in states])
+        self._seen = q
+        return q, np.array([s[1] for s in states])
+
+    def stepped(self) -> None:
+        """The physics stepped: the joints last read are stale."""
+        self._seen = None
 
     def cup_position(self) -> np.ndarray:
         """Cup-tip position (3,) [m]."""
@@ -152,6 +162,7 @@ class UR5Arm:
         """Teleport the arm to ``q`` (6,) at rest; the reference and the goal restart there."""
         for j, qj in zip(self.joints, q, strict=True):
             pb.resetJointState(self.robot, j, qj, 0.0, physicsClientId=self.client)
+        self._seen = None
         self._q_ref = np.array(q, dtype=float)
         self._v_ref = np.zeros(6)
         self.command_joints(q)
@@ -194,24 +205,34 @@ class UR5Arm:
         (URDF efforts, velocity cap pi rad/s) track that reference."""
         self._q_goal = np.clip(np.asarray(q, dtype=float), self.lower, self.upper)
 
-    def command_position(self, target: np.ndarray, q_now: np.ndarray | None = None) -> np.ndarray:
-        """IK for the cup tip at ``target`` (3,), the branch nearest the measured joints ``q_now``
-        (6,) (None: read them now); sets the joint goal and returns it (6,). Raises SceneFault
-        (see :meth:`solve_ik`)."""
-        if q_now is None:
-            q_now, _ = self.joint_state()
+    def command_position(self, target: np.ndarray) -> np.ndarray:
+        """IK for the cup tip at ``target`` (3,), the branch nearest the measured joints (those
+        last read if the physics has not stepped since); sets the joint goal and returns it (6,).
+        Raises SceneFault (see :meth:`solve_ik`)."""
+        q_now = self._seen if self._seen is not None else self.joint_state()[0]
         q = self.solve_ik(target, q_now)
         self.command_joints(q)
         return q
 
     def drive(self) -> None:
-        """Advance the joint reference one step and hand it to the position motors."""
+        """Advance the joint reference one step and hand it to the position motors (one
+        ``setJointMotorControlArray`` call; the motors' speed cap, which that call cannot set,
+        was set per joint when the arm loaded and stays)."""
         self._q_ref, self._v_ref = joint_reference_step(
             self._q_ref, self._v_ref, self._q_goal, REFERENCE_SPEED, JOINT_ACCEL_LIMIT, DT
         )
-        for j, qj, vj, f in zip(self.joints, self._q_ref, self._v_ref, self.effort, strict=True):
+        pb.setJointMotorControlArray(
+            self.robot, self.joints, pb.POSITION_CONTROL, targetPositions=self._q_ref.tolist(),
+            targetVelocities=self._v_ref.tolist(), forces=self._forces, positionGains=self._kp,
+            velocityGains=self._kd, physicsClientId=self.client,
+        )
+
+    def _init_motors(self) -> None:
+        """Position motors on every joint with the URDF efforts and the speed cap
+        :data:`MOTOR_SPEED_CAP` (PyBullet keeps a motor's cap until it is set again)."""
+        for j, f in zip(self.joints, self._forces, strict=True):
             pb.setJointMotorControl2(
-                self.robot, j, pb.POSITION_CONTROL, targetPosition=float(qj),
-                targetVelocity=float(vj), force=float(f), maxVelocity=MOTOR_SPEED_CAP,
-                positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN, physicsClientId=self.client,
+                self.robot, j, pb.POSITION_CONTROL, targetPosition=0.0, targetVelocity=0.0, force=f,
+                maxVelocity=MOTOR_SPEED_CAP, positionGain=POSITION_GAIN, velocityGain=VELOCITY_GAIN,
+                physicsClientId=self.client,
             )

@@ -25,6 +25,8 @@ off) is kept in :attr:`Boxes.knocked`. The held box leaves its drive the same wa
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pybullet as pb
 
@@ -187,24 +189,29 @@ class Boxes:
         now = self.centres()
         if held is not None and held in self._drives:
             self._let_go(held)
+        gain = 1.0 / ERP - 1.0  # drive_set_point on plain floats (this runs every step)
         for i in list(self._drives):
             target = self._target(i, frame)
+            tx, ty, tz = target.tolist()
+            nx, ny, nz = now[i].tolist()
+            off_path = math.sqrt((nx - tx) ** 2 + (ny - ty) ** 2 + (nz - tz) ** 2)
             if self.kinds[i] == BELT:
-                plate = np.array(pb.getBasePositionAndOrientation(self.plates[i], physicsClientId=c)[0])
-                off = float(np.linalg.norm(now[i, :2] - plate[:2]))
-                if off > KNOCK_DISTANCE or float(np.linalg.norm(now[i] - target)) > KNOCK_DISTANCE:
+                px, py, pz = pb.getBasePositionAndOrientation(self.plates[i], physicsClientId=c)[0]
+                off = math.hypot(nx - px, ny - py)
+                if off > KNOCK_DISTANCE or off_path > KNOCK_DISTANCE:
                     self._knock(i, frame, now[i], target)
                     continue
-                goal = self._plate_at(self._target(i, frame + 1))
-                pb.changeConstraint(self._drives[i], drive_set_point(goal, plate).tolist(),
-                                    maxForce=BELT_FORCE, physicsClientId=c)
+                gx, gy, gz = self._plate_at(self._target(i, frame + 1)).tolist()
+                point = [gx + gain * (gx - px), gy + gain * (gy - py), gz + gain * (gz - pz)]
+                pb.changeConstraint(self._drives[i], point, maxForce=BELT_FORCE, physicsClientId=c)
             else:
-                if float(np.linalg.norm(now[i] - target)) > KNOCK_DISTANCE:
+                if off_path > KNOCK_DISTANCE:
                     self._knock(i, frame, now[i], target)
                     continue
-                goal = self._target(i, frame + 1)
-                pb.changeConstraint(self._drives[i], drive_set_point(goal, now[i]).tolist(),
-                                    (0, 0, 0, 1), maxForce=DRIVE_FORCE, physicsClientId=c)
+                gx, gy, gz = self._target(i, frame + 1).tolist()
+                point = [gx + gain * (gx - nx), gy + gain * (gy - ny), gz + gain * (gz - nz)]
+                pb.changeConstraint(self._drives[i], point, (0, 0, 0, 1), maxForce=DRIVE_FORCE,
+                                    physicsClientId=c)
         # the belt keeps running under a box that left it; plates of boxes that left stop
         # where they are (their constraint is gone), under the belt plane's collision filter
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ladybot.sim.world import WORKSPACE_X, WORKSPACE_Y
@@ -18,12 +20,11 @@ def check_state(
 
     q, dq: (6,) joint positions [rad] and velocities [rad/s]; boxes: (N, 3) box centres [m].
     """
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(boxes))):
+    # a sum is finite only if every term is (NaN and +-inf propagate): one test, not three
+    if not math.isfinite(float(np.sum(q)) + float(np.sum(dq)) + float(np.sum(boxes))):
         raise SceneFault(f"physics: NaN state at frame {frame}")
-    for i, p in enumerate(boxes):
-        out_x = not WORKSPACE_X[0] - margin <= p[0] <= WORKSPACE_X[1] + margin
-        out_y = not WORKSPACE_Y[0] - margin <= p[1] <= WORKSPACE_Y[1] + margin
-        if out_x or out_y or p[2] < -0.05:
-            raise SceneFault(
-                f"box {i} left the workspace at frame {frame}: ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})"
-            )
+    lo_x, hi_x = WORKSPACE_X[0] - margin, WORKSPACE_X[1] + margin
+    lo_y, hi_y = WORKSPACE_Y[0] - margin, WORKSPACE_Y[1] + margin
+    for i, (x, y, z) in enumerate(np.asarray(boxes, dtype=float).tolist()):
+        if not (lo_x <= x <= hi_x and lo_y <= y <= hi_y) or z < -0.05:
+            raise SceneFault(f"box {i} left the workspace at frame {frame}: ({x:.3f}, {y:.3f}, {z:.3f})")

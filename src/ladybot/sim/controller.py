@@ -47,6 +47,7 @@ others are (1.0, 0.02) with 26 and (1.0, 0.1) with 31. The plateau tie-break
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 
@@ -180,7 +181,10 @@ def joint_reference_step(
     """
     q_ref = np.asarray(q_ref, dtype=float)
     v_ref = np.asarray(v_ref, dtype=float)
-    err = np.asarray(q_goal, dtype=float) - q_ref
+    q_goal = np.asarray(q_goal, dtype=float)
+    if q_ref.ndim == 1 and q_ref.size <= 16:  # a handful of joints: plain floats, same IEEE ops
+        return _joint_reference_step_floats(q_ref.tolist(), v_ref.tolist(), q_goal.tolist(), v_max, a_max, dt)
+    err = q_goal - q_ref
     a_dt = a_max * dt
     # largest speed n * a_dt from which n braking steps of a_dt stop within |err|:
     # |err| = a_dt * dt * n (n + 1) / 2
@@ -191,6 +195,28 @@ def joint_reference_step(
     snap = np.abs(err) <= np.abs(v_new) * dt
     v_new = np.where(snap, err / dt, v_new)
     return q_ref + v_new * dt, v_new
+
+
+def _joint_reference_step_floats(
+    q_ref: list[float], v_ref: list[float], q_goal: list[float], v_max: float, a_max: float, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`joint_reference_step` joint by joint on floats (the same operations in the same
+    order, so the same bits), without numpy's per-call overhead on 6 numbers."""
+    a_dt = a_max * dt
+    a_dt_dt = a_dt * dt
+    q_out, v_out = [], []
+    for q, v, g in zip(q_ref, v_ref, q_goal, strict=True):
+        err = g - q
+        n = max(math.floor(0.5 * (math.sqrt(1.0 + 8.0 * abs(err) / a_dt_dt) - 1.0)), 1.0)
+        sign = 1.0 if err > 0 else (-1.0 if err < 0 else (0.0 if err == 0 else err))
+        v_new = sign * min(n * a_dt, v_max)
+        v_new = min(max(v_new, v - a_dt), v + a_dt)
+        v_new = min(max(v_new, -v_max), v_max)
+        if abs(err) <= abs(v_new) * dt:
+            v_new = err / dt
+        q_out.append(q + v_new * dt)
+        v_out.append(v_new)
+    return np.array(q_out), np.array(v_out)
 
 
 def approach_aim(

@@ -42,6 +42,10 @@ CUP_LINK = "suction_cup"
 """Name of the cup link in the arm's URDF."""
 TOUCH_TOLERANCE = 0.002
 """Contact distance under which the cup counts as touching a box [m]."""
+TOUCH_RANGE = 0.15
+"""Cup-tip to box-centre distance [m] beyond which the cup cannot touch a box, so the contact
+query is skipped: every point of the cup lies within 0.054 m of its tip, every point of a box
+within 0.073 m of its centre, plus :data:`TOUCH_TOLERANCE` (0.129 m), rounded up."""
 
 
 def cup_urdf(parent: str = "tool0") -> str:
@@ -112,13 +116,23 @@ class SuctionGripper:
                 out.append(p)
         return out
 
-    def touching(self, tolerance: float = TOUCH_TOLERANCE) -> list[int]:
+    def touching(
+        self, tolerance: float = TOUCH_TOLERANCE, cup: np.ndarray | None = None, boxes: np.ndarray | None = None
+    ) -> list[int]:
         """Indices of boxes the cup touches (contact distance <= tolerance [m]), closest first.
 
-        Every box is queried with ``getContactPoints`` on the cup link.
+        Each box is queried with ``getContactPoints`` on the cup link; given the cup tip ``cup``
+        (3,) and the box centres ``boxes`` (N, 3) [m] of the current state, boxes farther than
+        :data:`TOUCH_RANGE` are skipped (they cannot touch; same answer, fewer queries).
         """
         found: list[tuple[float, int]] = []
+        near = None
+        if cup is not None and boxes is not None and tolerance <= TOUCH_TOLERANCE:
+            d2 = ((np.asarray(boxes, dtype=float) - np.asarray(cup, dtype=float)) ** 2).sum(axis=1)
+            near = (d2 <= TOUCH_RANGE * TOUCH_RANGE).tolist()
         for i, body in enumerate(self.targets):
+            if near is not None and not near[i]:
+                continue
             pts = pb.getContactPoints(
                 self.robot, body, linkIndexA=self.cup_link, physicsClientId=self.client
             )

@@ -30,6 +30,9 @@ from ladybot.sim.world import add_static_bodies, connect, disconnect
 
 __all__ = ["HOME", "Command", "Observation", "Scene", "SceneFault"]
 
+CHECK_MARGIN = 0.08
+"""How far a box centre may leave the workspace before the scene faults [m]."""
+
 
 @dataclass(frozen=True)
 class Command:
@@ -138,26 +141,30 @@ class Scene:
             self.boxes.drive(self.frame, self.gripper.held)
             self.arm.drive()
             pb.stepSimulation(physicsClientId=self.client)
+            self.arm.stepped()
             self.frame += 1
             broke = self.gripper.check_seal(self.frame)
-            self.check()
+            obs = self.observe()
+            check_state(self.frame, obs.q, obs.dq, obs.boxes, CHECK_MARGIN)
             fault = None
         except SceneFault as exc:
             fault, broke = str(exc), None
+            obs = self.observe()
         truncated = self.max_frames is not None and self.frame >= self.max_frames
         info = {"fault": fault, "seal_broke": broke, "knocked": dict(self.boxes.knocked), "ik_s": ik_s}
-        return self.observe(), fault is not None, truncated, info
+        return obs, fault is not None, truncated, info
 
     def observe(self) -> Observation:
         """The current :class:`Observation`."""
         q, dq = self.arm.joint_state()
+        boxes, cup = self.boxes.centres(), self.arm.cup_position()
         return Observation(
-            frame=self.frame, boxes=self.boxes.centres(), cup=self.arm.cup_position(), q=q, dq=dq,
-            held=self.gripper.held, touching=tuple(self.gripper.touching()),
+            frame=self.frame, boxes=boxes, cup=cup, q=q, dq=dq,
+            held=self.gripper.held, touching=tuple(self.gripper.touching(cup=cup, boxes=boxes)),
             knocked=tuple(sorted(self.boxes.knocked)),
         )
 
-    def check(self, margin: float = 0.08) -> None:
+    def check(self, margin: float = CHECK_MARGIN) -> None:
         """SceneFault if any state is NaN or a box is outside the workspace (+ margin [m])."""
         q, dq = self.arm.joint_state()
         check_state(self.frame, q, dq, self.boxes.centres(), margin)
