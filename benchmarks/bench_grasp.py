@@ -3,12 +3,14 @@
     python benchmarks/bench_grasp.py --out bench_grasp.json [--episodes 6]
     python benchmarks/bench_grasp.py --tune --out tune.json     # the alpha/beta grid
 
-    python benchmarks/bench_grasp.py --run runs/bag --out bench_grasp_model.json  # model mode
+    python benchmarks/bench_grasp.py --run runs/bag --out benchmarks/results_grasp.json  # + model mode
 
 Latency is one control step of the loop (window build + prediction + eq. 6/7 controller + IK),
-measured inside ``run_episode`` with the ground-truth predictor or, with ``--run``, LaDyNet;
-the parts are also timed on their own. The real-time factor is simulated time over wall time
-for whole episodes, each with its scene reset, control and physics, headless (DIRECT).
+measured inside ``run_episode`` with the ground-truth predictor and, with ``--run``, LaDyNet
+(so the predictor's share is the difference); the parts are also timed on their own. The whole
+measurement runs ``--repeat`` times (the machine is shared: the load average is recorded).
+The real-time factor is simulated time over wall time for whole episodes, each with its scene
+reset, control and physics, headless (DIRECT).
 ``--tune`` runs the old alpha/beta grid with the ground-truth predictor on the generator's seeds
 1000.. (superseded by ``ladybot tune grasp``, which uses a data folder's training split).
 """
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -26,11 +29,10 @@ import numpy as np
 from ladybot.sim.controller import (
     ControllerConfig,
     Phase,
-    controller_step,
     grasp_command,
     lookahead_time,
 )
-from ladybot.sim.episode import GroundTruthPredictor, run_episode
+from ladybot.sim.episode import WINDOW, GroundTruthPredictor, run_episode
 from ladybot.sim.scene import Scene
 from ladybot.sim.world import BOX_HALF_HEIGHT, DT
 
@@ -72,10 +74,12 @@ def _stats(x: np.ndarray) -> dict[str, float]:
             "mean_ms": float(np.mean(x) * 1e3), "n": int(x.size)}
 
 
-def _predictors(run: str | None):
-    """target -> predictor factory: LaDyNet from ``run`` (canonical instructions) or GT."""
+def _predictors(run: str | None) -> dict:
+    """mode -> (positions, target) -> predictor: always ``gt``; ``model`` (LaDyNet from ``run``,
+    canonical instructions: box 0 here is the linear box, box 1 the circular one) with a run."""
+    out = {"gt": lambda pos, target: GroundTruthPredictor(pos, target)}
     if run is None:
-        return lambda pos, target: GroundTruthPredictor(pos, target)
+        return out
     import torch
 
     from ladybot.experiments.grasp import default_instructions
@@ -84,18 +88,16 @@ def _predictors(run: str | None):
 
     torch.set_num_threads(1)
     lr = open_run(run, "tabletop", "cpu")
-    ins = default_instructions()  # linear (box 0 here), circular (box 1)
+    ins = default_instructions()
     models = [LaDyNetPredictor(lr, ins[0]), LaDyNetPredictor(lr, ins[1])]
-    return lambda pos, target: models[target]
+    out["model"] = lambda pos, target: models[target]
+    return out
 
 
-def bench(episodes: int, run: str | None = None) -> dict:
-    """Latency and real-time factor over ``episodes`` episodes x 2 targets; model mode with
-    ``run`` (a table-top run directory), else GT. The real-time factor's wall time includes
-    each episode's scene reset."""
-    scene = Scene(_episode(0))
-    cfg = ControllerConfig()
-    make = _predictors(run)
+def _closed_loop(scene: Scene, make, episodes: int, cfg: ControllerConfig) -> dict:
+    """``episodes`` x 2 targets through ``run_episode`` on one reused scene: control-step latency
+    (window + predictor + controller + IK, as the loop times it) and the real-time factor
+    (simulated time / wall time, each episode's scene reset included)."""
     lat, sim_s, wall_s, outcomes = [], 0.0, 0.0, []
     for seed in range(episodes):
         pos = _episode(500 + seed)
@@ -106,50 +108,97 @@ def bench(episodes: int, run: str | None = None) -> dict:
             lat.append(r.latency_s)
             sim_s += r.sim_frames * DT
             outcomes.append(r.outcome)
-    # parts on their own
+    return {"control_step": _stats(np.concatenate(lat)), "real_time_factor": sim_s / wall_s,
+            "sim_s": sim_s, "wall_s": wall_s, "episodes": len(outcomes),
+            "success": outcomes.count("success") / len(outcomes)}
+
+
+def _parts(scene: Scene, makers: dict, cfg: ControllerConfig) -> dict:
+    """The control step's parts on their own, on the states of one GT episode: the window
+    slice, each predictor's ``predict``, the eq. 6/7 controller, the IK command; and the
+    physics ``Scene.step`` (no command), the reset, a render."""
+    pos = _episode(500)
     rng = np.random.default_rng(0)
+    noise = rng.normal(0.0, 0.001, pos.shape)
+    k_all = np.arange(WINDOW, 250)
+    out = {}
+    win = []
+    for k in k_all:
+        tic = time.perf_counter()
+        w = pos[:, k - WINDOW : k + 1] + noise[:, k - WINDOW : k + 1]
+        win.append(time.perf_counter() - tic)
+    out["window"] = _stats(np.array(win))
+    for mode, make in makers.items():
+        pred = make(pos, 0)
+        ts = []
+        for k in k_all:
+            w = pos[:, k - WINDOW : k + 1] + noise[:, k - WINDOW : k + 1]
+            if hasattr(pred, "set_frame"):
+                pred.set_frame(int(k))
+            tic = time.perf_counter()
+            pred.predict(w, 0.2)
+            ts.append(time.perf_counter() - tic)
+        out[f"predict_{mode}"] = _stats(np.array(ts))
     ee = rng.uniform([0.3, -0.4, 0.05], [0.7, 0.4, 0.3], size=(2000, 3))
     box = rng.uniform([0.3, -0.4, Z], [0.7, 0.4, Z], size=(2000, 3))
     ctrl = []
     for a, b in zip(ee, box, strict=True):
         tic = time.perf_counter()
-        t_l = lookahead_time(a, b, cfg.alpha)
-        grasp_command(Phase.APPROACH, a, b, t_l, False, None, cfg, None)
-        controller_step(a, b, t_l, cfg.beta)
+        t_l = lookahead_time(a, b, cfg.alpha, cfg.min_lookahead_frames, cfg.max_lookahead_frames, cfg.dt)
+        grasp_command(Phase.APPROACH, a, b, t_l, False, None, cfg, a)
         ctrl.append(time.perf_counter() - tic)
-    scene.reset(_episode(1))
+    out["controller"] = _stats(np.array(ctrl))
+    scene.reset(pos)
     ik = []
-    for a in ee[:500]:
+    for _ in range(300):  # the cup tip moved 2 mm per command, from the measured joints
+        obs = scene.observe()
+        target = obs.cup + np.array([0.002, 0.001, -0.0005])
         tic = time.perf_counter()
-        scene.arm.command_position(a)
+        scene.arm.command_position(target)
         ik.append(time.perf_counter() - tic)
-    scene.reset()
-    phys = []
-    for _ in range(300):
-        tic = time.perf_counter()
         scene.step()
-        phys.append(time.perf_counter() - tic)
+    out["ik_command"] = _stats(np.array(ik))
+    phys, resets = [], []
+    for _ in range(5):
+        tic = time.perf_counter()
+        scene.reset(pos)
+        resets.append(time.perf_counter() - tic)
+        for _ in range(100):
+            tic = time.perf_counter()
+            scene.step()
+            phys.append(time.perf_counter() - tic)
+    out["scene_step"] = _stats(np.array(phys))
+    out["reset"] = _stats(np.array(resets))
     render = []
-    for _ in range(10):
+    for _ in range(5):
         tic = time.perf_counter()
         scene.render(320, 240)
         render.append(time.perf_counter() - tic)
+    out["render_320x240"] = _stats(np.array(render))
+    return out
+
+
+def bench(episodes: int, run: str | None = None) -> dict:
+    """Closed-loop latency and real-time factor in GT mode and, with ``run`` (a table-top run
+    directory), model mode (LaDyNet), over ``episodes`` episodes x 2 targets each, plus the
+    parts on their own. The load average (1 min) is recorded before and after."""
+    load_before = os.getloadavg()[0]
+    scene = Scene(_episode(0))
+    cfg = ControllerConfig()
+    makers = _predictors(run)
+    res = {mode: _closed_loop(scene, make, episodes, cfg) for mode, make in makers.items()}
+    res["parts"] = _parts(scene, makers, cfg)
     scene.close()
-    return {
-        "render_320x240": _stats(np.array(render)),
-        "control_step": _stats(np.concatenate(lat)),
-        "controller_only": _stats(np.array(ctrl)),
-        "ik_and_command": _stats(np.array(ik)),
-        "physics_step": _stats(np.array(phys)),
-        "real_time_factor": sim_s / wall_s,
+    res.update({
+        "load_average_1min": [load_before, os.getloadavg()[0]],
+        "cpus": os.cpu_count(),
         "budget_ms": DT * 1e3,
-        "episodes": len(outcomes),
-        "mode": "gt" if run is None else "model",
-        "success": outcomes.count("success") / len(outcomes),
-        "real_time_factor_includes": "scene reset + episode (control, physics)",
+        "real_time_factor_includes": "scene reset + episode (control, physics), headless DIRECT",
+        "control_step_includes": "window + predictor + controller + IK (run_episode's latency_s)",
         "machine": f"{platform.processor() or platform.machine()} {platform.python_version()}",
         "config": {"alpha": cfg.alpha, "beta": cfg.beta},
-    }
+    })
+    return res
 
 
 def tune(seeds: range, alphas: list[float], betas: list[float]) -> dict:
@@ -187,21 +236,28 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=6, help="episodes (x2 targets) to time")
     ap.add_argument("--run", help="a table-top run: time model mode (LaDyNet) instead of GT")
     ap.add_argument("--tune", action="store_true", help="run the alpha/beta grid instead")
+    ap.add_argument("--repeat", type=int, default=2, help="times to repeat the whole measurement")
     ap.add_argument("--tune-seeds", type=int, default=30, help="training seeds for --tune")
     args = ap.parse_args()
     if args.tune:
         res = tune(range(1000, 1000 + args.tune_seeds), [0.25, 0.5, 1.0, 1.5],
                    [1 / 240, 0.02, 0.05, 0.1])
     else:
-        res = bench(args.episodes, args.run)
-        print(f"{'measure':<18}{'median ms':>10}{'p99 ms':>10}")
-        keys = ("control_step", "controller_only", "ik_and_command", "physics_step",
-                "render_320x240")
-        for key in keys:
-            print(f"{key:<18}{res[key]['median_ms']:>10.3f}{res[key]['p99_ms']:>10.3f}")
-        print(f"real-time factor (headless, control included): {res['real_time_factor']:.1f}x;"
-              f" budget {res['budget_ms']:.2f} ms/step; {res['mode']} success {res['success']:.2f}"
-              f" over {res['episodes']} episodes")
+        runs = []
+        for i in range(args.repeat):
+            res = bench(args.episodes, args.run)
+            runs.append(res)
+            print(f"run {i + 1}: load average {res['load_average_1min'][0]:.2f} -> {res['load_average_1min'][1]:.2f}")
+            for mode in ("gt", "model"):
+                if mode in res:
+                    m = res[mode]
+                    print(f"  {mode:<5} control step median {m['control_step']['median_ms']:.3f} ms, p99 "
+                          f"{m['control_step']['p99_ms']:.3f} ms; real-time factor {m['real_time_factor']:.1f}x; "
+                          f"success {m['success']:.2f} over {m['episodes']} episodes")
+            for key, v in res["parts"].items():
+                print(f"  {key:<16}{v['median_ms']:>10.4f} ms median{v['p99_ms']:>10.4f} ms p99")
+        best = min(runs, key=lambda r: r["load_average_1min"][0])
+        res = {"headline_from": "the run of lowest starting load average", **best, "runs": runs}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=2))
 
