@@ -117,7 +117,8 @@ class SuctionGripper:
         return out
 
     def touching(
-        self, tolerance: float = TOUCH_TOLERANCE, cup: np.ndarray | None = None, boxes: np.ndarray | None = None
+        self, tolerance: float = TOUCH_TOLERANCE, cup: np.ndarray | None = None,
+        boxes: np.ndarray | None = None,
     ) -> list[int]:
         """Indices of boxes the cup touches (contact distance <= tolerance [m]), closest first.
 
@@ -128,8 +129,9 @@ class SuctionGripper:
         found: list[tuple[float, int]] = []
         near = None
         if cup is not None and boxes is not None and tolerance <= TOUCH_TOLERANCE:
-            d2 = ((np.asarray(boxes, dtype=float) - np.asarray(cup, dtype=float)) ** 2).sum(axis=1)
-            near = (d2 <= TOUCH_RANGE * TOUCH_RANGE).tolist()
+            cx, cy, cz = cup.tolist()
+            r2 = TOUCH_RANGE * TOUCH_RANGE
+            near = [(x - cx) ** 2 + (y - cy) ** 2 + (z - cz) ** 2 <= r2 for x, y, z in boxes.tolist()]
         for i, body in enumerate(self.targets):
             if near is not None and not near[i]:
                 continue
