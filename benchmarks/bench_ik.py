@@ -11,7 +11,9 @@ through the workspace (steps of ~2 mm, as the closed loop's per-frame targets):
 - ``closed_form_vectorised``: ``nearest_solution(*all_solutions(T_flange))`` (numpy over the 8
   branches, for comparison with the scalar hot path),
 - ``closed_form_batch_per_target``: ``all_solutions`` over 1000 targets at once, per target,
-- ``pybullet_solve_ik``: ``Scene.solve_ik`` as ``Scene.command_position`` uses it (twin reset to
+- ``scene_arm_solve_ik``: ``UR5Arm.solve_ik`` as ``command_position`` uses it (the closed form on
+  its fixed-orientation float path, with the joint-jump guard),
+- ``pybullet_solve_ik``: the arm's former PyBullet IK (a kinematic twin in a private client reset to
   the seed, then up to 6 passes of 10 damped-least-squares iterations with FK checks),
 - ``pybullet_one_call``: one ``calculateInverseKinematics`` call (10 iterations) on the twin.
 
@@ -34,10 +36,10 @@ import numpy as np
 import pybullet as pb
 
 import ladybot
-from ladybot.sim.arm import HOME, TOOL_DOWN
+from ladybot.sim.arm import HOME, TOOL_DOWN, UR5Arm
 from ladybot.sim.scene import Scene
 from ladybot.sim.ur5_ik import UR5Kinematics, all_solutions, inverse_kinematics, nearest_solution
-from ladybot.sim.world import WORKSPACE_X, WORKSPACE_Y
+from ladybot.sim.world import WORKSPACE_X, WORKSPACE_Y, connect
 
 
 def path_targets(n: int, seed: int = 0) -> np.ndarray:
@@ -118,48 +120,65 @@ def main() -> None:
                                 "tool_z_max": float(np.abs(fk[:, :3, 2] - [0, 0, -1]).max()),
                                 "max_joint_step_rad": float(np.abs(np.diff(np.vstack([seeds[0], ours]), axis=0)).max())}
 
-    # PyBullet, as the scene runs it
+    # PyBullet's damped least squares on a kinematic twin, as the scene ran it before the closed form
     boxes = np.stack([np.tile([x, y, 0.0175], (10, 1)) for x, y in ((0.4, 0.0), (0.6, 0.25), (0.6, -0.25))])
     with Scene(boxes) as scene:
-        q_pb = scene.home_q.copy()
-        theirs, pb_seeds = [], []
-        for p in targets:
-            pb_seeds.append(q_pb)
-            scene._set_twin(q_pb)
-            q_pb = scene.arm.solve_ik(p)
-            theirs.append(q_pb)
-        theirs = np.array(theirs)
-
-        def solve(p, s):
-            scene._set_twin(s)
-            scene.arm.solve_ik(p)
-
-        def one_call(p, s):
-            scene._set_twin(s)
-            pb.calculateInverseKinematics(scene.arm._twin, scene.arm.cup_link, p.tolist(), TOOL_DOWN,
-                                          maxNumIterations=10, residualThreshold=1e-5,
-                                          physicsClientId=scene._ik_client)
-
-        args = list(zip(targets, pb_seeds, strict=True))
+        q_arm = scene.home_q.copy()
+        t_arm = []
         for _ in range(2):
-            t_pb = latency(solve, args)
-            t_one = latency(one_call, args)
+            t_arm = latency(scene.arm.solve_ik, list(zip(targets, seeds, strict=True)))
+        res["scene_arm_solve_ik"] = stats(t_arm)
+        twin_client = connect(False)
+        try:
+            twin = UR5Arm(twin_client)
+
+            def set_twin(q):
+                for j, qj in zip(twin.joints, q, strict=True):
+                    pb.resetJointState(twin.robot, j, float(qj), physicsClientId=twin_client)
+
+            def one_call(p, s):
+                set_twin(s)
+                return pb.calculateInverseKinematics(twin.robot, twin.cup_link, p.tolist(), TOOL_DOWN,
+                                                     maxNumIterations=10, residualThreshold=1e-5,
+                                                     physicsClientId=twin_client)
+
+            def solve(p, s):
+                """The old ``solve_ik``: up to 6 passes, clipped, re-seeded, FK-checked to 0.5 mm."""
+                q = s
+                for _ in range(6):
+                    q = np.clip(np.array(one_call(p, q)[:6]), twin.lower, twin.upper)
+                    set_twin(q)
+                    tip = pb.getLinkState(twin.robot, twin.cup_link, computeForwardKinematics=True,
+                                          physicsClientId=twin_client)[4]
+                    if np.linalg.norm(np.array(tip) - p) < 5e-4:
+                        break
+                return q
+
+            theirs, pb_seeds, q_pb = [], [], q_arm
+            for p in targets:
+                pb_seeds.append(q_pb)
+                q_pb = solve(p, q_pb)
+                theirs.append(q_pb)
+            theirs = np.array(theirs)
+            args = list(zip(targets, pb_seeds, strict=True))
+            for _ in range(2):
+                t_pb = latency(solve, args)
+                t_one = latency(one_call, args)
+        finally:
+            pb.disconnect(physicsClientId=twin_client)
         res["pybullet_solve_ik"] = stats(t_pb)
         res["pybullet_one_call"] = stats(t_one)
         fk_pb = arm.fk(theirs)  # the arm's FK matches PyBullet's to 1e-6 (tests/test_ur5_ik.py)
         res["pybullet_error"] = {"position_max_m": float(np.abs(fk_pb[:, :3, 3] - targets).max()),
                                  "position_median_m": float(np.median(np.linalg.norm(fk_pb[:, :3, 3] - targets, axis=1))),
                                  "tool_z_max": float(np.abs(fk_pb[:, :3, 2] - [0, 0, -1]).max())}
-        # same start, same path: do both end in the same branch?
-        res["home_q_pybullet"] = scene.home_q.tolist()
-        q_home = arm.ik(HOME, TOOL_DOWN, scene.home_q)
-        res["home_q_closed_form_nearest_pybullet_home"] = None if q_home is None else q_home.tolist()
-        ours_from_pb_home = []
-        q = q_home
+        # same start (the scene's home), same path: do both end in the same branch?
+        res["home_q"] = q_arm.tolist()
+        ours_from_home, q = [], q_arm
         for p in targets:
             q = arm.ik(p, TOOL_DOWN, q)
-            ours_from_pb_home.append(q)
-        diff = np.abs(np.array(ours_from_pb_home) - theirs).max(axis=1)
+            ours_from_home.append(q)
+        diff = np.abs(np.array(ours_from_home) - theirs).max(axis=1)
         res["same_configuration_as_pybullet"] = {"fraction_within_1e-2_rad": float(np.mean(diff < 1e-2)),
                                                  "max_joint_diff_rad": float(diff.max()),
                                                  "median_joint_diff_rad": float(np.median(diff))}
@@ -167,7 +186,8 @@ def main() -> None:
     res["speedup_median_vs_solve_ik"] = res["pybullet_solve_ik"]["median_us"] / res["closed_form_ik"]["median_us"]
     with open(a.out, "w") as f:
         json.dump(res, f, indent=2)
-    for k in ("closed_form_ik", "closed_form_dh", "closed_form_vectorised", "pybullet_solve_ik", "pybullet_one_call"):
+    for k in ("closed_form_ik", "closed_form_dh", "closed_form_vectorised", "scene_arm_solve_ik", "pybullet_solve_ik",
+              "pybullet_one_call"):
         print(f"{k:26s} median {res[k]['median_us']:8.1f} us   p99 {res[k]['p99_us']:8.1f} us")
     print(f"{'closed_form_batch':26s} {t_batch:8.2f} us per target (B = 1000)")
     print(json.dumps({k: res[k] for k in ("closed_form_error", "pybullet_error", "same_configuration_as_pybullet")}, indent=1))
