@@ -281,3 +281,16 @@ def test_motor_speed_cap_holds_through_the_one_call_motor_command() -> None:
             pb.stepSimulation(physicsClientId=s.client)
             vmax = max(vmax, float(np.abs(arm.joint_state()[1]).max()))
         assert MOTOR_SPEED_CAP * 0.95 < vmax < MOTOR_SPEED_CAP * 1.01
+
+
+def test_the_arm_base_does_not_collide_with_its_pedestal_but_the_cup_meets_the_belt(scene: Scene) -> None:
+    """The base links stand on the pedestal without a contact to solve every step (they are
+    immovable); the moving links still collide with the static cell."""
+    scene.reset()
+    for _ in range(5):
+        scene.step()
+    assert pb.getContactPoints(scene.arm.robot, scene.static.pedestal, physicsClientId=scene.client) == ()
+    obs = _drive_to(scene, np.array([0.45, -0.1, -0.01]), 200)  # 1 cm into the belt, no box there
+    pts = pb.getContactPoints(scene.arm.robot, scene.static.belt, physicsClientId=scene.client)
+    assert pts and {p[3] for p in pts} == {scene.arm.cup_link} and obs.cup[2] > -0.003
+    scene.reset()

@@ -130,6 +130,15 @@ class UR5Arm:
         self._kp, self._kd = [POSITION_GAIN] * 6, [VELOCITY_GAIN] * 6
         self._init_motors()
 
+    def ignore_mount(self, mount: int) -> None:
+        """No collision between the arm's fixed links (those before joint 1: welded to the fixed
+        base, immovable) and the static body ``mount`` it stands on. Their contact can only
+        give solver rows that move nothing (every joint lies beyond them); Bullet still finds it
+        every step (~9 us of a ~45 us step)."""
+        first = self.joints[0]
+        for link in range(-1, first):
+            pb.setCollisionFilterPair(self.robot, mount, link, -1, 0, physicsClientId=self.client)
+
     def compute_home(self) -> np.ndarray:
         """Home configuration (6,): the IK branch for :data:`HOME` nearest :data:`REST_POSE`."""
         self.home_q = self.solve_ik(HOME, np.array(REST_POSE), max_step=None)

@@ -85,6 +85,7 @@ class Scene:
             self.arm = UR5Arm(self.client)
             self.gripper = SuctionGripper(self.client, self.arm.robot, self.arm.cup_link)
             self.static = add_static_bodies(self.client)
+            self.arm.ignore_mount(self.static.pedestal)
             self.boxes = Boxes(
                 self.client, positions,
                 static=(self.static.pedestal, self.static.table, self.static.belt), robot=self.arm.robot,
