@@ -186,19 +186,16 @@ class UR5Arm:
         Raises SceneFault when the target is out of reach (or no branch fits the limits), or
         when some joint would move more than ``max_step`` [rad] from ``q_ref`` (None: no guard).
         """
-        target = np.asarray(target, dtype=float)
-        q_ref = np.asarray(q_ref, dtype=float)
-        q = self._solve(target.tolist(), q_ref.tolist())
+        tx, ty, tz = target = np.asarray(target, dtype=float).tolist()
+        ref = np.asarray(q_ref, dtype=float).tolist()
+        q = self._solve(target, ref)
         if q is None:
-            raise SceneFault(
-                f"ik: cannot reach ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}) "
-                "within the joint limits"
-            )
+            raise SceneFault(f"ik: cannot reach ({tx:.3f}, {ty:.3f}, {tz:.3f}) within the joint limits")
         if max_step is not None:
-            step = float(np.max(np.abs(q - q_ref)))
+            step = max(abs(a - b) for a, b in zip(q.tolist(), ref, strict=True))
             if step > max_step:
                 raise SceneFault(
-                    f"ik: ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}) needs a {step:.2f} rad "
+                    f"ik: ({tx:.3f}, {ty:.3f}, {tz:.3f}) needs a {step:.2f} rad "
                     f"joint move > {max_step:.2f} rad (another branch)"
                 )
         return q
@@ -220,7 +217,7 @@ class UR5Arm:
         Raises SceneFault (see :meth:`solve_ik`)."""
         q_now = self._seen if self._seen is not None else self.joint_state()[0]
         q = self.solve_ik(target, q_now)
-        self.command_joints(q)
+        self._q_goal = q  # within the limits already (the IK only returns in-limit solutions)
         return q
 
     def drive(self) -> None:

@@ -21,7 +21,7 @@ def check_state(
     q, dq: (6,) joint positions [rad] and velocities [rad/s]; boxes: (N, 3) box centres [m].
     """
     # a sum is finite only if every term is (NaN and +-inf propagate): one test, not three
-    if not math.isfinite(float(np.sum(q)) + float(np.sum(dq)) + float(np.sum(boxes))):
+    if not math.isfinite(float(np.asarray(q).sum() + np.asarray(dq).sum() + np.asarray(boxes).sum())):
         raise SceneFault(f"physics: NaN state at frame {frame}")
     lo_x, hi_x = WORKSPACE_X[0] - margin, WORKSPACE_X[1] + margin
     lo_y, hi_y = WORKSPACE_Y[0] - margin, WORKSPACE_Y[1] + margin

@@ -338,7 +338,7 @@ def _simulate(
         if terminated:
             fault = info["fault"]
             break
-        max_speed = max(max_speed, float(np.max(np.abs(obs.dq))))
+        max_speed = max(max_speed, float(np.abs(obs.dq).max()))
         if on_step is not None:
             on_step(scene, StepInfo(k, phase, scores, future))
         if phase is Phase.APPROACH:
