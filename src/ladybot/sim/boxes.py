@@ -143,6 +143,7 @@ class Boxes:
         for cid in self._drives.values():
             pb.removeConstraint(cid, physicsClientId=c)
         self._drives = {}
+        self._seen: np.ndarray | None = None
         self.knocked = {}
         self.positions = positions
         self.velocities = np.gradient(positions, DT, axis=1)
@@ -174,6 +175,7 @@ class Boxes:
                     )
                     pb.changeConstraint(self._drives[i], maxForce=DRIVE_FORCE, physicsClientId=c)
         self._parked = [pb.getBasePositionAndOrientation(p, physicsClientId=c)[0] for p in self.plates]
+        self._seen = None
 
     @staticmethod
     def _plate_at(box_centre: np.ndarray) -> np.ndarray:
@@ -186,7 +188,7 @@ class Boxes:
         """Set every drive for the step from ``frame`` to ``frame + 1``; a box that is held or
         has left its path by more than :data:`KNOCK_DISTANCE` leaves its drive first."""
         c = self.client
-        now = self.centres()
+        now = self._seen if self._seen is not None else self.centres()
         if held is not None and held in self._drives:
             self._let_go(held)
         gain = 1.0 / ERP - 1.0  # drive_set_point on plain floats (this runs every step)
@@ -249,6 +251,12 @@ class Boxes:
         return names
 
     def centres(self) -> np.ndarray:
-        """Simulated box centres (N, 3) [m]."""
+        """Simulated box centres (N, 3) [m] (a fresh array; the read is kept for :meth:`drive`
+        until the physics steps, :meth:`stepped`, or the boxes are reset)."""
         c = self.client
-        return np.array([pb.getBasePositionAndOrientation(b, physicsClientId=c)[0] for b in self.bodies])
+        self._seen = np.array([pb.getBasePositionAndOrientation(b, physicsClientId=c)[0] for b in self.bodies])
+        return self._seen.copy()
+
+    def stepped(self) -> None:
+        """The physics stepped: the centres last read are stale."""
+        self._seen = None

@@ -143,6 +143,7 @@ class Scene:
             self.arm.drive()
             pb.stepSimulation(physicsClientId=self.client)
             self.arm.stepped()
+            self.boxes.stepped()
             self.frame += 1
             broke = self.gripper.check_seal(self.frame)
             obs = self.observe()
