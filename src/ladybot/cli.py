@@ -17,10 +17,12 @@ from ladybot import __version__
 from ladybot.errors import LadybotError
 
 
-def _add_train_args(p: argparse.ArgumentParser) -> None:
-    from ladybot.training.loop import VARIANTS
+def _add_train_args(p: argparse.ArgumentParser, task: str) -> None:
+    from ladybot.training.loop import TASK_VARIANTS
 
-    p.add_argument("--variant", choices=VARIANTS, default="bag")
+    default = "grounded" if task == "tabletop" else "bag"
+    p.add_argument("--variant", choices=TASK_VARIANTS[task], default=default,
+                   help=f"default {default}" + ("; bag and no-bag are the paper's" if task == "tabletop" else ""))
     p.add_argument("--profile", choices=("quick", "paper"), default="paper")
     p.add_argument("--encoder", default="minilm", help="minilm (default, offline) or roberta")
     p.add_argument("--encoder-path", help="local folder of the roberta weights")
@@ -63,12 +65,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--data", required=True)
     t.add_argument("--out", required=True, help="run directory (resumed if it holds the same setup)")
     t.add_argument("--bag", help="TSV class<TAB>text training bag replacing Table 1's")
-    _add_train_args(t)
+    _add_train_args(t, "tabletop")
     t = tr.add_parser("hands", help="leave-one-subject-out hand runs (one per fold)")
     t.add_argument("--data", required=True, help="F-PHAB tree (real or generated)")
     t.add_argument("--out", required=True, help="run directory (folds resumed if same setup)")
     t.add_argument("--fold", default="all", help="test subject 1..6, or all (default)")
-    _add_train_args(t)
+    _add_train_args(t, "hands")
 
     ev = sub.add_parser("eval", help="evaluate a run").add_subparsers(dest="task", required=True)
     e = ev.add_parser("hands", help="each fold's model on its held-out subject (Table 7)")
@@ -107,7 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     gi = g.add_mutually_exclusive_group()
     gi.add_argument("--instruction", help="one instruction (default: the canonical one of each class)")
     gi.add_argument("--instructions", help="TSV class<TAB>text")
-    g.add_argument("--class", dest="cls", help="class --instruction names, if it is in no bag")
+    g.add_argument("--class", dest="cls", help="class --instruction names (linear, circular, rest, none), if it is in no bag")
     g.add_argument("--mode", choices=("model", "gt"), default="model")
     g.add_argument("--json", action="store_true", help='print {"rows", "config"} as JSON')
     g.add_argument("--gui", action="store_true", help="watch in the PyBullet GUI")
@@ -223,6 +225,10 @@ def cmd_predict(a: argparse.Namespace) -> int:
     sigma = parse_noise(a.noise, 0.0)
     obs = obs + sigma * np.random.default_rng(a.seed).standard_normal(obs.shape)
     out = predict_one(lr, obs, a.lookahead, a.instruction)
+    if out["refused"]:
+        print(f"refused: {out['reason']}", file=sys.stderr)
+        print(json.dumps(out, indent=2))
+        return 0
     lf = round(a.lookahead * lr.wcfg.fps)
     if a.frame + lf < t:
         out["true_position_of_choice"] = eps.positions[a.episode, out["choice"], a.frame + lf].tolist()
@@ -234,8 +240,8 @@ def cmd_predict(a: argparse.Namespace) -> int:
 def cmd_grasp(a: argparse.Namespace) -> int:
     import torch
 
-    from ladybot.data.episodes import TARGET_CLASSES
     from ladybot.experiments.grasp import figure3, grasp_experiment, instruction_for, record_episode, rows_text, select_sequences
+    from ladybot.language.grounding import CLASSES
     from ladybot.language.instructions import read_instruction_file
 
     torch.set_num_threads(1)  # batch-of-1 inference in a 240 Hz loop: one thread is fastest and steadiest
@@ -247,7 +253,7 @@ def cmd_grasp(a: argparse.Namespace) -> int:
     if a.instruction is not None:
         ins = [instruction_for(a.instruction, a.cls)]
     elif a.instructions:
-        ins = read_instruction_file(a.instructions, TARGET_CLASSES)
+        ins = read_instruction_file(a.instructions, CLASSES)
     res = grasp_experiment(a.run, a.data, mode=a.mode, noise=a.noise, instructions=ins, sequences=a.sequences,
                            seed=a.seed, device=a.device, progress=True, gui=a.gui)
     first = res["rows"][0]

@@ -40,11 +40,13 @@ from tqdm import tqdm
 from ladybot import __version__
 from ladybot.data.episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, generate_episodes, load_split, read_meta
 from ladybot.errors import LadybotError
+from ladybot.language.grounding import CLASSES, NONE
 from ladybot.language.instructions import Instruction, load_bags
 from ladybot.report.paper import GRASP_COLUMNS, TABLE3, TABLE5
 from ladybot.sim.controller import ControllerConfig
 from ladybot.sim.episode import DEADLINE_FRAME, OUTCOMES, WINDOW, GroundTruthPredictor, StepInfo, run_episode, wilson_interval
 from ladybot.sim.scene import Scene
+from ladybot.tasks.grounded import decide
 from ladybot.tasks.tabletop import NOISE_LEVELS, LoadedRun, open_run, parse_noise
 from ladybot.windows.base import observed_to_input
 
@@ -58,6 +60,10 @@ CAMERA = {"eye": (0.5, -1.0, 0.75), "target": (0.42, 0.0, 0.05), "fov": 45.0}
 MARKER_RADIUS = 0.012
 """Predicted-position markers [m]; drawn resting on the predicted box's top face."""
 GRASP_NI = ("NI1", "NI2", "NI3", "NI4")
+GRASP_OUTCOMES = (*OUTCOMES, "refused")
+"""Outcomes of a closed-loop sequence: ``refused`` = the run refused the instruction and the arm
+stayed at home (no physics step is taken, no joint is ever commanded)."""
+REST_CLASS = 2
 
 
 # --------------------------------------------------------------------------- predictor
@@ -67,7 +73,9 @@ class LaDyNetPredictor:
     loaded_run: from :func:`ladybot.tabletop.open_run`; instruction: the text (or an
     :class:`~ladybot.instructions.Instruction`), embedded once here and cached (``embed_calls``
     counts the encoder calls: 1, or 0 for a run without language); n_boxes: boxes in the scene.
-    Refuses a run trained for another number of boxes or another window.
+    Refuses a run trained for another number of boxes or another window. A grounded run grounds
+    the instruction here, once: ``refused`` is then True with ``refusal_reason``, and the
+    predictor must not be asked to predict (the episode is not run at all).
     """
 
     def __init__(self, loaded_run: LoadedRun, instruction: str | Instruction, n_boxes: int = N_BOXES) -> None:
@@ -85,9 +93,13 @@ class LaDyNetPredictor:
         self.max_s = loaded_run.wcfg.max_lookahead / loaded_run.wcfg.fps
         self.embed_calls = 0
         self.embedding: torch.Tensor | None = None  # (1, E) cached instruction embedding
+        self.refused, self.refusal_reason = False, ""
         if loaded_run.run.spec.embed_dim:
-            emb = loaded_run.embed([self.instruction])[0]
+            d = decide(loaded_run, [self.instruction])[0]
             self.embed_calls += 1
+            self.refused, self.refusal_reason = d.refused, d.reason
+        if loaded_run.run.spec.embed_dim and not self.refused:
+            emb = d.embedding
             emb = np.asarray(emb, np.float32).reshape(1, -1)
             if emb.shape[1] != loaded_run.run.spec.embed_dim:
                 raise LadybotError(
@@ -100,6 +112,8 @@ class LaDyNetPredictor:
         """observed: (N, W+1, 3) absolute observed positions of frames k-W..k [m]; lookahead_s [s],
         clamped to the trained range [1, max_lookahead] frames. Returns softmax scores (N,) and the
         top-scoring box's predicted absolute position (3,) = its observed position at k + offset."""
+        if self.refused:
+            raise LadybotError(f"the instruction was refused ({self.refusal_reason}); nothing to predict")
         observed = np.asarray(observed, dtype=np.float64)
         if observed.shape != (self.n_boxes, self.window + 1, 3):
             raise LadybotError(
@@ -128,7 +142,7 @@ def check_run(lr: LoadedRun, n_boxes: int = N_BOXES) -> None:
             f"{lr.run.path}: trained for {trained} boxes ({spec.n_select} selection outputs), "
             f"the grasp scene has {n_boxes}"
         )
-    if tuple(lr.classes) != TARGET_CLASSES:
+    if tuple(lr.classes[: len(TARGET_CLASSES)]) != TARGET_CLASSES:
         raise LadybotError(f"{lr.run.path}: trained for classes {lr.classes}, the grasp scene names {TARGET_CLASSES}")
 
 
@@ -165,6 +179,8 @@ def select_sequences(data_dir: str | Path, cls: str, sequences: int, seed: int =
     """
     if sequences < 1:
         raise LadybotError(f"need at least 1 sequence, got {sequences}")
+    if cls not in TARGET_CLASSES:  # rest / none: every episode holds a box at rest; use the linear rows' ones
+        cls = TARGET_CLASSES[0]
     ci = TARGET_CLASSES.index(cls)
     test = load_split(data_dir, "test")
     check_episodes(test, f"{data_dir}/test.npz")
@@ -230,36 +246,49 @@ def _run_rows(
     try:
         for ins in instructions:
             eps, labels = seqs[ins.cls]
-            ci = TARGET_CLASSES.index(ins.cls)
-            targets = eps.box_of_class(ci)
+            ci = TARGET_CLASSES.index(ins.cls) if ins.cls in TARGET_CLASSES else REST_CLASS
+            targets = eps.box_of_class(ci)  # none: the box at rest stands in (any pick is wrong)
+            if mode == "gt" and ins.cls == NONE:
+                raise LadybotError("gt mode needs a box to grasp; an instruction of class none has none")
             predictor_model = LaDyNetPredictor(lr, ins) if mode == "model" else None
-            counts = dict.fromkeys(OUTCOMES, 0)
+            counts = dict.fromkeys(GRASP_OUTCOMES, 0)
             for j in range(len(eps)):
                 pos = eps.positions[j]
+                record = {"class": ins.cls, "mode": mode, "noise": label, "instruction_id": ins.id,
+                          "episode": labels[j], "episode_seed": int(eps.episode_seed[j]), "target_index": int(targets[j])}
+                if predictor_model is not None and predictor_model.refused:
+                    counts["refused"] += 1  # the arm stays at home: no scene step, no command
+                    episodes.append({**record, "outcome": "refused", "reason": predictor_model.refusal_reason,
+                                     "held": None, "grasp_frame": None, "max_joint_speed": 0.0,
+                                     "step_latency_median_s": None})
+                    bar.update(1)
+                    continue
                 if scene is None:
                     scene = Scene(pos, gui=gui)
                 pred = predictor_model if predictor_model is not None else GroundTruthPredictor(pos, int(targets[j]))
                 rng = np.random.default_rng([seed, j])
                 on_step = _gui_pacer(config.dt) if gui else None
                 r = run_episode(pos, int(targets[j]), pred, config, sigma, rng, scene=scene, on_step=on_step)
-                counts[r.outcome] += 1
+                outcome, reason = r.outcome, r.reason
+                if ins.cls == NONE and outcome == "success":  # it grasped a box for words that name none
+                    outcome, reason = "wrong_pick", f"held box {r.held} for an instruction that names no box"
+                counts[outcome] += 1
                 latencies.append(r.latency_s)
                 episodes.append({
-                    "class": ins.cls, "mode": mode, "noise": label, "instruction_id": ins.id,
-                    "episode": labels[j], "episode_seed": int(eps.episode_seed[j]), "target_index": int(targets[j]),
-                    "outcome": r.outcome, "reason": r.reason, "held": r.held, "grasp_frame": r.grasp_frame,
+                    **record, "outcome": outcome, "reason": reason, "held": r.held, "grasp_frame": r.grasp_frame,
                     "max_joint_speed": r.max_joint_speed,
                     "step_latency_median_s": float(np.median(r.latency_s)) if r.latency_s.size else None,
                 })
                 bar.update(1)
             n = len(eps)
-            lo, hi = wilson_interval(counts["success"], n)
+            good = counts["refused"] if ins.cls == NONE else counts["success"]  # none: success = refused
+            lo, hi = wilson_interval(good, n)
             rows.append({
                 "class": ins.cls, "mode": mode, "noise": label, "noise_sigma_m": sigma,
                 "instruction_id": ins.id, "instruction": ins.text, "sequences": n,
-                "success": counts["success"] / n, "success_ci": [lo, hi],
+                "success": good / n, "success_ci": [lo, hi],
                 "wrong_pick": counts["wrong_pick"] / n, "fail_pick": counts["fail_pick"] / n,
-                "counts": counts,
+                "refused": counts["refused"] / n, "counts": counts,
             })
     finally:
         bar.close()
@@ -304,8 +333,8 @@ def _resolve_instructions(instructions: Sequence[Instruction] | None) -> list[In
     if not out:
         raise LadybotError("no instructions to run")
     for i in out:
-        if i.cls not in TARGET_CLASSES:
-            raise LadybotError(f"unknown class {i.cls!r} (expected one of {', '.join(TARGET_CLASSES)})")
+        if i.cls not in CLASSES:
+            raise LadybotError(f"unknown class {i.cls!r} (expected one of {', '.join(CLASSES)})")
     return out
 
 
@@ -316,8 +345,8 @@ def instruction_for(text: str, cls: str | None = None) -> Instruction:
     if not text:
         raise LadybotError("empty instruction")
     if cls is not None:
-        if cls not in TARGET_CLASSES:
-            raise LadybotError(f"unknown class {cls!r} (expected one of {', '.join(TARGET_CLASSES)})")
+        if cls not in CLASSES:
+            raise LadybotError(f"unknown class {cls!r} (expected one of {', '.join(CLASSES)})")
         return Instruction(cls, text, "user")
     bags = load_bags("tabletop")
     for c in TARGET_CLASSES:
@@ -329,7 +358,7 @@ def instruction_for(text: str, cls: str | None = None) -> Instruction:
     if len(hits) == 1:
         return Instruction(hits[0], text, "bag")
     raise LadybotError(f"instruction {text!r} is in no bag: say which class it names with --class "
-                       f"({', '.join(TARGET_CLASSES)})")
+                       f"({', '.join(CLASSES)})")
 
 
 def grasp_experiment(
@@ -485,7 +514,8 @@ def rows_text(rows: Sequence[dict]) -> str:
         lo, hi = r["success_ci"]
         out.append(f"{r['class']:<8} {r['mode']:<5} noise={r['noise']:<6} {r['instruction_id']:<9} "
                    f"success {r['success']:.2f} [{lo:.2f}, {hi:.2f}]  wrong {r['wrong_pick']:.2f}  "
-                   f"fail {r['fail_pick']:.2f}  (n={r['sequences']})  \"{r['instruction']}\"")
+                   f"fail {r['fail_pick']:.2f}  refused {r.get('refused', 0.0):.2f}  (n={r['sequences']})  "
+                   f"\"{r['instruction']}\"")
     return "\n".join(out)
 
 

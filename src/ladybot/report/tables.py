@@ -27,6 +27,8 @@ def _cell(s: float, e: float, s_sd: float | None = None, e_sd: float | None = No
 
 
 def _ours(r: dict) -> str:
+    if r.get("pose_error_m") is None:  # refused: no pick, no pose
+        return f"{r['success']:.3f} / refused"
     return _cell(r["success"], r["pose_error_m"], r.get("success_std"), r.get("pose_error_m_std"))
 
 
@@ -66,8 +68,8 @@ def extra_rows_table(result: dict) -> str:
         return ""
     lines = ["| class | id | instruction | success ↑ | pose error (m) ↓ | n |", "|---|---|---|---|---|---|"]
     for r in extra:
-        lines.append(f"| {r['class']} | {r['instruction_id']} | {r['instruction']} | {r['success']:.3f} | "
-                     f"{r['pose_error_m']:.4f} | {r['n']} |")
+        err = "refused" if r.get("pose_error_m") is None else f"{r['pose_error_m']:.4f}"
+        lines.append(f"| {r['class']} | {r['instruction_id']} | {r['instruction']} | {r['success']:.3f} | {err} | {r['n']} |")
     return "\n".join(lines)
 
 
@@ -82,7 +84,7 @@ def reference_table(results: dict[str, dict]) -> str:
         ours = []
         for r in results.values():
             canon = [x for x in r["rows"] if x["instruction_id"] == "canonical" and x["class"] == c]
-            ours.append(f"{canon[0]['pose_error_m']:.4f}" if canon else "–")
+            ours.append(f"{canon[0]['pose_error_m']:.4f}" if canon and canon[0]['pose_error_m'] is not None else "–")
         lines.append(f"| {c} | {ref['constant_velocity_m']:.4f} | {ref['model_fit_m']:.4f} | " + " | ".join(ours) + " |")
     return "\n".join(lines)
 

@@ -62,7 +62,7 @@ from ladybot.io import write_json
 from ladybot.language.encoders import make_encoder
 from ladybot.language.instructions import Instruction, load_bags, read_instruction_file
 from ladybot.report import paper
-from ladybot.training.loop import TrainConfig, resolve_config, train
+from ladybot.training.loop import TrainConfig, resolve_config, train, train_record
 from ladybot.training.runs import CONFIG, LOG, Run, load_run, run_encoder
 from ladybot.windows.base import Windows
 
@@ -303,7 +303,7 @@ def train_hands(
         "actions": list(ACTIONS),
         "subjects": subjects,
         "window": asdict(wcfg),
-        "train": asdict(cfg),
+        "train": train_record(cfg),
         "data_summary": ds.summary().as_dict(),
         "skipped_short": len(skipped),
         "folds": [],

@@ -12,9 +12,11 @@ import numpy as np
 
 from ladybot.data.episodes import TARGET_CLASSES, Episodes, load_split, read_meta
 from ladybot.errors import LadybotError
-from ladybot.evaluation.metrics import circle_fit, constant_velocity, pose_errors, predict, score, switch_rate
+from ladybot.evaluation.metrics import circle_fit, constant_velocity, pose_errors, predict, switch_rate
 from ladybot.language.encoders import make_encoder
+from ladybot.language.grounding import BOX_CLASSES, CLASSES
 from ladybot.language.instructions import Instruction, load_bags, read_bag_file, read_instruction_file
+from ladybot.tasks import grounded
 from ladybot.training.loop import TrainConfig, train
 from ladybot.training.runs import Run, load_run, run_encoder
 from ladybot.windows.base import WindowConfig, Windows, observed_to_input, tabletop_windows
@@ -54,13 +56,19 @@ def train_tabletop(
     tcfg = task_config(data_dir, wcfg)
     eps = load_split(data_dir, "train")
     bags = load_bags("tabletop")
-    if bag_file is not None:
+    encoder = make_encoder(cfg.encoder, cfg.encoder_path)
+    n_classes = len(TARGET_CLASSES)
+    if cfg.variant == grounded.VARIANT:
+        if bag_file is not None:
+            raise LadybotError("--bag goes with the bag and no-bag variants; the grounded variant reads grounding.tsv")
+        bags, n_classes = grounded.grounded_bags(), len(BOX_CLASSES)
+        tcfg["grounding"] = grounded.prepare_run(run_dir, encoder)
+    elif bag_file is not None:
         bags = read_bag_file(bag_file, bags)
         tcfg["bag_file"] = str(bag_file)
-    encoder = make_encoder(cfg.encoder, cfg.encoder_path)
 
     def make_windows(rng: np.random.Generator) -> Windows:
-        return tabletop_windows(eps.positions, eps.classes, rng, wcfg, n_classes=len(TARGET_CLASSES))
+        return tabletop_windows(eps.positions, eps.classes, rng, wcfg, n_classes=n_classes)
 
     return train(run_dir, make_windows, bags, encoder, cfg, tcfg, progress=progress)
 
@@ -73,6 +81,7 @@ class LoadedRun:
     wcfg: WindowConfig
     encoder: object | None
     classes: tuple[str, ...]
+    grounder: object | None = None  # the grounded variant's text-side grounder
 
     def embed(self, texts: list[str]) -> list[np.ndarray | None]:
         if self.encoder is None:
@@ -88,15 +97,16 @@ def open_run(run_dir: str | Path, device: str = "auto", encoder_path: str | None
         raise LadybotError(f"{run_dir}: not a table-top run (task {cfg.get('task', {}).get('name')!r})")
     wcfg = WindowConfig(**cfg["task"]["window"])
     enc = run_encoder(run, encoder_path)
-    return LoadedRun(run, wcfg, enc, tuple(cfg["classes"]))
+    return LoadedRun(run, wcfg, enc, tuple(cfg["classes"]), grounded.run_grounder(run.path, cfg))
 
 
 def test_windows(data_dir: str | Path, wcfg: WindowConfig, noise_sigma: float) -> tuple[Episodes, Windows]:
-    """The fixed evaluation windows of the test split."""
+    """The fixed evaluation windows of the test split; every box class can be named (the draws
+    do not depend on the number of classes, so the linear and circular columns are unchanged)."""
     eps = load_split(data_dir, "test")
     w = tabletop_windows(
         eps.positions, eps.classes, np.random.default_rng(EVAL_SEED), wcfg, noise_sigma=noise_sigma,
-        n_classes=len(TARGET_CLASSES), keep_observed=True,
+        n_classes=len(BOX_CLASSES), keep_observed=True,
     )
     return eps, w
 
@@ -108,7 +118,7 @@ def references(w: Windows, wcfg: WindowConfig, classes: tuple[str, ...]) -> dict
     for ci, c in enumerate(classes):
         obs = w.observed[rows, w.label[:, ci]]  # (B, W+1, 3)
         cv = constant_velocity(obs, w.lookahead)
-        fit = cv if c == "linear" else circle_fit(obs, w.lookahead, wcfg.fps)
+        fit = circle_fit(obs, w.lookahead, wcfg.fps) if c == "circular" else cv
         out[c] = {
             "constant_velocity_m": float(pose_errors(cv, w.future[:, ci]).mean()),
             "model_fit_m": float(pose_errors(fit, w.future[:, ci]).mean()),
@@ -129,27 +139,28 @@ def evaluate_tabletop(
             f"trained on ({lr.run.config['task']['data_hash'][:12]})"
         )
     sigma = parse_noise(noise, lr.wcfg.noise_sigma)
-    bags = load_bags("tabletop")
+    bags = grounded.grounded_bags() if lr.grounder is not None else load_bags("tabletop")
     _, w = test_windows(data_dir, lr.wcfg, sigma)
     ins: list[Instruction] = (
-        read_instruction_file(instructions, lr.classes) if instructions else bags.evaluation_set()
+        read_instruction_file(instructions, CLASSES) if instructions else bags.evaluation_set()
     )
-    embs = lr.embed([i.text for i in ins])
     rows, preds = [], {}
-    for i, emb in zip(ins, embs):
-        ci = lr.classes.index(i.cls)
-        p = predict(lr.run.model, w, emb, lr.run.device)
-        preds[(i.id, i.cls)] = p
-        rows.append({"class": i.cls, "instruction_id": i.id, "instruction": i.text, **score(w, ci, p)})
+    for i, d in zip(ins, grounded.decide(lr, [i.text for i in ins])):
+        row, p = grounded.score_decision(lr, w, i.cls, d)
+        if p is not None and i.cls in BOX_CLASSES:
+            preds[(i.id, i.cls)] = p
+        rows.append({"class": i.cls, "instruction_id": i.id, "instruction": i.text, **row})
     switch = {}
-    for iid in dict.fromkeys(i.id for i in ins):
-        pair = {lr.classes.index(c): preds[(iid, c)] for c in lr.classes if (iid, c) in preds}
-        if len(pair) == len(lr.classes):
+    for iid in dict.fromkeys(i.id for i in ins):  # the paper's pair: linear and circular
+        pair = {BOX_CLASSES.index(c): preds[(iid, c)] for c in TARGET_CLASSES if (iid, c) in preds}
+        if len(pair) == len(TARGET_CLASSES):
             switch[iid] = switch_rate(w, pair)
     return {
         "rows": rows,
         "switch_rate": switch,
         "reference": references(w, lr.wcfg, lr.classes),
+        "refusal": {"grounded": lr.grounder is not None,
+                    "threshold": None if lr.grounder is None else lr.grounder.threshold},
         "config": {
             "run": str(run_dir),
             "data": str(data_dir),
@@ -167,7 +178,8 @@ def evaluate_tabletop(
 
 
 def predict_one(lr: LoadedRun, observed: np.ndarray, lookahead_s: float, instruction: str) -> dict:
-    """Scores, chosen box and its predicted absolute position for one window.
+    """Scores, chosen box and its predicted absolute position for one window, or the refusal
+    (``refused``, ``reason``; grounded runs only) when the instruction names no known box.
 
     ``observed: (N, W+1, 3)`` observed absolute positions of frames ``k-W..k`` (metres).
     """
@@ -188,11 +200,16 @@ def predict_one(lr: LoadedRun, observed: np.ndarray, lookahead_s: float, instruc
         future=np.zeros((1, 1, 3)), anchor=observed[None, :, -1], episode=np.zeros(1, np.int64),
         frame=np.zeros(1, np.int64), lookahead=np.zeros(1, np.int64),
     )
-    emb = lr.embed([instruction.strip()])[0]
-    p = predict(lr.run.model, win, emb, lr.run.device)
+    d = grounded.decide(lr, [instruction])[0]
+    if d.refused:
+        return {"instruction": instruction, "refused": True, "reason": d.reason, "choice": None,
+                "lookahead_s": float(lookahead_s)}
+    p = predict(lr.run.model, win, d.embedding, lr.run.device)
     choice = int(p.choice[0])
     return {
         "instruction": instruction,
+        "refused": False,
+        **({"grounded_as": d.grounded_as} if d.grounded_as else {}),
         "scores": p.probs[0].tolist(),
         "choice": choice,
         "position": (observed[choice, -1] + p.offset[0]).tolist(),
@@ -205,7 +222,7 @@ def prediction_samples(
 ) -> list[dict]:
     """A few test windows per class with the named box's window, true and predicted future."""
     lr = open_run(run_dir, device)
-    bags = load_bags("tabletop")
+    bags = grounded.grounded_bags() if lr.grounder is not None else load_bags("tabletop")
     _, w = test_windows(data_dir, lr.wcfg, lr.wcfg.noise_sigma)
     rng = np.random.default_rng(seed)
     pick = rng.choice(len(w), size=per_class, replace=False)

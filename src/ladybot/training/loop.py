@@ -5,7 +5,12 @@ The loop only sees :class:`~ladybot.windows.Windows` and a model whose ``forward
 
 Variants: ``bag`` (per data point an instruction of the named class drawn from the training
 bag), ``no-bag`` (canonical instruction only: the paper's baseline), ``no-language`` (poses and
-look-ahead only).
+look-ahead only); table-top only: ``grounded`` (the three boxes, each named by its class's
+canonical instruction; a text-side grounder, :mod:`ladybot.language.grounding`, maps any
+instruction to one of them or refuses it, see :mod:`ladybot.tasks.grounded`).
+
+Only the bag variant is augmented (``text_mix``, ``text_noise``); the other variants' run
+configs do not record those fields.
 """
 
 from __future__ import annotations
@@ -29,6 +34,10 @@ from ladybot.training.runs import CONFIG, LOG, STATE, load_weights, pick_device,
 from ladybot.windows.base import Windows
 
 VARIANTS = ("bag", "no-bag", "no-language")
+"""The paper's variants, trained by both tasks."""
+TASK_VARIANTS = {"tabletop": (*VARIANTS, "grounded"), "hands": VARIANTS}
+AUGMENTATION = ("text_mix", "text_noise")
+"""TrainConfig fields used by the bag variant only."""
 
 
 @dataclass(frozen=True)
@@ -81,8 +90,11 @@ def resolve_config(task: str, profile: str = "paper", **overrides) -> TrainConfi
         raise LadybotError(f"unknown training option(s): {', '.join(sorted(bad))}")
     values = {**PROFILES[task][profile], **{k: v for k, v in overrides.items() if v is not None}}
     cfg = replace(TrainConfig(), profile=profile, **values)
-    if cfg.variant not in VARIANTS:
-        raise LadybotError(f"unknown variant {cfg.variant!r} (choose from {', '.join(VARIANTS)})")
+    if cfg.variant not in TASK_VARIANTS[task]:
+        raise LadybotError(f"unknown variant {cfg.variant!r} for {task} (choose from {', '.join(TASK_VARIANTS[task])})")
+    used = [k for k in AUGMENTATION if overrides.get(k) is not None]
+    if used and cfg.variant != "bag":
+        raise LadybotError(f"{', '.join(used)} apply to the bag variant only (the {cfg.variant} variant is not augmented)")
     if cfg.epochs < 1 or cfg.batch_size < 1 or cfg.lr <= 0:
         raise LadybotError("epochs, batch size and learning rate must be positive")
     return cfg
@@ -182,6 +194,15 @@ def _epoch_data(
     return to_batch(w, cls, sample_embeddings(table, cls, rng, mix, noise), device)
 
 
+def train_record(cfg: TrainConfig) -> dict:
+    """The config as recorded in ``config.json``: augmentation fields only where they were used."""
+    d = asdict(cfg)
+    if cfg.variant != "bag":
+        for k in AUGMENTATION:
+            d.pop(k)
+    return d
+
+
 def _same_setup(old: dict, new: dict) -> bool:
     """Whether an existing run was made by the same setup (the epoch count may grow)."""
     a, b = dict(old), dict(new)
@@ -226,7 +247,7 @@ def train(
     config = {
         "ladybot_version": __version__,
         "task": task_config,
-        "train": asdict(cfg),
+        "train": train_record(cfg),
         "model": spec.to_dict(),
         "encoder": None if cfg.variant == "no-language" else {"name": encoder.name, "key": encoder.key, "dim": encoder.dim},
         "classes": list(bags.classes),

@@ -1,0 +1,47 @@
+"""Grounding options compared on the VALIDATION sentences (test sentences are never read here).
+
+For each method and L2 weight: fit on the training set, choose the refusal threshold on the
+validation set (at most 1 % of valid sentences refused by it), report validation accuracy per
+class, on negations, the share of ``none`` refused and of valid sentences refused.
+
+    PYTHONPATH=src python benchmarks/bench_grounding.py [--out benchmarks/results_grounding.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import torch
+
+from ladybot.language.encoders import make_encoder
+from ladybot.language.grounding import calibrate_threshold, fit_grounder, grounding_metrics, load_sentences
+
+OPTIONS = [("prototype", 0.0)] + [(m, l2) for m in ("classifier", "negation-rule") for l2 in (1e-5, 1e-4, 1e-3, 1e-2)]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default="benchmarks/results_grounding.json")
+    a = ap.parse_args()
+    torch.set_num_threads(1)
+    enc = make_encoder("minilm")
+    sents = load_sentences()
+    train = [s for s in sents if s.set == "train"]
+    val = [s for s in sents if s.set == "val"]
+    rows = []
+    for method, l2 in OPTIONS:
+        t0 = time.perf_counter()
+        g = fit_grounder(train, enc.encode, method, l2)
+        g.threshold = calibrate_threshold(g, val, enc.encode)
+        m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
+        rows.append({"method": method, "l2": l2, "threshold": g.threshold, **m, "fit_s": time.perf_counter() - t0})
+        print(f"{method:14s} l2={l2:<7g} thr={g.threshold:6.3f} " + " ".join(
+            f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")))
+    with open(a.out, "w") as f:
+        json.dump({"set": "val", "n_train": len(train), "n_val": len(val), "rows": rows}, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

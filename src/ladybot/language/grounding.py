@@ -1,0 +1,313 @@
+"""Grounding: which box an instruction names (linear, circular, rest) or none (refused).
+
+The semantics (``docs/instructions.md``): an instruction names one of the three boxes by its
+motion, or the box at rest, possibly by negating a motion among the moving boxes ("the moving
+one that is not circling" names the linear box; "the one that is not moving" names the box at
+rest), or it names nothing the system knows (unrelated, an unknown motion or property, or more
+than one box, e.g. "a moving box"), and is then refused.
+
+The grounder works on sentence embeddings (MiniLM by default) only, once per instruction:
+
+1. a softmax classifier over the embedding with five internal labels: ``linear``, ``circular``,
+   ``rest``, ``moving`` (names the moving boxes in general: ambiguous) and ``none``, trained on
+   the training set of ``grounding.tsv`` plus the paper's Table 1 bag;
+2. negation (method ``negation-rule``): when a negation cue (``not``, ``n't``, ``never``,
+   ``without``, ``no``, ...) is found, the words after it (the scope) are classified alone and
+   negated among the three boxes (linear <-> circular, moving -> rest, rest -> "moving", i.e.
+   ambiguous); when the scope names no motion, the words before the cue decide;
+3. refusal: ``moving`` and ``none`` are refused, and so is any decision whose probability is
+   below ``threshold``, chosen on the validation set (:func:`calibrate_threshold`).
+
+Methods compared on the validation set (``benchmarks/bench_grounding.py``): ``prototype``
+(cosine to each class's mean training embedding, refuse below a similarity threshold, no
+``none`` examples), ``classifier`` (step 1 alone, negations learnt from examples) and
+``negation-rule`` (steps 1 and 2).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ladybot.errors import LadybotError
+from ladybot.language.instructions import load_bags
+
+BOX_CLASSES = ("linear", "circular", "rest")
+"""The boxes an instruction can name, in the data's class order (0 linear, 1 circular, 2 rest)."""
+NONE = "none"
+CLASSES = (*BOX_CLASSES, NONE)
+"""Classes a grounding sentence or a user's instruction file may give."""
+LABELS = (*BOX_CLASSES, "moving", NONE)
+"""The classifier's internal labels."""
+METHODS = ("prototype", "classifier", "negation-rule")
+KINDS = ("canonical", "plain", "negation", "phrase", "unrelated", "unknown", "ambiguous", "moving", "paper")
+SETS = ("train", "val", "test")
+
+NEGATION = re.compile(
+    r"\b(?:not|never|without|no|nor|except|rather than|instead of|other than|no longer)\b|n't\b", re.IGNORECASE
+)
+"""Negation cues; the scope is the rest of the sentence after the first cue."""
+NEGATE = {"linear": "circular", "circular": "linear", "moving": "rest", "rest": "moving", NONE: NONE}
+"""What "not <label>" names among the three boxes."""
+
+Embed = Callable[[list[str]], np.ndarray]
+
+
+def normalise(text: str) -> str:
+    """Lower case, punctuation to spaces (apostrophes kept), single spaces: the disjointness key."""
+    return " ".join(re.sub(r"[^\w\s']", " ", text.lower()).split())
+
+
+@dataclass(frozen=True)
+class Sentence:
+    """One grounding sentence: its set, class (``CLASSES``), kind (``KINDS``) and text."""
+
+    set: str
+    cls: str
+    kind: str
+    text: str
+
+    @property
+    def label(self) -> str:
+        """The classifier's internal label (``moving`` for kind ``moving``)."""
+        return "moving" if self.kind == "moving" else self.cls
+
+
+def load_sentences(path: str | Path | None = None, with_paper_bag: bool = True) -> list[Sentence]:
+    """The grounding sentences (``language/grounding.tsv`` or ``path``), plus Table 1's training
+    bag as set ``train``, kind ``paper`` (``with_paper_bag``)."""
+    if path is None:
+        raw = resources.files("ladybot").joinpath("language/grounding.tsv").read_text("utf-8")
+        where = "ladybot/language/grounding.tsv"
+    else:
+        p = Path(path)
+        if not p.is_file():
+            raise LadybotError(f"{path}: grounding file not found")
+        raw, where = p.read_text("utf-8"), str(path)
+    out = []
+    for n, line in enumerate(raw.splitlines(), start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        parts = [x.strip() for x in line.split("\t")]
+        if len(parts) != 4:
+            raise LadybotError(f"{where}:{n}: expected set<TAB>class<TAB>kind<TAB>text, got {len(parts)} fields")
+        s, c, k, t = parts
+        if s not in SETS or c not in CLASSES or k not in KINDS or not t:
+            raise LadybotError(f"{where}:{n}: bad row (set {SETS}, class {CLASSES}, kind {KINDS}, non-empty text)")
+        out.append(Sentence(s, c, k, " ".join(t.split())))
+    if with_paper_bag:
+        bags = load_bags("tabletop")
+        out += [Sentence("train", c, "paper", t) for c in bags.classes for t in bags.train[c]]
+    return out
+
+
+def canonical_texts(sentences: Sequence[Sentence] | None = None) -> dict[str, str]:
+    """Each box class's canonical instruction: Table 1's for linear and circular, ours for rest."""
+    bags = load_bags("tabletop")
+    sentences = load_sentences() if sentences is None else sentences
+    rest = [s.text for s in sentences if s.cls == "rest" and s.kind == "canonical"]
+    if len(rest) != 1:
+        raise LadybotError("grounding sentences need exactly one canonical instruction for rest")
+    return {"linear": bags.canonical["linear"], "circular": bags.canonical["circular"], "rest": rest[0]}
+
+
+def split_negation(text: str) -> tuple[str, str] | None:
+    """``(head, scope)`` around the first negation cue, or None without one."""
+    m = NEGATION.search(text)
+    if m is None:
+        return None
+    head = text[: m.start()]
+    if m.group(0).lower() == "n't":  # "doesn't" -> head "does"
+        head = text[: m.start()]
+    return head.strip(" ,;.-"), text[m.end():].strip(" ,;.?!-")
+
+
+@dataclass(frozen=True)
+class Grounding:
+    """The grounding of one instruction: ``cls`` in ``BOX_CLASSES`` or None (refused)."""
+
+    text: str
+    cls: str | None
+    confidence: float
+    reason: str  # why refused ('' when grounded), or how it was read
+
+    @property
+    def refused(self) -> bool:
+        return self.cls is None
+
+
+def _fit_softmax(x: np.ndarray, y: np.ndarray, n_labels: int, l2: float) -> tuple[np.ndarray, np.ndarray]:
+    """Multinomial logistic regression ``(N, E), (N,)`` -> ``W (L, E), b (L,)`` (L-BFGS, float64,
+    deterministic); ``l2`` is the weight-decay coefficient on ``W``, class-balanced loss."""
+    xt = torch.from_numpy(np.asarray(x, np.float64))
+    yt = torch.from_numpy(np.asarray(y, np.int64))
+    counts = torch.bincount(yt, minlength=n_labels).double()
+    weight = torch.where(counts > 0, counts.sum() / (n_labels * counts.clamp(min=1)), torch.zeros_like(counts))
+    w = torch.zeros(n_labels, xt.shape[1], dtype=torch.float64, requires_grad=True)
+    b = torch.zeros(n_labels, dtype=torch.float64, requires_grad=True)
+    opt = torch.optim.LBFGS([w, b], lr=1.0, max_iter=500, tolerance_grad=1e-9, tolerance_change=1e-12,
+                            line_search_fn="strong_wolfe")
+
+    def closure():
+        opt.zero_grad()
+        loss = torch.nn.functional.cross_entropy(xt @ w.T + b, yt, weight=weight) + l2 * (w * w).sum()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    return w.detach().numpy().copy(), b.detach().numpy().copy()
+
+
+@dataclass
+class Grounder:
+    """A fitted grounder (see the module docstring); ``weight (L, E)``, ``bias (L,)`` over
+    ``LABELS`` for the classifier methods, or ``weight (3, E)`` unit prototypes for ``prototype``."""
+
+    method: str
+    weight: np.ndarray
+    bias: np.ndarray
+    threshold: float = 0.0
+    l2: float = 0.0
+    info: dict = field(default_factory=dict)
+
+    def probs(self, emb: np.ndarray) -> np.ndarray:
+        """``(N, E)`` -> ``(N, L)`` label probabilities (``prototype``: cosine similarities)."""
+        z = np.asarray(emb, np.float64) @ self.weight.T + self.bias
+        if self.method == "prototype":
+            return z
+        z = z - z.max(axis=1, keepdims=True)
+        e = np.exp(z)
+        return e / e.sum(axis=1, keepdims=True)
+
+    def ground(self, texts: Sequence[str], embed: Embed) -> list[Grounding]:
+        """Ground each text; ``embed`` is the (cached) encoder's ``encode``."""
+        texts = [" ".join(t.split()) for t in texts]
+        if self.method == "prototype":
+            sims = self.probs(embed(list(texts)))
+            out = []
+            for t, s in zip(texts, sims):
+                c = int(np.argmax(s))
+                ok = s[c] >= self.threshold
+                out.append(Grounding(t, BOX_CLASSES[c] if ok else None, float(s[c]),
+                                     "" if ok else f"similarity {s[c]:.2f} to the nearest class is below {self.threshold:.2f}"))
+            return out
+        splits = [split_negation(t) if self.method == "negation-rule" else None for t in texts]
+        parts = list(dict.fromkeys([*texts, *(p for s in splits if s for p in s if p)]))
+        p = dict(zip(parts, self.probs(embed(parts)))) if parts else {}
+        return [self._decide(t, p[t], None if s is None else (p.get(s[0]), p.get(s[1]))) for t, s in zip(texts, splits)]
+
+    def _decide(self, text: str, whole: np.ndarray, neg: tuple[np.ndarray | None, np.ndarray | None] | None) -> Grounding:
+        label, conf, how = LABELS[int(np.argmax(whole))], float(whole.max()), "whole sentence"
+        if neg is not None:
+            head, scope = neg
+            s_label = LABELS[int(np.argmax(scope))] if scope is not None else NONE
+            negated = NEGATE[s_label]
+            if negated in BOX_CLASSES:
+                label, conf, how = negated, float(scope.max()), f"negation of {s_label}"
+            else:
+                h_label = LABELS[int(np.argmax(head))] if head is not None else NONE
+                if h_label in BOX_CLASSES:
+                    label, conf, how = h_label, float(head.max()), f"words before the negation ({h_label})"
+                else:
+                    label, how = (negated if negated == "moving" else h_label), f"negation of {s_label}"
+                    conf = float(scope.max()) if scope is not None else 0.0
+        if label == "moving":
+            return Grounding(text, None, conf, "ambiguous: it fits both moving boxes (" + how + ")")
+        if label == NONE:
+            return Grounding(text, None, conf, "it names no box by a motion this robot knows (" + how + ")")
+        if conf < self.threshold:
+            return Grounding(text, None, conf, f"unsure: confidence {conf:.2f} for {label} is below the "
+                                               f"validated threshold {self.threshold:.2f}")
+        return Grounding(text, label, conf, how)
+
+    def to_dict(self) -> dict:
+        return {"method": self.method, "weight": self.weight.tolist(), "bias": self.bias.tolist(),
+                "threshold": self.threshold, "l2": self.l2, "info": self.info}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Grounder:
+        try:
+            return cls(d["method"], np.asarray(d["weight"], np.float64), np.asarray(d["bias"], np.float64),
+                       float(d["threshold"]), float(d.get("l2", 0.0)), dict(d.get("info", {})))
+        except (KeyError, TypeError, ValueError) as e:
+            raise LadybotError(f"malformed grounder ({e})") from None
+
+
+def fit_grounder(train: Sequence[Sentence], embed: Embed, method: str = "negation-rule", l2: float = 1e-3) -> Grounder:
+    """Fit a grounder (threshold 0) on training sentences; see the module docstring."""
+    if method not in METHODS:
+        raise LadybotError(f"unknown grounding method {method!r} (choose from {', '.join(METHODS)})")
+    if method == "prototype":
+        rows = [s for s in train if s.cls in BOX_CLASSES and s.kind not in ("negation",)]
+        emb = embed([s.text for s in rows])
+        proto = np.stack([emb[[i for i, s in enumerate(rows) if s.cls == c]].mean(axis=0) for c in BOX_CLASSES])
+        proto /= np.linalg.norm(proto, axis=1, keepdims=True)
+        return Grounder(method, proto.astype(np.float64), np.zeros(len(BOX_CLASSES)), 0.0, 0.0)
+    # negation-rule learns only positive readings; negated sentences are left to the rule
+    rows = [s for s in train if method == "classifier" or not (s.kind == "negation" or NEGATION.search(s.text))]
+    emb = embed([s.text for s in rows])
+    w, b = _fit_softmax(emb, np.array([LABELS.index(s.label) for s in rows]), len(LABELS), l2)
+    return Grounder(method, w, b, 0.0, l2)
+
+
+def grounding_metrics(groundings: Sequence[Grounding], sentences: Sequence[Sentence]) -> dict:
+    """Accuracy per class and kind on labelled sentences: a box sentence is right when grounded
+    to its class, a ``none`` sentence when refused; plus the share of valid sentences refused."""
+    ok = np.array([(g.cls is None) if s.cls == NONE else (g.cls == s.cls) for g, s in zip(groundings, sentences)])
+    ref = np.array([g.refused for g in groundings])
+    cls = np.array([s.cls for s in sentences])
+    kind = np.array([s.kind for s in sentences])
+    valid = cls != NONE
+    out = {c: float(ok[cls == c].mean()) for c in CLASSES if (cls == c).any()}
+    if (valid & (kind == "negation")).any():
+        out["negation"] = float(ok[valid & (kind == "negation")].mean())
+    if valid.any():
+        out["valid_refused"] = float(ref[valid].mean())
+    out["overall"] = float(ok.mean())
+    out["n"] = len(sentences)
+    return out
+
+
+def calibrate_threshold(grounder: Grounder, val: Sequence[Sentence], embed: Embed, max_valid_refused: float = 0.01) -> float:
+    """The threshold that makes the most validation decisions right, among those refusing at
+    most ``max_valid_refused`` of the valid validation sentences; the lowest such on ties."""
+    g0 = Grounder(grounder.method, grounder.weight, grounder.bias, -np.inf, grounder.l2)
+    gs = g0.ground([s.text for s in val], embed)
+    conf = np.array([g.confidence for g in gs])
+    cands = np.unique(np.concatenate([[-np.inf if grounder.method == "prototype" else 0.0], conf]))
+    best, best_score = cands[0], -1.0
+    valid = np.array([s.cls != NONE for s in val])
+    for t in cands:
+        gt = [g if (g.cls is None or g.confidence >= t) else Grounding(g.text, None, g.confidence, "below") for g in gs]
+        refused = np.array([g.cls is None for g in gt])
+        ok = np.array([(g.cls is None) if s.cls == NONE else (g.cls == s.cls) for g, s in zip(gt, val)])
+        # refusals caused by the threshold (the classifier's own refusals are not the threshold's)
+        extra = refused & ~np.array([g.cls is None for g in gs])
+        if valid.any() and extra[valid].mean() > max_valid_refused:
+            continue
+        if ok.mean() > best_score + 1e-12:
+            best, best_score = t, float(ok.mean())
+    return float(best)
+
+
+def save_grounder(path: str | Path, grounder: Grounder) -> None:
+    from ladybot.io import write_text
+
+    write_text(Path(path), json.dumps(grounder.to_dict()))
+
+
+def load_grounder(path: str | Path) -> Grounder:
+    p = Path(path)
+    try:
+        return Grounder.from_dict(json.loads(p.read_text("utf-8")))
+    except FileNotFoundError:
+        raise LadybotError(f"{path}: grounder file not found") from None
+    except json.JSONDecodeError as e:
+        raise LadybotError(f"{path}: unreadable grounder ({e})") from None

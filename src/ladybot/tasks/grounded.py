@@ -1,0 +1,190 @@
+"""The ``grounded`` table-top variant: words are grounded once, then the network sees a prototype.
+
+Training: LaDyNet learns all three boxes (``n_classes = 3``: linear, circular, rest), each named
+by its class's canonical instruction only (Table 1's for linear and circular, ours for rest),
+with no augmentation. Beside it, a text-side grounder (:mod:`ladybot.language.grounding`) is
+fitted on the training sentences, its refusal threshold chosen on the validation sentences,
+and saved as ``grounder.json`` in the run directory.
+
+Use: an instruction is grounded once (cached with its embedding); a grounded instruction
+reaches the network as its class's canonical embedding, so a paraphrase never falls outside
+the region the network was trained on; a refused one never reaches it. Control steps run the
+network alone, exactly as for the other variants.
+
+:func:`decide` is the one place every consumer (eval, predict, the closed loop) asks what an
+instruction means; for the paper's variants it only embeds the text and never refuses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ladybot.errors import LadybotError
+from ladybot.evaluation.metrics import Prediction, predict, score
+from ladybot.language.grounding import (
+    BOX_CLASSES,
+    NONE,
+    Grounder,
+    Sentence,
+    calibrate_threshold,
+    canonical_texts,
+    fit_grounder,
+    grounding_metrics,
+    load_grounder,
+    load_sentences,
+    save_grounder,
+)
+from ladybot.language.instructions import Instruction, InstructionBags, load_bags
+from ladybot.windows.base import Windows
+
+VARIANT = "grounded"
+GROUNDER_FILE = "grounder.json"
+GROUNDING_METHOD = "negation-rule"
+GROUNDING_L2 = 1e-5
+"""Method and L2 weight chosen on the validation sentences (``benchmarks/bench_grounding.py``,
+``benchmarks/results_grounding.json``)."""
+
+
+def grounded_bags() -> InstructionBags:
+    """The grounded variant's bags: three classes, canonical instruction only; Table 1's NI
+    sentences stay the test sentences of linear and circular."""
+    paper = load_bags("tabletop")
+    canon = canonical_texts()
+    return InstructionBags(
+        task="tabletop", classes=BOX_CLASSES, canonical=canon, train={c: (canon[c],) for c in BOX_CLASSES},
+        test={c: paper.test.get(c, ()) for c in BOX_CLASSES},
+    )
+
+
+def fit_run_grounder(encoder, sentences: Sequence[Sentence] | None = None) -> Grounder:
+    """Fit on the training sentences, choose the threshold on the validation sentences."""
+    sents = load_sentences() if sentences is None else list(sentences)
+    train = [s for s in sents if s.set == "train"]
+    val = [s for s in sents if s.set == "val"]
+    g = fit_grounder(train, encoder.encode, GROUNDING_METHOD, GROUNDING_L2)
+    g.threshold = calibrate_threshold(g, val, encoder.encode)
+    g.info = {"encoder": encoder.key, "train_sentences": len(train), "val_sentences": len(val),
+              "val": grounding_metrics(g.ground([s.text for s in val], encoder.encode), val)}
+    return g
+
+
+def prepare_run(run_dir: str | Path, encoder) -> dict:
+    """Fit and save the run's grounder (``grounder.json``: weights, threshold, validation
+    figures); returns what ``config.json`` records. The network does not depend on the grounder,
+    so re-running ``train`` on a finished run refits only the grounder."""
+    g = fit_run_grounder(encoder)
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    save_grounder(run_dir / GROUNDER_FILE, g)
+    return {"method": g.method, "l2": g.l2, "file": GROUNDER_FILE}
+
+
+def run_grounder(run_dir: str | Path, config: dict) -> Grounder | None:
+    """The saved grounder of a grounded run (None for the other variants)."""
+    if config.get("train", {}).get("variant") != VARIANT:
+        return None
+    return load_grounder(Path(run_dir) / GROUNDER_FILE)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What one instruction means to a run: the embedding fed to the network, or a refusal.
+
+    grounded_as: the class the grounder read (None for the paper's variants or when refused).
+    """
+
+    text: str
+    embedding: np.ndarray | None
+    refused: bool
+    reason: str
+    grounded_as: str | None = None
+    confidence: float | None = None
+
+
+def decide(lr, texts: Sequence[str]) -> list[Decision]:
+    """Ground and embed ``texts`` once for the loaded run ``lr`` (a ``LoadedRun``)."""
+    texts = [" ".join(t.split()) for t in texts]
+    if any(not t for t in texts):
+        raise LadybotError("empty instruction")
+    grounder = getattr(lr, "grounder", None)
+    if grounder is None:
+        return [Decision(t, e, False, "") for t, e in zip(texts, lr.embed(list(texts)))]
+    canon = lr.run.config["canonical"]
+    protos = dict(zip(lr.classes, lr.embed([canon[c] for c in lr.classes])))
+    out = []
+    for g in grounder.ground(texts, lr.encoder.encode):
+        if g.refused:
+            out.append(Decision(g.text, None, True, g.reason, None, g.confidence))
+        else:
+            out.append(Decision(g.text, protos[g.cls], False, g.reason, g.cls, g.confidence))
+    return out
+
+
+def score_decision(lr, w: Windows, cls: str, d: Decision) -> tuple[dict, Prediction | None]:
+    """One evaluation row for an instruction of class ``cls`` (``BOX_CLASSES`` or ``none``).
+
+    ``w`` holds three classes (``n_classes = 3``). A refused valid instruction fails every
+    window; a ``none`` instruction succeeds exactly when refused.
+    """
+    n = int(len(w)) if cls == NONE else int(w.valid[:, BOX_CLASSES.index(cls)].sum())
+    if d.refused:
+        return {"success": float(cls == NONE), "pose_error_m": None, "n": n, "refused": 1.0,
+                "refusal_reason": d.reason}, None
+    p = predict(lr.run.model, w, d.embedding, lr.run.device)
+    if cls == NONE:
+        return {"success": 0.0, "pose_error_m": None, "n": n, "refused": 0.0}, p
+    row = {**score(w, BOX_CLASSES.index(cls), p), "refused": 0.0}
+    if d.grounded_as is not None:
+        row["grounded_as"] = d.grounded_as
+    return row, p
+
+
+def language_sentences() -> list[Instruction]:
+    """The sentences of the language table: Table 1's NI sentences and our test paraphrases.
+
+    ids: ``NI<i>`` for the paper's, ``test:<kind>`` for ours.
+    """
+    paper = load_bags("tabletop")
+    out = [Instruction(c, t, f"NI{i}") for c in paper.classes for i, t in enumerate(paper.test[c], start=1)]
+    out += [Instruction(s.cls, s.text, f"test:{s.kind}") for s in load_sentences(with_paper_bag=False) if s.set == "test"]
+    return out
+
+
+def language_rows(lr, w: Windows, instructions: Sequence[Instruction]) -> list[dict]:
+    """Per-sentence selection and refusal on windows ``w`` (three classes)."""
+    rows, cache = [], {}
+    for ins, d in zip(instructions, decide(lr, [i.text for i in instructions])):
+        key = d.grounded_as if d.grounded_as is not None and not d.refused else None
+        if key is not None and (ins.cls, key) in cache:
+            row = cache[(ins.cls, key)]
+        else:
+            row, _ = score_decision(lr, w, ins.cls, d)
+            if key is not None:
+                cache[(ins.cls, key)] = row
+        rows.append({"class": ins.cls, "instruction_id": ins.id, "instruction": ins.text,
+                     "success": row["success"], "refused": row["refused"],
+                     "grounded_as": d.grounded_as, "reason": d.reason})
+    return rows
+
+
+def language_summary(rows: Sequence[dict]) -> dict:
+    """Mean selection and refusal per sentence group: paper NI per class, our test sentences per
+    class, negations, unrelated/unknown/ambiguous (``none``), all valid ones."""
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        paper = r["instruction_id"].startswith("NI")
+        if paper:
+            groups.setdefault(f"paper NI {r['class']}", []).append(r)
+            continue
+        groups.setdefault(f"test {r['class']}", []).append(r)
+        if r["instruction_id"] == "test:negation":
+            groups.setdefault("test negation", []).append(r)
+        if r["class"] != NONE:
+            groups.setdefault("test valid (all)", []).append(r)
+    return {k: {"selection": float(np.mean([r["success"] for r in v])), "refused": float(np.mean([r["refused"] for r in v])),
+                "min_selection": float(np.min([r["success"] for r in v])), "sentences": len(v)}
+            for k, v in groups.items()}
