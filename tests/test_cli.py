@@ -24,17 +24,48 @@ def trained(tmp_path_factory):
     d = tmp_path_factory.mktemp("cli")
     assert main(["data", "tabletop", "--out", str(d / "data"), "--episodes", "10", "--seed", "1"]) == 0
     assert main(["train", "tabletop", "--data", str(d / "data"), "--out", str(d / "run"), "--profile", "quick",
-                 "--epochs", "1", "--device", "cpu", "--threads", "1"]) == 0
+                 "--epochs", "1", "--device", "cpu", "--threads", "1", "--variant", "bag"]) == 0
     return d
+
+
+@pytest.fixture(scope="module")
+def grounded_run(trained):
+    """The default variant (grounded), 1 epoch, on the same data."""
+    assert main(["train", "tabletop", "--data", str(trained / "data"), "--out", str(trained / "grounded"),
+                 "--profile", "quick", "--epochs", "1", "--device", "cpu", "--threads", "1"]) == 0
+    return trained / "grounded"
+
+
+def test_the_default_variant_is_grounded_and_refuses_what_it_does_not_understand(trained, grounded_run, capsys):
+    conf = json.loads((grounded_run / "config.json").read_text())
+    assert conf["train"]["variant"] == "grounded" and conf["classes"] == ["linear", "circular", "rest"]
+    assert "text_noise" not in conf["train"] and (grounded_run / "grounder.json").exists()
+    base = ["predict", "--run", str(grounded_run), "--data", str(trained / "data"), "--episode", "0",
+            "--frame", "120", "--lookahead", "0.25", "--device", "cpu", "--instruction"]
+    assert main([*base, "What is the weather like today"]) == 0
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert out["refused"] is True and out["choice"] is None and cap.err.startswith("refused: ")
+    assert main([*base, "pick the box that is standing still"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["refused"] is False and out["grounded_as"] == "rest" and len(out["scores"]) == 3
+    f = trained / "none.tsv"
+    f.write_text("none\tBake me a cake\nrest\tthe box that is not moving\n")
+    assert main(["eval", "tabletop", "--run", str(grounded_run), "--data", str(trained / "data"), "--instructions",
+                 str(f), "--json", "--device", "cpu"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert rows[0]["refused"] == 1.0 and rows[0]["success"] == 1.0
+    assert rows[1]["refused"] == 0.0 and rows[1]["grounded_as"] == "rest"
 
 
 def test_eval_json_has_the_documented_keys(trained, capsys):
     assert main(["eval", "tabletop", "--run", str(trained / "run"), "--data", str(trained / "data"), "--json",
                  "--device", "cpu"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"rows", "switch_rate", "reference", "config"}
+    assert set(out) == {"rows", "switch_rate", "reference", "config", "refusal"}
     assert len(out["rows"]) == 10
-    assert set(out["rows"][0]) == {"class", "instruction_id", "instruction", "success", "pose_error_m", "n"}
+    assert set(out["rows"][0]) == {"class", "instruction_id", "instruction", "success", "pose_error_m", "n", "refused"}
+    assert out["refusal"]["grounded"] is False and all(r["refused"] == 0.0 for r in out["rows"])
     assert [r["instruction_id"] for r in out["rows"][:5]] == ["canonical", "NI1", "NI2", "NI3", "NI4"]
     assert set(out["reference"]["circular"]) == {"constant_velocity_m", "model_fit_m"}
     assert set(out["switch_rate"]) == {"canonical", "NI1", "NI2", "NI3", "NI4"}

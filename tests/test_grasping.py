@@ -117,7 +117,7 @@ def test_instruction_classes():
     with pytest.raises(LadybotError, match="--class"):
         instruction_for("grab it")
     with pytest.raises(LadybotError, match="unknown class"):
-        instruction_for("grab it", "rest")
+        instruction_for("grab it", "upward")  # rest and none are classes now; an unknown one is not
 
 
 # ------------------------------------------------------------------------------------------ tables
@@ -154,7 +154,7 @@ def trained(tmp_path_factory):
     d = tmp_path_factory.mktemp("grasp")
     assert main(["data", "tabletop", "--out", str(d / "data"), "--episodes", "10"]) == 0
     assert main(["train", "tabletop", "--data", str(d / "data"), "--out", str(d / "run"), "--profile", "quick",
-                 "--epochs", "1", "--device", "cpu", "--threads", "1"]) == 0
+                 "--epochs", "1", "--device", "cpu", "--threads", "1", "--variant", "bag"]) == 0
     return d
 
 
@@ -190,9 +190,9 @@ def _err(capsys) -> str:
 def test_cli_grasp_bad_inputs_exit_2(trained, tmp_path, capsys):
     run, data = str(trained / "run"), str(trained / "data")
     bad = tmp_path / "bad.tsv"
-    bad.write_text("linear\tpick the sliding one\nrest\tpick the still one\n")
+    bad.write_text("linear\tpick the sliding one\nupward\tpick the flying one\n")
     assert main(["grasp", "--run", run, "--data", data, "--instructions", str(bad)]) == 2
-    assert "unknown class 'rest'" in _err(capsys)
+    assert "unknown class 'upward'" in _err(capsys)
 
     boxes = tmp_path / "run4"
     shutil.copytree(run, boxes)

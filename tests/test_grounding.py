@@ -1,0 +1,246 @@
+"""Grounding: the sentence protocol (three disjoint sets), the negation rule, refusal everywhere."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ladybot.data.episodes import TabletopDataConfig, generate_episodes
+from ladybot.errors import LadybotError
+from ladybot.language.grounding import (
+    BOX_CLASSES,
+    CLASSES,
+    LABELS,
+    Grounder,
+    Sentence,
+    calibrate_threshold,
+    fit_grounder,
+    grounding_metrics,
+    load_grounder,
+    load_sentences,
+    normalise,
+    save_grounder,
+    split_negation,
+)
+from ladybot.language.instructions import load_bags, read_instruction_file
+from ladybot.model.ladynet import ModelSpec, build_model
+from ladybot.tasks.grounded import decide, grounded_bags, score_decision
+from ladybot.tasks.tabletop import LoadedRun
+from ladybot.training.loop import resolve_config, train
+from ladybot.training.runs import Run
+from ladybot.windows.base import WindowConfig, tabletop_windows
+
+torch.set_num_threads(1)
+
+
+# ------------------------------------------------------------------------------------- protocol
+def test_the_three_sets_are_disjoint_and_the_paper_ni_sentences_are_test_only():
+    sents = load_sentences()
+    where: dict[str, set[str]] = {}
+    for s in sents:
+        where.setdefault(normalise(s.text), set()).add(s.set)
+    clashes = {t: v for t, v in where.items() if len(v) > 1}
+    assert not clashes
+    paper = load_bags("tabletop")
+    ni = {normalise(t) for c in paper.classes for t in paper.test[c]}
+    assert not ni & {k for k, v in where.items() if v & {"train", "val"}}
+    assert len(ni) == 8
+
+
+def test_each_held_out_set_has_30_sentences_per_class_with_negations():
+    sents = load_sentences()
+    for split in ("val", "test"):
+        per = Counter(s.cls for s in sents if s.set == split)
+        assert all(per[c] >= 30 for c in CLASSES), (split, per)
+        neg = Counter(s.cls for s in sents if s.set == split and s.kind == "negation")
+        assert neg["linear"] >= 10 and neg["circular"] >= 10, (split, neg)
+    assert sum(s.set == "train" and s.cls == "rest" for s in sents) >= 30
+
+
+def test_instruction_files_accept_every_class(tmp_path):
+    f = tmp_path / "i.tsv"
+    f.write_text("linear\tgo straight\ncircular\tgo round\nrest\tthe still one\nnone\tmake tea\n")
+    assert [i.cls for i in read_instruction_file(f, CLASSES)] == list(CLASSES)
+    f.write_text("upward\tflying\n")
+    with pytest.raises(LadybotError, match="unknown class"):
+        read_instruction_file(f, CLASSES)
+
+
+def test_grounding_file_errors_name_the_line(tmp_path):
+    f = tmp_path / "g.tsv"
+    f.write_text("train\tlinear\tplain\tgo straight\nval\tsideways\tplain\tmove sideways\n")
+    with pytest.raises(LadybotError, match=":2:"):
+        load_sentences(f)
+
+
+def test_normalise_ignores_case_space_and_punctuation():
+    assert normalise("  The  STILL box, please! ") == normalise("the still box please")
+
+
+# ------------------------------------------------------------------------------------- negation rule
+def test_split_negation_finds_the_cue_and_its_scope():
+    assert split_negation("Take the moving box that does not go in a straight line") == (
+        "Take the moving box that does", "go in a straight line")
+    assert split_negation("the one that isn't circling") == ("the one that is", "circling")
+    assert split_negation("grab the box going straight") is None
+    assert split_negation("Not the circling one") == ("", "the circling one")
+
+
+WORDS = {"straight": 0, "line": 0, "circle": 1, "round": 1, "still": 2, "rest": 2, "moving": 3, "moves": 3}
+
+
+def _keyword_embed(texts: list[str]) -> np.ndarray:
+    """A transparent stand-in encoder: one dimension per motion word group, one for other words."""
+    out = np.zeros((len(texts), 5))
+    for i, t in enumerate(texts):
+        for w in normalise(t).split():
+            out[i, WORDS.get(w, 4)] += 1.0 if w in WORDS else 0.1
+    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
+
+
+TRAIN = [Sentence("train", c, k, t) for c, k, t in [
+    ("linear", "plain", "go in a straight line"), ("linear", "phrase", "straight"), ("linear", "phrase", "line"),
+    ("circular", "plain", "go round in a circle"), ("circular", "phrase", "circle"), ("circular", "phrase", "round"),
+    ("rest", "plain", "the box at rest"), ("rest", "phrase", "still"), ("none", "moving", "moving"),
+    ("none", "moving", "the box that moves"), ("none", "unrelated", "make me a cup of tea"),
+    ("none", "unrelated", "what is the time"),
+]]
+
+
+def test_negation_among_the_moving_boxes_names_the_other_one():
+    g = fit_grounder(TRAIN, _keyword_embed, "negation-rule", 1e-4)
+    texts = ["the moving box that is not going round", "the moving one that does not go straight",
+             "the box that is not moving", "pick the box going round", "the box that is not at rest",
+             "make me a cup of tea"]
+    got = [r.cls for r in g.ground(texts, _keyword_embed)]
+    assert got == ["linear", "circular", "rest", "circular", None, None]
+    r = g.ground(["the box that is not at rest"], _keyword_embed)[0]
+    assert r.refused and "ambiguous" in r.reason
+
+
+def test_a_plain_classifier_does_not_read_negation():
+    """Without the rule the words of the negated motion win: the reason the rule exists."""
+    g = fit_grounder(TRAIN, _keyword_embed, "classifier", 1e-4)
+    assert g.ground(["the moving box that is not going round in a circle"], _keyword_embed)[0].cls == "circular"
+
+
+def test_threshold_refuses_unsure_decisions_and_round_trips(tmp_path):
+    g = fit_grounder(TRAIN, _keyword_embed, "negation-rule", 1e-4)
+    g.threshold = 1.01
+    r = g.ground(["go in a straight line"], _keyword_embed)[0]
+    assert r.refused and "below the validated threshold" in r.reason
+    save_grounder(tmp_path / "g.json", g)
+    h = load_grounder(tmp_path / "g.json")
+    assert h.threshold == g.threshold and np.array_equal(h.weight, g.weight)
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(LadybotError, match="unreadable grounder"):
+        load_grounder(tmp_path / "bad.json")
+
+
+def test_calibration_keeps_valid_refusals_within_the_budget():
+    g = fit_grounder(TRAIN, _keyword_embed, "negation-rule", 1e-4)
+    val = [Sentence("val", c, "plain", t) for c, t in [
+        ("linear", "straight line please"), ("circular", "a circle"), ("rest", "still box"),
+        ("none", "call my mother"), ("none", "what is the weather")]]
+    t = calibrate_threshold(g, val, _keyword_embed, max_valid_refused=0.0)
+    g.threshold = t
+    m = grounding_metrics(g.ground([s.text for s in val], _keyword_embed), val)
+    assert m["valid_refused"] == 0.0 and m["linear"] == 1.0
+
+
+# ------------------------------------------------------------------------------------- runs
+class _RefuseAll(Grounder):
+    def __init__(self) -> None:
+        super().__init__("classifier", np.zeros((len(LABELS), 8)), np.zeros(len(LABELS)), 2.0)
+
+
+def _grounded_fake_run(encoder, grounder: Grounder) -> LoadedRun:
+    spec = ModelSpec(pose_features=3 * 50 * 3, embed_dim=encoder.dim, n_select=3, out_dim=3, hidden=(16,), window=50)
+    torch.manual_seed(0)
+    model = build_model(spec)
+    model.fitted.fill_(1.0)
+    canon = grounded_bags().canonical
+    run = Run(Path("fake-run"), {"train": {"variant": "grounded"}, "canonical": canon}, model.eval(), torch.device("cpu"))
+    return LoadedRun(run, WindowConfig(), encoder, BOX_CLASSES, grounder)
+
+
+def test_a_grounded_instruction_reaches_the_network_as_its_class_prototype(fake_encoder):
+    g = fit_grounder(TRAIN, fake_encoder.encode, "classifier", 1e-6)  # the fake encoder: training texts only
+    lr = _grounded_fake_run(fake_encoder, g)
+    d = decide(lr, ["go round in a circle"])[0]
+    assert not d.refused and d.grounded_as == "circular"
+    assert np.array_equal(d.embedding, fake_encoder.encode([grounded_bags().canonical["circular"]])[0])
+
+
+def test_eval_rows_count_refusals(fake_encoder):
+    lr = _grounded_fake_run(fake_encoder, _RefuseAll())
+    eps = generate_episodes(TabletopDataConfig(episodes=2, seed=2))
+    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(0), WindowConfig(), n_classes=3)
+    d = decide(lr, ["anything at all"])[0]
+    assert d.refused
+    row, p = score_decision(lr, w, "linear", d)
+    assert row["success"] == 0.0 and row["refused"] == 1.0 and p is None
+    row, _ = score_decision(lr, w, "none", d)
+    assert row["success"] == 1.0 and row["refused"] == 1.0
+
+
+def test_a_refused_instruction_never_moves_the_arm(fake_encoder, small_data, monkeypatch):
+    import ladybot.experiments.grasp as grasp
+    from ladybot.language.instructions import Instruction
+    from ladybot.sim.controller import ControllerConfig
+
+    def no_episode(*a, **k):
+        raise AssertionError("a refused instruction ran an episode")
+
+    class NoScene:
+        def __init__(self, *a, **k):
+            raise AssertionError("a refused instruction built a scene")
+
+    monkeypatch.setattr(grasp, "run_episode", no_episode)
+    monkeypatch.setattr(grasp, "Scene", NoScene)
+    lr = _grounded_fake_run(fake_encoder, _RefuseAll())
+    ins = [Instruction("linear", "what is the weather like", "user"), Instruction("none", "bring me coffee", "user")]
+    rows, episodes, scene, lat = grasp._run_rows(lr, small_data[0], "model", "none", ins, 2, 0, ControllerConfig(),
+                                                 None, False)
+    assert scene is None and lat == []
+    assert [e["outcome"] for e in episodes] == ["refused"] * 4
+    assert all(e["max_joint_speed"] == 0.0 and e["held"] is None for e in episodes)
+    assert [(r["success"], r["refused"]) for r in rows] == [(0.0, 1.0), (1.0, 1.0)]
+    p = grasp.LaDyNetPredictor(lr, "make tea")
+    with pytest.raises(LadybotError, match="refused"):
+        p.predict(np.zeros((3, 51, 3)), 0.1)
+
+
+def test_only_the_bag_variant_records_augmentation(tmp_path, fake_encoder):
+    eps = generate_episodes(TabletopDataConfig(episodes=2, seed=1))
+
+    def make(rng):
+        return tabletop_windows(eps.positions, eps.classes, rng, WindowConfig())
+
+    for v in ("bag", "no-bag", "no-language"):
+        cfg = resolve_config("tabletop", "quick", variant=v, epochs=1, batch_size=4096, device="cpu", threads=1)
+        train(tmp_path / v, make, load_bags("tabletop"), fake_encoder, cfg, {"name": "t"}, progress=False)
+        rec = json.loads((tmp_path / v / "config.json").read_text())["train"]
+        assert ("text_noise" in rec and "text_mix" in rec) == (v == "bag")
+    with pytest.raises(LadybotError, match="bag variant only"):
+        resolve_config("tabletop", "quick", variant="no-bag", text_noise=0.1)
+    with pytest.raises(LadybotError, match="unknown variant"):
+        resolve_config("hands", "quick", variant="grounded")
+
+
+# ------------------------------------------------------------------------------------- MiniLM
+@pytest.mark.slow
+def test_minilm_grounder_on_the_validation_sentences():
+    """The shipped setting, measured on validation (the set it was chosen on)."""
+    from ladybot.language.encoders import make_encoder
+    from ladybot.tasks.grounded import fit_run_grounder
+
+    g = fit_run_grounder(make_encoder("minilm"))
+    val = g.info["val"]
+    assert val["negation"] >= 0.95 and val["none"] >= 0.9 and val["valid_refused"] <= 0.02
+    assert all(val[c] >= 0.95 for c in BOX_CLASSES)
