@@ -54,6 +54,10 @@ NEGATION = re.compile(
     r"\b(?:not|never|without|no|nor|except|rather than|instead of|other than|no longer)\b|n't\b", re.IGNORECASE
 )
 """Negation cues; the scope is the rest of the sentence after the first cue."""
+QUALIFIED_RATIO = 0.5
+"""A sentence read as "the moving box" is read as box class ``b`` instead when
+``P(b) >= QUALIFIED_RATIO * P(moving)``: a motion word qualifies the generic one ("the linearly
+moving cube"). Every ratio in [0.1, 0.9] gives the same validation decisions; 0.5 is their middle."""
 NEGATE = {"linear": "circular", "circular": "linear", "moving": "rest", "rest": "moving", NONE: NONE}
 """What "not <label>" names among the three boxes."""
 
@@ -203,8 +207,19 @@ class Grounder:
         p = dict(zip(parts, self.probs(embed(parts)))) if parts else {}
         return [self._decide(t, p[t], None if s is None else (p.get(s[0]), p.get(s[1]))) for t, s in zip(texts, splits)]
 
+    @staticmethod
+    def _read(p: np.ndarray) -> tuple[str, float]:
+        """Label and probability of one part, a box class winning over a generic ``moving``
+        when it is at least ``QUALIFIED_RATIO`` as likely."""
+        label = LABELS[int(np.argmax(p))]
+        if label == "moving":
+            b = int(np.argmax(p[: len(BOX_CLASSES)]))
+            if p[b] >= QUALIFIED_RATIO * p[LABELS.index("moving")]:
+                return BOX_CLASSES[b], float(p[b])
+        return label, float(p.max())
+
     def _decide(self, text: str, whole: np.ndarray, neg: tuple[np.ndarray | None, np.ndarray | None] | None) -> Grounding:
-        label, conf, how = LABELS[int(np.argmax(whole))], float(whole.max()), "whole sentence"
+        (label, conf), how = self._read(whole), "whole sentence"
         if neg is not None:
             head, scope = neg
             s_label = LABELS[int(np.argmax(scope))] if scope is not None else NONE
@@ -212,9 +227,9 @@ class Grounder:
             if negated in BOX_CLASSES:
                 label, conf, how = negated, float(scope.max()), f"negation of {s_label}"
             else:
-                h_label = LABELS[int(np.argmax(head))] if head is not None else NONE
+                h_label, h_conf = self._read(head) if head is not None else (NONE, 0.0)
                 if h_label in BOX_CLASSES:
-                    label, conf, how = h_label, float(head.max()), f"words before the negation ({h_label})"
+                    label, conf, how = h_label, h_conf, f"words before the negation ({h_label})"
                 else:
                     label, how = (negated if negated == "moving" else h_label), f"negation of {s_label}"
                     conf = float(scope.max()) if scope is not None else 0.0
