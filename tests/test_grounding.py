@@ -29,11 +29,13 @@ from ladybot.language.grounding import (
 )
 from ladybot.language.instructions import load_bags, read_instruction_file
 from ladybot.model.ladynet import ModelSpec, build_model
+from ladybot.predictors.network import LoadedRun
 from ladybot.tasks.grounded import decide, grounded_bags, score_decision
-from ladybot.tasks.tabletop import LoadedRun
-from ladybot.training.loop import resolve_config, train
+from ladybot.training.config import resolve_config
+from ladybot.training.loop import train
 from ladybot.training.runs import Run
-from ladybot.windows.base import WindowConfig, tabletop_windows
+from ladybot.windows.base import TABLETOP_WINDOW
+from ladybot.windows.tabletop import tabletop_windows
 
 torch.set_num_threads(1)
 
@@ -165,8 +167,9 @@ def _grounded_fake_run(encoder, grounder: Grounder) -> LoadedRun:
     model = build_model(spec)
     model.fitted.fill_(1.0)
     canon = grounded_bags().canonical
-    run = Run(Path("fake-run"), {"train": {"variant": "grounded"}, "canonical": canon}, model.eval(), torch.device("cpu"))
-    return LoadedRun(run, WindowConfig(), encoder, BOX_CLASSES, grounder)
+    run = Run(Path("fake-run"), {"train": {"language": {"variant": "grounded"}}, "canonical": canon}, model.eval(),
+              torch.device("cpu"))
+    return LoadedRun(run, TABLETOP_WINDOW, encoder, BOX_CLASSES, "tabletop", grounder)
 
 
 def test_a_grounded_instruction_reaches_the_network_as_its_class_prototype(fake_encoder):
@@ -180,12 +183,12 @@ def test_a_grounded_instruction_reaches_the_network_as_its_class_prototype(fake_
 def test_eval_rows_count_refusals(fake_encoder):
     lr = _grounded_fake_run(fake_encoder, _RefuseAll())
     eps = generate_episodes(TabletopDataConfig(episodes=2, seed=2))
-    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(0), WindowConfig(), n_classes=3)
+    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(0), TABLETOP_WINDOW, n_classes=3)
     d = decide(lr, ["anything at all"])[0]
     assert d.refused
-    row, p = score_decision(lr, w, "linear", d)
+    row, p = score_decision(lr, w, 0, d)
     assert row["success"] == 0.0 and row["refused"] == 1.0 and p is None
-    row, _ = score_decision(lr, w, "none", d)
+    row, _ = score_decision(lr, w, None, d)
     assert row["success"] == 1.0 and row["refused"] == 1.0
 
 
@@ -216,16 +219,11 @@ def test_a_refused_instruction_never_moves_the_arm(fake_encoder, small_data, mon
         p.predict(np.zeros((3, 51, 3)), 0.1)
 
 
-def test_only_the_bag_variant_records_augmentation(tmp_path, fake_encoder):
-    eps = generate_episodes(TabletopDataConfig(episodes=2, seed=1))
-
-    def make(rng):
-        return tabletop_windows(eps.positions, eps.classes, rng, WindowConfig())
-
+def test_only_the_bag_variant_records_augmentation(tmp_path, fake_encoder, small_data):
     for v in ("bag", "no-bag", "no-language"):
         cfg = resolve_config("tabletop", "quick", variant=v, epochs=1, batch_size=4096, device="cpu", threads=1)
-        train(tmp_path / v, make, load_bags("tabletop"), fake_encoder, cfg, {"name": "t"}, progress=False)
-        rec = json.loads((tmp_path / v / "config.json").read_text())["train"]
+        train("tabletop", small_data[0], tmp_path / v, cfg, encoder=fake_encoder, progress=False)
+        rec = json.loads((tmp_path / v / "config.json").read_text())["train"]["language"]
         assert ("text_noise" in rec and "text_mix" in rec) == (v == "bag")
     with pytest.raises(LadybotError, match="bag variant only"):
         resolve_config("tabletop", "quick", variant="no-bag", text_noise=0.1)

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ladybot.errors import LadybotError
-from ladybot.evaluation.metrics import Prediction, predict, score
+from ladybot.evaluation.metrics import score
 from ladybot.language.grounding import (
     BOX_CLASSES,
     NONE,
@@ -38,7 +38,8 @@ from ladybot.language.grounding import (
     load_sentences,
     save_grounder,
 )
-from ladybot.language.instructions import Instruction, InstructionBags, load_bags
+from ladybot.language.instructions import Instruction, InstructionBags, load_bags, read_instruction_file
+from ladybot.tasks.tabletop import TabletopTask
 from ladybot.windows.base import Windows
 
 VARIANT = "grounded"
@@ -124,20 +125,20 @@ def decide(lr, texts: Sequence[str]) -> list[Decision]:
     return out
 
 
-def score_decision(lr, w: Windows, cls: str, d: Decision) -> tuple[dict, Prediction | None]:
-    """One evaluation row for an instruction of class ``cls`` (``BOX_CLASSES`` or ``none``).
+def score_decision(lr, w: Windows, ci: int | None, d: Decision):
+    """One evaluation row for an instruction naming class index ``ci`` of ``w`` (None: ``none``).
 
-    ``w`` holds three classes (``n_classes = 3``). A refused valid instruction fails every
-    window; a ``none`` instruction succeeds exactly when refused.
+    A refused valid instruction fails every window (``success`` 0, no pose); a ``none``
+    instruction succeeds exactly when refused. Returns ``(row, prediction or None)``.
     """
-    n = int(len(w)) if cls == NONE else int(w.valid[:, BOX_CLASSES.index(cls)].sum())
+    n = int(len(w)) if ci is None else int(w.valid[:, ci].sum())
     if d.refused:
-        return {"success": float(cls == NONE), "pose_error_m": None, "n": n, "refused": 1.0,
+        return {"success": float(ci is None), "pose_error_m": None, "n": n, "refused": 1.0,
                 "refusal_reason": d.reason}, None
-    p = predict(lr.run.model, w, d.embedding, lr.run.device)
-    if cls == NONE:
+    p = lr.predict(w, d.embedding)
+    if ci is None:
         return {"success": 0.0, "pose_error_m": None, "n": n, "refused": 0.0}, p
-    row = {**score(w, BOX_CLASSES.index(cls), p), "refused": 0.0}
+    row = {**score(w, ci, p), "refused": 0.0}
     if d.grounded_as is not None:
         row["grounded_as"] = d.grounded_as
     return row, p
@@ -162,7 +163,7 @@ def language_rows(lr, w: Windows, instructions: Sequence[Instruction]) -> list[d
         if key is not None and (ins.cls, key) in cache:
             row = cache[(ins.cls, key)]
         else:
-            row, _ = score_decision(lr, w, ins.cls, d)
+            row, _ = score_decision(lr, w, None if ins.cls == NONE else BOX_CLASSES.index(ins.cls), d)
             if key is not None:
                 cache[(ins.cls, key)] = row
         rows.append({"class": ins.cls, "instruction_id": ins.id, "instruction": ins.text,
@@ -188,3 +189,44 @@ def language_summary(rows: Sequence[dict]) -> dict:
     return {k: {"selection": float(np.mean([r["success"] for r in v])), "refused": float(np.mean([r["refused"] for r in v])),
                 "min_selection": float(np.min([r["success"] for r in v])), "sentences": len(v)}
             for k, v in groups.items()}
+
+
+class GroundedTabletopTask(TabletopTask):
+    """The table-top task as the grounded variant sees it: three nameable boxes, and
+    instructions of class ``none`` (to be refused) in evaluation files."""
+
+    classes = BOX_CLASSES
+    instruction_classes = (*BOX_CLASSES, NONE)
+
+    def bags(self, bag_file: str | Path | None = None) -> InstructionBags:
+        if bag_file is not None:
+            raise LadybotError("--bag goes with the bag and no-bag variants; the grounded variant reads grounding.tsv")
+        return grounded_bags()
+
+    def eval_instructions(self, instructions=None, **options) -> list[Instruction]:
+        if isinstance(instructions, (str, Path)):
+            return read_instruction_file(instructions, self.instruction_classes)
+        return super().eval_instructions(instructions, **options)
+
+    def prepare_run(self, run_dir: Path, encoder) -> dict:
+        return {"grounding": prepare_run(run_dir, encoder)}
+
+    def for_variant(self, variant: str):
+        return self
+
+
+def evaluate_language(run_dir: str | Path, data: str | Path, device: str = "auto", noise: float | None = None) -> dict:
+    """Selection and refusal of a table-top run (any variant) on Table 1's NI sentences and our
+    test sentences, on the fixed test windows: ``{"rows": [...], "summary": {group: ...}}``."""
+    from ladybot.predictors.network import open_run
+    from ladybot.tasks.base import Fold
+
+    task = TabletopTask()
+    lr = open_run(run_dir, task.name, device)
+    dataset = task.load(data)
+    task.check_hash(dataset, lr.config["task"]["data_hash"], data)
+    sigma = lr.spec.noise_sigma if noise is None else noise
+    w, _ = task.eval_windows(dataset, Fold(None), lr.spec, sigma)
+    rows = language_rows(lr, w, language_sentences())
+    return {"rows": rows, "summary": language_summary(rows), "variant": lr.config["train"]["language"]["variant"],
+            "noise_sigma_m": sigma, "test_windows": len(w)}

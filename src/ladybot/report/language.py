@@ -1,0 +1,77 @@
+"""The language table: per class and sentence set, selection and refusal, variant beside variant.
+
+Read from the ``language`` part of the table-top evaluation stages (``tasks.grounded.
+evaluate_language``): Table 1's NI sentences per class, our held-out test sentences per class
+(linear, circular, rest, none), their negations, and all valid ones. For a ``none`` group the
+selection column is the share refused (refusing is right); for the others a refusal is a miss.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+GROUPS = ("paper NI linear", "paper NI circular", "test linear", "test circular", "test rest", "test negation",
+          "test none", "test valid (all)")
+ORDER = ("bag", "no-bag", "grounded")
+AUGMENTATION_NOTE = (
+    "Augmentation: only `bag` is augmented: with probability `text_mix` a data point's instruction "
+    "embedding is a random convex mix (Dirichlet(1)) of its class's bag embeddings, then N(0, `text_noise`) "
+    "noise per dimension is added and the vector re-normalised (the run's `config.json` records both). "
+    "`no-bag`, `no-language` and `grounded` see unaugmented embeddings (their configs carry no augmentation "
+    "fields); `grounded` sees only each class's canonical embedding, whatever words the user gives, after "
+    "the text-side grounder has mapped the words to a class or refused them."
+)
+
+
+def language_table(summaries: dict[str, dict]) -> str:
+    """``summaries[variant][group] = {"selection", "refused", "min_selection", "sentences"}``."""
+    vs = [v for v in ORDER if v in summaries] + [v for v in summaries if v not in ORDER]
+    head = "| sentences | n | " + " | ".join(f"{v} sel. | {v} refused" for v in vs) + " |"
+    lines = [head, "|---|---|" + "---|---|" * len(vs)]
+    for g in GROUPS:
+        cells, n = [], None
+        for v in vs:
+            s = summaries[v].get(g)
+            if s is None:
+                cells.append("– | –")
+                continue
+            n = s["sentences"]
+            cells.append(f"{s['selection']:.3f} (min {s['min_selection']:.2f}) | {s['refused']:.3f}")
+        if n is not None:
+            lines.append(f"| {g} | {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _mean_summary(items: list[dict]) -> dict:
+    out = {}
+    for g in items[0]:
+        out[g] = {k: float(np.mean([it[g][k] for it in items])) for k in ("selection", "refused")}
+        out[g]["min_selection"] = float(np.min([it[g]["min_selection"] for it in items]))
+        out[g]["sentences"] = items[0][g]["sentences"]
+    return out
+
+
+def language_section(out, cfg, outcomes: dict) -> str:
+    """The report's language section from the table-top evaluation stages (empty without them)."""
+    by: dict[str, list[dict]] = {}
+    for oc in outcomes.values():
+        m = oc.manifest
+        if not m or not m.get("function", "").endswith(":evaluate") or m["config"].get("task") != "tabletop":
+            continue
+        lang = m["result"].get("language")
+        if lang:
+            by.setdefault(m["config"].get("variant"), []).append(lang["summary"])
+    if not by:
+        return ""
+    return "\n".join([
+        "### Language: which box the words name, and what is refused",
+        "",
+        "Per sentence group: mean selection success over the sentences (its minimum in brackets) and the "
+        "share of sentences refused, on the fixed test windows. Our test sentences were written before "
+        "anything was measured and never used to tune; `none` rows count a refusal as success. The paper's "
+        "variants cannot name the box at rest nor refuse.",
+        "",
+        language_table({v: _mean_summary(s) for v, s in by.items()}),
+        "",
+        AUGMENTATION_NOTE,
+    ])
