@@ -19,9 +19,12 @@ import torch
 
 from ladybot.language.grounding import load_sentences
 from ladybot.language.instructions import Instruction
+from ladybot.predictors.network import open_run
+from ladybot.tasks.base import Fold
 from ladybot.tasks.grounded import language_rows
-from ladybot.tasks.tabletop import open_run, test_windows, train_tabletop
-from ladybot.training.loop import resolve_config
+from ladybot.tasks.tabletop import TabletopTask
+from ladybot.training.config import resolve_config
+from ladybot.training.loop import train
 
 
 def main() -> None:
@@ -38,10 +41,11 @@ def main() -> None:
     rows = []
     for level in (float(x) for x in a.levels.split(",")):
         run = Path(a.runs) / f"bag-noise-{level:g}"
-        train_tabletop(a.data, run, resolve_config("tabletop", "quick", variant="bag", text_noise=level, threads=1,
-                                                   device="cpu"), progress=False)
-        lr = open_run(run, "cpu")
-        _, w = test_windows(a.val_data, lr.wcfg, lr.wcfg.noise_sigma)
+        train("tabletop", a.data, run, resolve_config("tabletop", "quick", variant="bag", text_noise=level, threads=1,
+                                                      device="cpu"), progress=False)
+        lr = open_run(run, "tabletop", "cpu")
+        task = TabletopTask()
+        w, _ = task.eval_windows(task.load(a.val_data), Fold(None), lr.spec, lr.spec.noise_sigma)
         res = language_rows(lr, w, val)
         out = {"text_noise": level}
         for kind in ("plain", "negation"):

@@ -38,8 +38,8 @@ def grounded_run(trained):
 
 def test_the_default_variant_is_grounded_and_refuses_what_it_does_not_understand(trained, grounded_run, capsys):
     conf = json.loads((grounded_run / "config.json").read_text())
-    assert conf["train"]["variant"] == "grounded" and conf["classes"] == ["linear", "circular", "rest"]
-    assert "text_noise" not in conf["train"] and (grounded_run / "grounder.json").exists()
+    assert conf["train"]["language"]["variant"] == "grounded" and conf["classes"] == ["linear", "circular", "rest"]
+    assert "text_noise" not in conf["train"]["language"] and (grounded_run / "grounder.json").exists()
     base = ["predict", "--run", str(grounded_run), "--data", str(trained / "data"), "--episode", "0",
             "--frame", "120", "--lookahead", "0.25", "--device", "cpu", "--instruction"]
     assert main([*base, "What is the weather like today"]) == 0
@@ -62,10 +62,10 @@ def test_eval_json_has_the_documented_keys(trained, capsys):
     assert main(["eval", "tabletop", "--run", str(trained / "run"), "--data", str(trained / "data"), "--json",
                  "--device", "cpu"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"rows", "switch_rate", "reference", "config", "refusal"}
+    assert set(out) == {"rows", "switch_rate", "reference", "config"}
     assert len(out["rows"]) == 10
     assert set(out["rows"][0]) == {"class", "instruction_id", "instruction", "success", "pose_error_m", "n", "refused"}
-    assert out["refusal"]["grounded"] is False and all(r["refused"] == 0.0 for r in out["rows"])
+    assert out["config"]["refusal"] is None and all(r["refused"] == 0.0 for r in out["rows"])
     assert [r["instruction_id"] for r in out["rows"][:5]] == ["canonical", "NI1", "NI2", "NI3", "NI4"]
     assert set(out["reference"]["circular"]) == {"constant_velocity_m", "model_fit_m"}
     assert set(out["switch_rate"]) == {"canonical", "NI1", "NI2", "NI3", "NI4"}

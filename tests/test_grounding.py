@@ -242,3 +242,43 @@ def test_minilm_grounder_on_the_validation_sentences():
     val = g.info["val"]
     assert val["negation"] >= 0.95 and val["none"] >= 0.9 and val["valid_refused"] <= 0.02
     assert all(val[c] >= 0.95 for c in BOX_CLASSES)
+
+
+# ------------------------------------------------------------------------------------- hands
+def test_hand_runs_refuse_words_that_name_neither_action():
+    from conftest import FakeEncoder
+
+    from ladybot.language.action_refusal import fit_action_refuser
+
+    enc = FakeEncoder(dim=256)  # random but fixed embeddings: the training sentences are separable
+    r = fit_action_refuser(enc)
+    spec = ModelSpec(pose_features=20 * 63, embed_dim=enc.dim, n_select=2, out_dim=63, hidden=(8,), window=20)
+    run = Run(Path("fake-hands"), {"train": {"language": {"variant": "bag"}}}, build_model(spec).eval(), torch.device("cpu"))
+    lr = LoadedRun(run, TABLETOP_WINDOW, enc, ("high_five", "toast_wine"), "hands", r)
+    yes, no = decide(lr, ["Slap me a high five", "Wave goodbye"])  # both training sentences
+    assert not yes.refused and np.array_equal(yes.embedding, enc.encode(["Slap me a high five"])[0])
+    assert no.refused and no.embedding is None and "neither action" in no.reason
+
+
+def test_the_hand_control_scores_each_window_under_the_other_actions_words():
+    from ladybot.predictors.network import Prediction
+    from ladybot.tasks.base import Fold, FoldEval
+    from ladybot.tasks.hands import other_words_control
+    from ladybot.windows.base import Windows
+
+    b = 4  # windows 0, 1: high five; 2, 3: toast
+    valid = np.array([[1, 0], [1, 0], [0, 1], [0, 1]], bool)
+    w = Windows(x=np.zeros((b, 1, 20, 63), np.float32), lookahead_s=np.ones(b, np.float32), valid=valid,
+                label=np.tile([0, 1], (b, 1)), target=np.zeros((b, 2, 63), np.float32), future=np.zeros((b, 2, 63)),
+                anchor=np.zeros((b, 1, 63)), episode=np.zeros(b, np.int64), frame=np.zeros(b, np.int64),
+                lookahead=np.ones(b, np.int64))
+
+    def pred(choice):
+        return Prediction(np.eye(2)[choice], np.array(choice), np.zeros((b, 63)))
+
+    follows_words = {("canonical", "high_five"): pred([0, 0, 0, 0]), ("canonical", "toast_wine"): pred([1, 1, 1, 1])}
+    e = FoldEval(Fold("1"), w, [], follows_words, {}, {})
+    assert other_words_control(e, ("high_five", "toast_wine")) == (0.0, 0.0)
+    follows_hand = {k: pred([0, 0, 1, 1]) for k in follows_words}
+    e = FoldEval(Fold("1"), w, [], follows_hand, {}, {})
+    assert other_words_control(e, ("high_five", "toast_wine"))[0] == 1.0

@@ -119,6 +119,8 @@ def evaluate(
         "seed": train["runtime"]["seed"],
         "encoder": first.config["encoder"],
         "noise_sigma_m": sigma,
+        "refusal": None if first.grounder is None else {"method": first.grounder.method,
+                                                         "threshold": first.grounder.threshold},
         "eval_seed": task.eval_seed,
         "window": index["window"],
         "train": train,

@@ -173,4 +173,4 @@ def open_run(
     from ladybot.tasks.grounded import run_grounder
 
     return LoadedRun(run, spec, enc, tuple(run.config["classes"]), tcfg.get("name", ""),
-                     run_grounder(run.path, run.config))
+                     run_grounder(run.path, run.config, enc))

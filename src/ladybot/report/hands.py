@@ -23,6 +23,15 @@ FIGURE_FRAMES = (20, 30, 40, 50)
 VARIANT_ROWS = (("bag", "w instruction bag"), ("no-bag", "w/o instruction bag"),
                 ("no-language", "not using language"))
 
+RECOGNITION_NOTE = (
+    "Recognition is given by the instruction: every test window is scored with its own action's "
+    "words, as in the paper, so a model that follows the words recognises 100 % whatever the hand "
+    "does. The row \"control: other action's words\" scores each window under the OTHER action's "
+    "canonical instruction: its recognition is the share of windows where the pick is still the "
+    "window's own action (0 when the words alone decide), its pose error that of the window's own "
+    "hand under the wrong words. The hand task has no refusal of its own: its runs always name one "
+    "of the two actions (refusal is the grounded table-top variant's)."
+)
 UNIT_NOTE = (
     "Pose error: MPJPE, the mean over the 21 joints of the Euclidean distance between the "
     "predicted absolute joint (reference wrist at frame k + predicted offset) and the true joint "
@@ -97,6 +106,8 @@ def hands_report(results_by_variant: dict[str, dict], figure: str | None = None)
         table7(results_by_variant),
         "",
         UNIT_NOTE,
+        "",
+        RECOGNITION_NOTE,
         "",
     ]
     extra = {g for r in results_by_variant.values() for g in r["table7"]} - {

@@ -150,7 +150,7 @@ class TaskBase:
         if instructions is None:
             return self.bags().evaluation_set()
         if isinstance(instructions, (str, Path)):
-            return read_instruction_file(instructions, self.classes)
+            return read_instruction_file(instructions, getattr(self, "instruction_classes", self.classes))
         return list(instructions)
 
     # ------------------------------------------------------------------ command line

@@ -84,9 +84,15 @@ def prepare_run(run_dir: str | Path, encoder) -> dict:
     return {"method": g.method, "l2": g.l2, "file": GROUNDER_FILE}
 
 
-def run_grounder(run_dir: str | Path, config: dict) -> Grounder | None:
-    """The saved grounder of a grounded run (None for the other variants)."""
-    if config.get("train", {}).get("variant") != VARIANT:
+def run_grounder(run_dir: str | Path, config: dict, encoder=None):
+    """The saved grounder of a grounded run; the action refuser of a hand run with words
+    (:mod:`ladybot.language.action_refusal`); None for the table-top paper variants."""
+    variant = config.get("train", {}).get("language", {}).get("variant")
+    if config.get("task", {}).get("name") == "hands" and encoder is not None and variant != "no-language":
+        from ladybot.language.action_refusal import fit_action_refuser
+
+        return fit_action_refuser(encoder)
+    if variant != VARIANT:
         return None
     return load_grounder(Path(run_dir) / GROUNDER_FILE)
 
@@ -114,6 +120,10 @@ def decide(lr, texts: Sequence[str]) -> list[Decision]:
     grounder = getattr(lr, "grounder", None)
     if grounder is None:
         return [Decision(t, e, False, "") for t, e in zip(texts, lr.embed(list(texts)))]
+    if getattr(grounder, "refuse_only", False):  # hands: the words' own embedding, or a refusal
+        gs = grounder.ground(texts, lr.encoder.encode)
+        return [Decision(t, None if g.refused else e, g.refused, g.reason, None, g.confidence)
+                for t, e, g in zip(texts, lr.embed(list(texts)), gs)]
     canon = lr.run.config["canonical"]
     protos = dict(zip(lr.classes, lr.embed([canon[c] for c in lr.classes])))
     out = []

@@ -103,6 +103,28 @@ def hand_references(w: Windows, classes: Sequence[str]) -> dict[str, dict[str, f
     return out
 
 
+CONTROL = "control: other action's words"
+"""Table 7 control row: each test window scored under the OTHER action's canonical instruction."""
+
+
+def other_words_control(e: FoldEval, classes: Sequence[str]) -> tuple[float, float] | None:
+    """One fold's control: recognition = share of windows of action ``a`` whose pick is ``a``
+    when the words name the other action (0 when the words alone decide), and the pose error
+    (mm) of the window's own hand under those words; means over the actions. None without the
+    canonical predictions of every class."""
+    recs, errs = [], []
+    for ai in range(len(classes)):
+        other = [c for c in classes if c != classes[ai]]
+        p = e.predictions.get(("canonical", other[0])) if len(other) == 1 else None
+        if p is None:
+            return None
+        m = e.windows.valid[:, ai]
+        w = e.windows.take(m)
+        recs.append(float(np.mean(p.choice[m] == w.label[:, ai])))
+        errs.append(1000.0 * float(pose_errors(w.anchor_for(p.choice[m]) + p.offset[m], w.future[:, ai]).mean()))
+    return float(np.mean(recs)), float(np.mean(errs))
+
+
 def _group(iid: str) -> str:
     if iid == "canonical":
         return "canonical"
@@ -119,6 +141,8 @@ class HandsTask(TaskBase):
     name = "hands"
     title = "Hand actions (F-PHAB layout)"
     classes = ACTIONS
+    instruction_classes = (*ACTIONS, "none")
+    """An evaluation file may hold words that name neither action (class none: to be refused)."""
     window = HANDS_WINDOW
     eval_seed = EVAL_SEED
     profiles = {"paper": {"lr": 1e-5, "epochs": 100}, "quick": {"lr": 1e-3, "epochs": 15}}
@@ -188,7 +212,8 @@ class HandsTask(TaskBase):
         variant = context["variant"]
         fold_rows = [{"fold": e.meta["fold"], "variant": variant, "instruction_id": r["instruction_id"],
                       "class": r["class"], "instruction": r["instruction"], "recognition": r["success"],
-                      "pose_error_mm": 1000.0 * r["pose_error_m"], "n": r["n"]} for e in evals for r in e.rows]
+                      "pose_error_mm": float("nan") if r["pose_error_m"] is None else 1000.0 * r["pose_error_m"],
+                      "refused": r.get("refused", 0.0), "n": r["n"]} for e in evals for r in e.rows]
         keys = list(dict.fromkeys((r["instruction_id"], r["class"], r["instruction"]) for r in evals[0].rows))
         rows = []
         for iid, cls, text in keys:
@@ -197,6 +222,7 @@ class HandsTask(TaskBase):
             err, err_sd = mean_std([r["pose_error_mm"] for r in mine])
             rows.append({"variant": variant, "instruction_id": iid, "class": cls, "instruction": text,
                          "recognition": rec, "pose_error_mm": err, "n": sum(r["n"] for r in mine),
+                         "refused": float(np.mean([r["refused"] for r in mine])),
                          "recognition_std": rec_sd, "pose_error_mm_std": err_sd, "folds": len(mine)})
         folds = [e.meta["fold"] for e in evals]
         table7 = {}
@@ -206,6 +232,12 @@ class HandsTask(TaskBase):
             err, err_sd = mean_std([np.mean([r["pose_error_mm"] for r in f]) for f in per_fold])
             table7[g] = {"recognition": rec, "recognition_std": rec_sd, "pose_error_mm": err,
                          "pose_error_mm_std": err_sd, "rows_per_fold": len(per_fold[0])}
+        control = [c for c in (other_words_control(e, self.classes) for e in evals) if c is not None]
+        if control:
+            rec, rec_sd = mean_std([c[0] for c in control])
+            err, err_sd = mean_std([c[1] for c in control])
+            table7[CONTROL] = {"recognition": rec, "recognition_std": rec_sd, "pose_error_mm": err,
+                               "pose_error_mm_std": err_sd, "rows_per_fold": len(self.classes)}
         reference = {}
         for key in ("constant_velocity", "last_pose"):
             per_fold = [1000.0 * np.mean([e.references[c][f"{key}_m"] for c in self.classes]) for e in evals]
