@@ -34,8 +34,10 @@ import numpy as np
 import pybullet as pb
 
 import ladybot
-from ladybot.sim.scene import HOME, TOOL_DOWN, WORKSPACE_X, WORKSPACE_Y, Scene
+from ladybot.sim.arm import HOME, TOOL_DOWN
+from ladybot.sim.scene import Scene
 from ladybot.sim.ur5_ik import UR5Kinematics, all_solutions, inverse_kinematics, nearest_solution
+from ladybot.sim.world import WORKSPACE_X, WORKSPACE_Y
 
 
 def path_targets(n: int, seed: int = 0) -> np.ndarray:
@@ -124,17 +126,17 @@ def main() -> None:
         for p in targets:
             pb_seeds.append(q_pb)
             scene._set_twin(q_pb)
-            q_pb = scene.solve_ik(p)
+            q_pb = scene.arm.solve_ik(p)
             theirs.append(q_pb)
         theirs = np.array(theirs)
 
         def solve(p, s):
             scene._set_twin(s)
-            scene.solve_ik(p)
+            scene.arm.solve_ik(p)
 
         def one_call(p, s):
             scene._set_twin(s)
-            pb.calculateInverseKinematics(scene._twin, scene.arm.cup_link, p.tolist(), TOOL_DOWN,
+            pb.calculateInverseKinematics(scene.arm._twin, scene.arm.cup_link, p.tolist(), TOOL_DOWN,
                                           maxNumIterations=10, residualThreshold=1e-5,
                                           physicsClientId=scene._ik_client)
 
