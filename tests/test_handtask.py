@@ -139,7 +139,13 @@ def _check_result(res: dict, folds: list[int]) -> None:
     for r in res["rows"]:
         assert {"variant", "instruction_id", "class", "instruction", "recognition",
                 "pose_error_mm", "n"} <= set(r)
-        assert 0.0 <= r["recognition"] <= 1.0 and 0.0 < r["pose_error_mm"] < 500.0
+        assert 0.0 <= r["recognition"] <= 1.0
+        if r["refused"] == 0.0:  # a refused row has no pose (the fake encoder's unseen sentences)
+            assert 0.0 < r["pose_error_mm"] < 500.0
+        else:
+            assert np.isnan(r["pose_error_mm"]) and r["recognition"] == 0.0
+        if r["instruction_id"] == "canonical":
+            assert r["refused"] == 0.0
     ids = [r["instruction_id"] for r in res["rows"]]
     assert ids == ["canonical", "NI1", "NI2", "NI3"] * 2
     assert res["reference"]["constant_velocity"]["pose_error_mm"] > 0

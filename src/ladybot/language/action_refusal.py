@@ -63,13 +63,13 @@ def _hand_sentences() -> list[tuple[str, str, str]]:
     return out
 
 
-_CACHE: dict[str, ActionRefuser] = {}
+_CACHE: dict[tuple[str, int], ActionRefuser] = {}
 
 
 def fit_action_refuser(encoder, l2: float = 1e-5) -> ActionRefuser:
     """The hand task's refuser for ``encoder`` (fitted once per encoder key in a process)."""
-    if encoder.key in _CACHE:
-        return _CACHE[encoder.key]
+    if (encoder.key, encoder.dim) in _CACHE:
+        return _CACHE[(encoder.key, encoder.dim)]
     bags = load_bags("hands")
     labels = (*bags.classes, NONE)
     rows = [(c, t) for c in bags.classes for t in bags.train[c]]
@@ -81,7 +81,7 @@ def fit_action_refuser(encoder, l2: float = 1e-5) -> ActionRefuser:
     r = ActionRefuser(labels, w, b, 0.0)
     val = [(c, t) for s, c, t in _hand_sentences() if s == "val"]
     r.threshold = _calibrate(r, val, encoder.encode)
-    _CACHE[encoder.key] = r
+    _CACHE[(encoder.key, encoder.dim)] = r
     return r
 
 
