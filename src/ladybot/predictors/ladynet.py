@@ -13,7 +13,7 @@ from ladybot.data.episodes import TARGET_CLASSES
 from ladybot.errors import LadybotError
 from ladybot.language.instructions import Instruction
 from ladybot.predictors.base import register_predictor
-from ladybot.predictors.network import LoadedRun
+from ladybot.predictors.network import LoadedRun, check_finite_output
 from ladybot.sim.episode import WINDOW
 from ladybot.windows.tabletop import observed_to_input
 
@@ -86,6 +86,7 @@ class LaDyNetPredictor:
             logits, off = self.model.predict(pose, la, self.embedding)
             probs = torch.softmax(logits, dim=1)[0].cpu().numpy().astype(np.float64)
             offset = off[0].cpu().numpy().astype(np.float64)
+        check_finite_output(probs, offset)  # never drive the arm towards NaN
         choice = int(np.argmax(probs))
         return probs, observed[choice, -1] + offset
 

@@ -9,6 +9,7 @@ import numpy as np
 from ladybot.data.fphab import PARENTS, POSE_DIM, leave_one_subject_out, load_fphab
 from ladybot.errors import LadybotError
 from ladybot.evaluation.metrics import pose_errors
+from ladybot.io import write_figure
 from ladybot.language.instructions import load_bags
 from ladybot.predictors.network import open_run
 from ladybot.report import paper
@@ -234,8 +235,7 @@ def figure4(
                  fontsize=10)
     fig.tight_layout()
     out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    write_figure(out, fig, dpi=110)
     plt.close(fig)
     return {
         "png": str(out), "instruction": text, "recognised": recognised,
