@@ -36,7 +36,7 @@ def trained(tmp_path_factory):
     d = tmp_path_factory.mktemp("faults-cli")
     assert main(["data", "tabletop", "--out", str(d / "data"), "--episodes", "10", "--seed", "1"]) == 0
     assert main(["train", "tabletop", "--data", str(d / "data"), "--out", str(d / "run"), "--profile", "quick",
-                 "--epochs", "1", "--device", "cpu", "--threads", "1"]) == 0
+                 "--epochs", "1", "--device", "cpu", "--threads", "1", "--variant", "bag"]) == 0
     return d
 
 

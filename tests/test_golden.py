@@ -17,11 +17,14 @@ from ladybot.cli import main
 GOLDEN = Path(__file__).parent / "fixtures" / "golden"
 VOLATILE = {"config", "step_latency", "step_latency_median_s", "wall_s", "figure", "figure4"}
 """Keys that hold paths, versions or timings: everything else must be equal."""
+ADDED = {"refused", "control: other action's words"}
+"""Keys issue 9 added beside the recorded figures (refusal shares, the hand control row); the
+recorded figures themselves must still be equal."""
 
 
 def _numbers(obj):
     if isinstance(obj, dict):
-        return {k: _numbers(v) for k, v in obj.items() if k not in VOLATILE}
+        return {k: _numbers(v) for k, v in obj.items() if k not in VOLATILE | ADDED}
     if isinstance(obj, list):
         return [_numbers(v) for v in obj]
     return obj
@@ -38,7 +41,7 @@ def test_tabletop_eval_and_grasp_unchanged(tmp_path, capsys):
     d, r = str(tmp_path / "d"), str(tmp_path / "r")
     assert main(["data", "tabletop", "--out", d, "--episodes", "10", "--seed", "3"]) == 0
     assert main(["train", "tabletop", "--data", d, "--out", r, "--profile", "quick", "--epochs", "2", "--seed", "1",
-                 "--device", "cpu", "--threads", "1"]) == 0
+                 "--device", "cpu", "--threads", "1", "--variant", "bag"]) == 0  # the paper's variant, as recorded
     ev = _run_json(capsys, ["eval", "tabletop", "--run", r, "--data", d, "--json", "--device", "cpu"])
     assert _numbers(ev) == _numbers(json.loads((GOLDEN / "eval.json").read_text()))
     for mode, name in (("model", "grasp.json"), ("gt", "grasp_gt.json")):
