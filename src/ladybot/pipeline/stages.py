@@ -17,8 +17,9 @@ from ladybot.io import write_json
 from ladybot.lock import folder_lock
 from ladybot.pipeline.engine import Graph, Job, check_out, run_graph
 
-GRASP_SEQUENCES = 10
-"""Grasp sequences per class and column, as in the paper (both profiles)."""
+GRASP_SEQUENCES = {"quick": 10, "paper": 100}
+"""Grasp sequences per class and column by profile: the paper ran 10 (10/10 is still compatible
+with a true rate of 0.72); the paper profile runs 100, whose Wilson intervals are about +-0.05."""
 
 
 def _stage(name: str) -> str:
@@ -192,7 +193,8 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
                         options=task.reproduce_eval_options)), (tr.name, data_job.name)))
                 if grasp_here and v not in ("no-language", "grounded"):  # Tables 3 and 5: the paper's models
                     g.add(Job(f"grasp-{v}-s{s}", _stage("grasp"), asdict(GraspStage(
-                        v, s, tr.name, data_job.name, with_gt=v == "bag", sequences=cfg.sequences or GRASP_SEQUENCES,
+                        v, s, tr.name, data_job.name, with_gt=v == "bag",
+                        sequences=cfg.sequences or GRASP_SEQUENCES[cfg.profile],
                         device=cfg.device, figure=v == "bag" and s == 0)), (tr.name, data_job.name)))
     return g
 
