@@ -65,7 +65,7 @@ TIMING_KEYS = {"median_ms", "p99_ms", "step_latency_median_s", "wall_s"}
 def _untimed(obj):
     """The object without timing/latency fields (they vary run to run); config stays compared."""
     if isinstance(obj, dict):
-        return {k: _untimed(v) for k, v in obj.items() if k not in TIMING_KEYS}
+        return {k: _untimed(v) for k, v in obj.items() if k not in TIMING_KEYS | ADDED}
     if isinstance(obj, list):
         return [_untimed(v) for v in obj]
     return obj
@@ -78,7 +78,7 @@ def test_grasp_unchanged(tmp_path, monkeypatch, capsys) -> None:
     monkeypatch.chdir(tmp_path)
     assert main(["data", "tabletop", "--out", "d", "--episodes", "10", "--seed", "3"]) == 0
     assert main(["train", "tabletop", "--data", "d", "--out", "r", "--profile", "quick", "--epochs", "2",
-                 "--seed", "1", "--device", "cpu", "--threads", "1"]) == 0
+                 "--seed", "1", "--device", "cpu", "--threads", "1", "--variant", "bag"]) == 0
     for mode, name in (("model", "grasp.json"), ("gt", "grasp_gt.json")):
         got = _run_json(capsys, ["grasp", "--run", "r", "--data", "d", "--sequences", "2", "--mode", mode, "--json"])
         want = json.loads((GOLDEN / name).read_text())

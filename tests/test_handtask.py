@@ -143,7 +143,7 @@ def _check_result(res: dict, folds: list[int]) -> None:
         if r["refused"] == 0.0:  # a refused row has no pose (the fake encoder's unseen sentences)
             assert 0.0 < r["pose_error_mm"] < 500.0
         else:
-            assert np.isnan(r["pose_error_mm"]) and r["recognition"] == 0.0
+            assert r["pose_error_mm"] is None and r["recognition"] == 0.0
         if r["instruction_id"] == "canonical":
             assert r["refused"] == 0.0
     ids = [r["instruction_id"] for r in res["rows"]]

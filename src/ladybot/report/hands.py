@@ -48,8 +48,8 @@ UNIT_NOTE = (
 def _cell(d: dict | None) -> str:
     if d is None:
         return "–"
-    return (f"{d['recognition']:.3f} ± {d['recognition_std']:.3f} / "
-            f"{d['pose_error_mm']:.1f} ± {d['pose_error_mm_std']:.1f}")
+    pose = "refused" if d["pose_error_mm"] is None else f"{d['pose_error_mm']:.1f} ± {d['pose_error_mm_std']:.1f}"
+    return f"{d['recognition']:.3f} ± {d['recognition_std']:.3f} / {pose}"
 
 
 def table7(results_by_variant: dict[str, dict]) -> str:
@@ -86,7 +86,8 @@ def rows_table(result: dict) -> str:
     for r in result["rows"]:
         lines.append(f"| {r['class']} | {r['instruction_id']} | {r['instruction']} | "
                      f"{r['recognition']:.3f} ± {r['recognition_std']:.3f} | "
-                     f"{r['pose_error_mm']:.1f} ± {r['pose_error_mm_std']:.1f} | {r['n']} |")
+                     + ("refused" if r["pose_error_mm"] is None else f"{r['pose_error_mm']:.1f} ± {r['pose_error_mm_std']:.1f}")
+                     + f" | {r['n']} |")
     return "\n".join(lines)
 
 

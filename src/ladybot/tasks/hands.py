@@ -103,6 +103,17 @@ def hand_references(w: Windows, classes: Sequence[str]) -> dict[str, dict[str, f
     return out
 
 
+def _mean_posed(values: Sequence[float | None]) -> float | None:
+    """Mean of the pose errors of rows that were not refused (None when all were)."""
+    v = [x for x in values if x is not None]
+    return float(np.mean(v)) if v else None
+
+
+def _mean_std_posed(values: Sequence[float | None]) -> tuple[float | None, float | None]:
+    v = [x for x in values if x is not None]
+    return mean_std(v) if v else (None, None)
+
+
 CONTROL = "control: other action's words"
 """Table 7 control row: each test window scored under the OTHER action's canonical instruction."""
 
@@ -212,14 +223,14 @@ class HandsTask(TaskBase):
         variant = context["variant"]
         fold_rows = [{"fold": e.meta["fold"], "variant": variant, "instruction_id": r["instruction_id"],
                       "class": r["class"], "instruction": r["instruction"], "recognition": r["success"],
-                      "pose_error_mm": float("nan") if r["pose_error_m"] is None else 1000.0 * r["pose_error_m"],
+                      "pose_error_mm": None if r["pose_error_m"] is None else 1000.0 * r["pose_error_m"],
                       "refused": r.get("refused", 0.0), "n": r["n"]} for e in evals for r in e.rows]
         keys = list(dict.fromkeys((r["instruction_id"], r["class"], r["instruction"]) for r in evals[0].rows))
         rows = []
         for iid, cls, text in keys:
             mine = [r for r in fold_rows if r["instruction_id"] == iid and r["class"] == cls]
             rec, rec_sd = mean_std([r["recognition"] for r in mine])
-            err, err_sd = mean_std([r["pose_error_mm"] for r in mine])
+            err, err_sd = _mean_std_posed([r["pose_error_mm"] for r in mine])
             rows.append({"variant": variant, "instruction_id": iid, "class": cls, "instruction": text,
                          "recognition": rec, "pose_error_mm": err, "n": sum(r["n"] for r in mine),
                          "refused": float(np.mean([r["refused"] for r in mine])),
@@ -229,7 +240,7 @@ class HandsTask(TaskBase):
         for g in dict.fromkeys(_group(iid) for iid, _, _ in keys):
             per_fold = [[r for r in fold_rows if r["fold"] == s and _group(r["instruction_id"]) == g] for s in folds]
             rec, rec_sd = mean_std([np.mean([r["recognition"] for r in f]) for f in per_fold])
-            err, err_sd = mean_std([np.mean([r["pose_error_mm"] for r in f]) for f in per_fold])
+            err, err_sd = _mean_std_posed([_mean_posed([r["pose_error_mm"] for r in f]) for f in per_fold])
             table7[g] = {"recognition": rec, "recognition_std": rec_sd, "pose_error_mm": err,
                          "pose_error_mm_std": err_sd, "rows_per_fold": len(per_fold[0])}
         control = [c for c in (other_words_control(e, self.classes) for e in evals) if c is not None]
