@@ -44,12 +44,13 @@ def test_tiny_reproduction_local_two_workers_then_ray_give_identical_results(tmp
     local = tmp_path / "local"
     md = reproduce(local, TINY, LocalBackend(2), log=lambda m: None)
     assert "Table 2" in md and "Table 4" in md and (local / "report.html").read_text().startswith("<!doctype html>")
+    assert "### Language" in md and "| test none |" in md and "only `bag` is augmented" in md  # issue 9
     pids = {json.loads((d / "manifest.json").read_text())["pid"] for d in local.iterdir() if (d / "manifest.json").exists()}
     assert os.getpid() not in pids and len(pids) >= 2  # jobs ran in other processes
 
     logs: list[str] = []
     reproduce(local, TINY, LocalBackend(2), log=logs.append)  # second run: nothing to do
-    assert all("skipped" in m for m in logs if m.startswith("[")) and len(logs) == 7
+    assert all("skipped" in m for m in logs if m.startswith("[")) and len(logs) == 9  # + grounded train, eval
 
     from ladybot.pipeline.backends import RayBackend
 
