@@ -59,6 +59,7 @@ class ControllerPolicy:
         self.lift_from: np.ndarray | None = None
         self.scores: np.ndarray | None = None
         self.predicted: np.ndarray | None = None
+        self.home: np.ndarray | None = None  # the cup at the episode's first step
         self._reset_pending = True
 
     def _predictor_for(self, instruction: str) -> Predictor:
@@ -78,7 +79,12 @@ class ControllerPolicy:
             self.scores = self.predicted = None
             cmd = grasp_command(Phase.LIFT, p_ee, self.lift_from, 1.0, True, self.lift_from, cfg)
             return {"target": cmd.position, "suction": 1}
+        if self.home is None:
+            self.home = p_ee.copy()
         pred = self._predictor_for(str(obs["instruction"]))
+        if getattr(pred, "refused", False):  # a refused instruction (grounded run): stay at home, no suction
+            self.predictor, self.scores, self.predicted = pred, None, None
+            return {"target": self.home.copy(), "suction": 0}
         if self._reset_pending:
             if hasattr(pred, "reset"):
                 pred.reset()

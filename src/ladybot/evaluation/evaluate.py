@@ -12,10 +12,11 @@ from pathlib import Path
 
 from ladybot import __version__
 from ladybot.errors import LadybotError
-from ladybot.evaluation.metrics import score
+from ladybot.language.grounding import NONE
 from ladybot.language.instructions import Instruction
 from ladybot.predictors.network import LoadedRun, open_run
 from ladybot.tasks.base import Fold, FoldEval, Task, get_task
+from ladybot.tasks.grounded import decide, score_decision
 from ladybot.training.loop import epochs_done
 from ladybot.training.runs import CONFIG, RUN_INDEX, read_config
 from ladybot.windows.base import WindowSpec, parse_noise
@@ -46,6 +47,18 @@ def trained_folds(task: Task, run_dir: str | Path, dataset, index: dict) -> list
     return folds
 
 
+def _class_index(task: Task, w, cls: str) -> int | None:
+    """Column of ``cls`` in the windows' classes (None for ``none``); a table-top class the run
+    cannot name (rest, for the paper's variants) is still a column of the evaluation windows."""
+    if cls == NONE:
+        return None
+    if cls in task.classes:
+        return task.classes.index(cls)
+    from ladybot.language.grounding import BOX_CLASSES
+
+    return BOX_CLASSES.index(cls)
+
+
 def evaluate(
     task: str | Task,
     run_dir: str | Path,
@@ -66,32 +79,35 @@ def evaluate(
     task = get_task(task)
     run_dir = Path(run_dir)
     index = run_index(task, run_dir)
+    task = task.for_variant((index.get("train") or {}).get("language", {}).get("variant", "bag"))
     dataset = task.load(data)
     task.check_hash(dataset, index["data_hash"], data)
     folds = trained_folds(task, run_dir, dataset, index)
     spec = WindowSpec(**index["window"])
     sigma = parse_noise(noise, spec.noise_sigma)
     ins = task.eval_instructions(instructions, **options)
+    known = getattr(task, "instruction_classes", task.classes)
     for i in ins:
-        if i.cls not in task.classes:
-            raise LadybotError(f"instruction {i.id}: unknown class {i.cls!r} (expected one of {', '.join(task.classes)})")
+        if i.cls not in known:
+            raise LadybotError(f"instruction {i.id}: unknown class {i.cls!r} (expected one of {', '.join(known)})")
     evals: list[FoldEval] = []
-    embs = None
+    decisions = None
     first: LoadedRun | None = None
     for fold in folds:
         fdir = task.fold_dir(run_dir, fold)
         lr = open_run(fdir, task.name, device, encoder_path, encoder if first is None else first.encoder,
                       fold_record=fold.record)
         first = first or lr
-        if embs is None:
-            embs = lr.embed([i.text for i in ins])
+        if decisions is None:  # grounded and embedded once per instruction (refusal: grounded runs)
+            decisions = decide(lr, [i.text for i in ins])
         w, meta = task.eval_windows(dataset, fold, spec, sigma)
         rows, preds = [], {}
-        for i, emb in zip(ins, embs, strict=True):
-            p = lr.predict(w, emb)
-            preds[(i.id, i.cls)] = p
-            rows.append({"class": i.cls, "instruction_id": i.id, "instruction": i.text,
-                         **score(w, task.classes.index(i.cls), p)})
+        for i, d in zip(ins, decisions, strict=True):
+            ci = _class_index(task, w, i.cls)
+            row, p = score_decision(lr, w, ci, d)
+            if p is not None and ci is not None:
+                preds[(i.id, i.cls)] = p
+            rows.append({"class": i.cls, "instruction_id": i.id, "instruction": i.text, **row})
         evals.append(FoldEval(fold, w, rows, preds, task.references(w, spec), {**meta, "epochs": epochs_done(fdir)}))
     train = first.config["train"]
     context = {
@@ -103,6 +119,8 @@ def evaluate(
         "seed": train["runtime"]["seed"],
         "encoder": first.config["encoder"],
         "noise_sigma_m": sigma,
+        "refusal": None if first.grounder is None else {"method": first.grounder.method,
+                                                         "threshold": first.grounder.threshold},
         "eval_seed": task.eval_seed,
         "window": index["window"],
         "train": train,

@@ -113,6 +113,10 @@ def evaluate(out: Path, d: Path, config: dict) -> dict:
     cfg = EvalStage(**config)
     task = get_task(cfg.task)
     res = evaluate_task(task, out / cfg.run, _data_path(out, cfg), device=cfg.device, **cfg.options)
+    if task.name == "tabletop":  # the language table: NI and our test sentences, selection and refusal
+        from ladybot.tasks.grounded import evaluate_language
+
+        res["language"] = evaluate_language(out / cfg.run, _data_path(out, cfg), cfg.device)
     if cfg.figure:
         title = task.eval_figure(out / cfg.run, _data_path(out, cfg), d / "figure.png", cfg.device)
         if title:
@@ -176,8 +180,8 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
             options = task.reproduce_data_options(cfg)
             data_job = g.add(Job(f"data-{name}-s{s}", _stage("data"), asdict(DataStage(name, s, options))))
             user = task.user_data(options)
-            for v in VARIANTS:
-                if name not in cfg.only and v == "no-language":
+            for v in getattr(task, "variants", VARIANTS):
+                if name not in cfg.only and v in ("no-language", "grounded"):
                     continue  # the grasp tables use the bag and no-bag models only
                 tr = g.add(Job(f"train-{name}-{v}-s{s}", _stage("train"), asdict(TrainStage(
                     name, v, s, cfg.profile, data_job.name, user,
@@ -187,7 +191,7 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
                     g.add(Job(f"eval-{name}-{v}-s{s}", _stage("evaluate"), asdict(EvalStage(
                         name, v, s, tr.name, data_job.name, user, cfg.device, figure=v == "bag" and s == 0,
                         options=task.reproduce_eval_options)), (tr.name, data_job.name)))
-                if grasp_here and v != "no-language":
+                if grasp_here and v not in ("no-language", "grounded"):  # Tables 3 and 5: the paper's models
                     g.add(Job(f"grasp-{v}-s{s}", _stage("grasp"), asdict(GraspStage(
                         v, s, tr.name, data_job.name, with_gt=v == "bag",
                         sequences=cfg.sequences or GRASP_SEQUENCES[cfg.profile],

@@ -88,6 +88,7 @@ class LoadedRun:
     encoder: object | None
     classes: tuple[str, ...]
     task: str
+    grounder: object | None = None  # the grounded variant's text-side grounder (ladybot.language.grounding)
 
     @property
     def path(self) -> Path:
@@ -116,7 +117,8 @@ class LoadedRun:
         return predict(self.run.model, windows, embedding, self.run.device)
 
     def predict_one(self, observed: np.ndarray, lookahead_s: float, instruction: str) -> dict:
-        """Scores, chosen slot and its predicted absolute position for one table-top window.
+        """Scores, chosen slot and its predicted absolute position for one table-top window, or
+        the refusal (``refused``, ``reason``; grounded runs) of words that name no known box.
 
         ``observed: (N, W+1, 3)`` observed absolute positions of frames ``k-W..k`` (metres).
         """
@@ -141,11 +143,18 @@ class LoadedRun:
             future=np.zeros((1, 1, 3)), anchor=observed[None, :, -1], episode=np.zeros(1, np.int64),
             frame=np.zeros(1, np.int64), lookahead=np.zeros(1, np.int64),
         )
-        emb = self.embed([instruction.strip()])[0]
-        p = self.predict(win, emb)
+        from ladybot.tasks.grounded import decide
+
+        d = decide(self, [instruction])[0]
+        if d.refused:
+            return {"instruction": instruction, "refused": True, "reason": d.reason, "choice": None,
+                    "lookahead_s": float(lookahead_s)}
+        p = self.predict(win, d.embedding)
         choice = int(p.choice[0])
         return {
             "instruction": instruction,
+            "refused": False,
+            **({"grounded_as": d.grounded_as} if d.grounded_as else {}),
             "scores": p.probs[0].tolist(),
             "choice": choice,
             "position": (observed[choice, -1] + p.offset[0]).tolist(),
@@ -170,4 +179,7 @@ def open_run(
     except (KeyError, TypeError) as e:
         raise LadybotError(f"{run_dir}: config has no valid window spec ({e})") from None
     enc = run_encoder(run, encoder_path, encoder)
-    return LoadedRun(run, spec, enc, tuple(run.config["classes"]), tcfg.get("name", ""))
+    from ladybot.tasks.grounded import run_grounder
+
+    return LoadedRun(run, spec, enc, tuple(run.config["classes"]), tcfg.get("name", ""),
+                     run_grounder(run.path, run.config, enc))

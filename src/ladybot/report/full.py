@@ -55,7 +55,7 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
     if failed:
         parts += ["## Failed stages", ""] + [f"- `{n}`: {e}" for n, e in failed] + [""]
     for name, task in TASKS.items():
-        by_variant = {v: task.aggregate(r) for v in VARIANTS if (r := results("evaluate", name, v))}
+        by_variant = {v: task.aggregate(r) for v in getattr(task, "variants", VARIANTS) if (r := results("evaluate", name, v))}
         if name in cfg.only and by_variant:
             figure = next((r["figure"]["path"] for r in results("evaluate", name) if r.get("figure")), None)
             if cfg.seeds > 1:
@@ -67,7 +67,9 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
                 text = section(results, cfg)
                 if text:
                     parts += [text, ""]
-    for section in EXTRA_SECTIONS:
+    from ladybot.report.language import language_section
+
+    for section in (language_section, *EXTRA_SECTIONS):
         text = section(out, cfg, outcomes)
         if text:
             parts += [text, ""]

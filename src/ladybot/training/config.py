@@ -10,7 +10,10 @@ and its model defaults (input transform, loss weight) through the registry.
 
 Variants: ``bag`` (per data point an instruction of the named class drawn from the training
 bag), ``no-bag`` (canonical instruction only: the paper's baseline), ``no-language`` (poses and
-look-ahead only).
+look-ahead only); table-top only: ``grounded`` (three boxes, each named by its canonical
+instruction; a text-side grounder maps any instruction to one of them or refuses it, see
+:mod:`ladybot.tasks.grounded`). Only ``bag`` is augmented: the other variants' configs do not
+carry ``text_mix`` / ``text_noise`` (:meth:`TrainConfig.to_dict`).
 """
 
 from __future__ import annotations
@@ -23,6 +26,10 @@ import numpy as np
 from ladybot.errors import LadybotError
 
 VARIANTS = ("bag", "no-bag", "no-language")
+"""The paper's variants, which every task trains (a task may add its own: ``Task.variants``)."""
+ALL_VARIANTS = (*VARIANTS, "grounded")
+AUGMENTATION = ("text_mix", "text_noise")
+"""LanguageConfig fields that only the bag variant uses."""
 
 
 @dataclass(frozen=True)
@@ -97,7 +104,12 @@ class TrainConfig:
         return self.runtime.seed
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The config as a run records it: augmentation values only where they were used."""
+        d = asdict(self)
+        if self.language.variant != "bag":
+            for k in AUGMENTATION:
+                d["language"].pop(k)
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
@@ -137,7 +149,14 @@ def resolve_config(task: str = "tabletop", profile: str = "paper", **overrides) 
     if profile not in t.profiles:
         raise LadybotError(f"unknown profile {profile!r} (choose from {', '.join(t.profiles)})")
     values = {**t.model_defaults, **t.profiles[profile], **{k: v for k, v in overrides.items() if v is not None}}
-    return build_config(profile, values)
+    cfg = build_config(profile, values)
+    variants = getattr(t, "variants", VARIANTS)
+    if cfg.variant not in variants:
+        raise LadybotError(f"unknown variant {cfg.variant!r} for {t.name} (choose from {', '.join(variants)})")
+    used = [k for k in AUGMENTATION if overrides.get(k) is not None]
+    if used and cfg.variant != "bag":
+        raise LadybotError(f"{', '.join(used)} apply to the bag variant only (the {cfg.variant} variant is not augmented)")
+    return cfg
 
 
 def with_overrides(cfg: TrainConfig, **overrides) -> TrainConfig:
@@ -160,8 +179,8 @@ def setup_key(train: dict) -> dict:
 def _check(cfg: TrainConfig) -> None:
     from ladybot.validate import check_train_config
 
-    if cfg.language.variant not in VARIANTS:
-        raise LadybotError(f"unknown variant {cfg.language.variant!r} (choose from {', '.join(VARIANTS)})")
+    if cfg.language.variant not in ALL_VARIANTS:
+        raise LadybotError(f"unknown variant {cfg.language.variant!r} (choose from {', '.join(ALL_VARIANTS)})")
     check_train_config(cfg)  # ranges and finiteness of every number (--seed -1, --lr nan, ...)
     o = cfg.optim
     if o.epochs < 1 or o.batch_size < 1 or not (np.isfinite(o.lr) and o.lr > 0):
