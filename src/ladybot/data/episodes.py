@@ -16,6 +16,7 @@ Only the instruction tells which box is meant: every episode holds one box of ea
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -197,7 +198,7 @@ def read_meta(data_dir: str | Path) -> dict:
     if meta.get("format") != "ladybot-tabletop":
         raise LadybotError(f"{path}: not a table-top data set (format={meta.get('format')!r})")
     fps = meta.get("fps")
-    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not np.isfinite(fps) or fps <= 0:
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
         raise LadybotError(f"{path}: fps must be a positive number, got {fps!r}")
     splits = meta.get("splits")
     if not (isinstance(splits, dict) and splits and all(
