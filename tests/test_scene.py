@@ -61,14 +61,45 @@ def test_boxes_follow_trajectories_by_physics() -> None:
 def test_ik_reaches_workspace_corners_and_rejects_far_points(scene: Scene) -> None:
     for x in (0.3, 0.7):
         for y in (-0.4, 0.4):
-            scene.arm.set_twin(scene.home_q)
-            q = scene.arm.solve_ik(np.array([x, y, 0.035]))
+            target = np.array([x, y, 0.035])
+            q = scene.arm.solve_ik(target, scene.home_q)
             assert np.all(q >= scene.arm.lower) and np.all(q <= scene.arm.upper)
-    scene.arm.set_twin(scene.home_q)
+            assert np.linalg.norm(scene.arm.cup_fk(q) - target) < 1e-9
     with pytest.raises(SceneFault, match="ik: cannot reach"):
-        scene.arm.solve_ik(np.array([1.5, 0.0, 0.1]))
+        scene.arm.solve_ik(np.array([1.5, 0.0, 0.1]), scene.home_q)
     obs, terminated, _, info = scene.step(Command(np.array([1.5, 0.0, 0.1])))
     assert terminated and info["fault"].startswith("ik: cannot reach")
+
+
+def test_arm_ik_is_the_closed_form_nearest_branch_within_limits(scene: Scene) -> None:
+    """The arm's IK path is UR5Kinematics' nearest in-limit branch, built from this URDF (it
+    agrees with the DH default), and the simulated arm's own FK puts the cup at its answer."""
+    from ladybot.sim.arm import TOOL_DOWN
+    from ladybot.sim.ur5_ik import UR5Kinematics, nearest_solution
+
+    arm = scene.arm
+    default = UR5Kinematics.default()
+    rng = np.random.default_rng(4)
+    for target in rng.uniform([0.3, -0.4, 0.02], [0.7, 0.4, 0.3], size=(40, 3)):
+        q = arm.solve_ik(target, scene.home_q)
+        ref = default.ik(target, TOOL_DOWN, scene.home_q)
+        assert ref is not None and np.allclose(q, ref, atol=1e-9)
+        assert np.all(q >= arm.lower) and np.all(q <= arm.upper)
+        # the vectorised selection over all 8 branches picks the same one
+        qs, valid = default.all_solutions(target, TOOL_DOWN)
+        assert np.allclose(nearest_solution(qs, valid, scene.home_q, arm.lower, arm.upper), q, atol=1e-9)
+    # PyBullet's forward kinematics of the commanded solution (the arm teleported there)
+    target = np.array([0.55, 0.2, 0.05])
+    q = arm.command_position(target)
+    arm.reset_joints(q)
+    assert np.linalg.norm(arm.cup_position() - target) < 1e-6
+    assert np.linalg.norm(arm.cup_fk(q) - target) < 1e-9
+    # a solution that jumps branches is refused, not commanded
+    flipped = scene.home_q.copy()
+    flipped[0] += 2.5
+    with pytest.raises(SceneFault, match="another branch"):
+        arm.solve_ik(np.array([0.45, 0.0, 0.3]), flipped)
+    scene.reset()
 
 
 def _drive_to(scene: Scene, target: np.ndarray, steps: int, suction: bool = False):
@@ -214,3 +245,52 @@ def test_side_wall_contact_does_not_seal(scene: Scene) -> None:
     for _ in range(20):  # pressing on with suction on still does not seal
         obs = _drive_to(scene, np.array([x_face - 0.015, -0.25, 0.012]), 1, suction=True)
         assert obs.held is None
+
+
+def test_skipping_far_boxes_in_the_contact_query_changes_nothing(scene: Scene) -> None:
+    """touching() with the cup and box positions (the scene's per-step path, which skips boxes
+    beyond TOUCH_RANGE) equals the full query on every box, down to a touch."""
+    from ladybot.sim.gripper import TOUCH_RANGE
+
+    scene.reset()
+    top, seen = 2 * Z, 0
+    for target, steps in (((0.6, 0.25, top + 0.02), 150), ((0.6, 0.25, top - 0.004), 60)):
+        for _ in range(steps):
+            obs, *_ = scene.step(Command(np.array(target)))
+            assert scene.gripper.touching() == list(obs.touching)
+            far = np.linalg.norm(obs.boxes - obs.cup, axis=1) > TOUCH_RANGE
+            seen += bool(far.any() and obs.touching)
+    assert obs.touching == (1,) and seen > 0, "the test reached a touch with other boxes skipped"
+    scene.reset()
+
+
+def test_motor_speed_cap_holds_through_the_one_call_motor_command() -> None:
+    """drive() sends the motors in one setJointMotorControlArray call, which cannot set the
+    speed cap; the cap set when the arm loaded still holds motors pulled 0.8-1.2 rad away."""
+    from ladybot.sim.arm import MOTOR_SPEED_CAP
+
+    with Scene(_resting([(0.4, 0.0)])) as s:
+        arm = s.arm
+        vmax, goal = 0.0, (arm.home_q + [1.2, 0.8, -1.2, 1.2, 1.2, 1.2]).tolist()
+        for _ in range(120):
+            pb.setJointMotorControlArray(
+                arm.robot, arm.joints, pb.POSITION_CONTROL, targetPositions=goal,
+                targetVelocities=[0.0] * 6, forces=arm._forces, positionGains=arm._kp,
+                velocityGains=arm._kd, physicsClientId=s.client,
+            )
+            pb.stepSimulation(physicsClientId=s.client)
+            vmax = max(vmax, float(np.abs(arm.joint_state()[1]).max()))
+        assert MOTOR_SPEED_CAP * 0.95 < vmax < MOTOR_SPEED_CAP * 1.01
+
+
+def test_the_arm_base_does_not_collide_with_its_pedestal_but_the_cup_meets_the_belt(scene: Scene) -> None:
+    """The base links stand on the pedestal without a contact to solve every step (they are
+    immovable); the moving links still collide with the static cell."""
+    scene.reset()
+    for _ in range(5):
+        scene.step()
+    assert pb.getContactPoints(scene.arm.robot, scene.static.pedestal, physicsClientId=scene.client) == ()
+    obs = _drive_to(scene, np.array([0.45, -0.1, -0.01]), 200)  # 1 cm into the belt, no box there
+    pts = pb.getContactPoints(scene.arm.robot, scene.static.belt, physicsClientId=scene.client)
+    assert pts and {p[3] for p in pts} == {scene.arm.cup_link} and obs.cup[2] > -0.003
+    scene.reset()

@@ -19,7 +19,9 @@ from ladybot.errors import LadybotError
 def _add_train_args(p: argparse.ArgumentParser, task) -> None:
     from ladybot.training.config import VARIANTS
 
-    p.add_argument("--variant", choices=VARIANTS, default="bag")
+    variants = getattr(task, "variants", VARIANTS)
+    default = getattr(task, "default_variant", "bag")
+    p.add_argument("--variant", choices=variants, default=default, help=f"default {default}")
     p.add_argument("--profile", choices=tuple(task.profiles), default="paper")
     p.add_argument("--arch", "--predictor", dest="arch",
                    help="network: mlp (default, the paper's 2 x 256) or fitres (gated line/circle fits + residual)")
@@ -94,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     gi = g.add_mutually_exclusive_group()
     gi.add_argument("--instruction", help="one instruction (default: the canonical one of each class)")
     gi.add_argument("--instructions", help="TSV class<TAB>text")
-    g.add_argument("--class", dest="cls", help="class --instruction names, if it is in no bag")
+    g.add_argument("--class", dest="cls", help="class --instruction names (linear, circular, rest, none), if it is in no bag")
     g.add_argument("--mode", choices=("model", "gt"), default="model")
     g.add_argument("--json", action="store_true", help='print {"rows", "config"} as JSON')
     g.add_argument("--gui", action="store_true", help="watch in the PyBullet GUI")
@@ -180,6 +182,10 @@ def cmd_predict(a: argparse.Namespace) -> int:
     sigma = parse_noise(a.noise, 0.0)
     obs = obs + sigma * np.random.default_rng(a.seed).standard_normal(obs.shape)
     out = lr.predict_one(obs, a.lookahead, a.instruction)
+    if out.get("refused"):
+        print(f"refused: {out['reason']}", file=sys.stderr)
+        print(json.dumps(out, indent=2))
+        return 0
     lf = round(a.lookahead * lr.spec.fps)
     if a.frame + lf < t:
         out["true_position_of_choice"] = eps.positions[a.episode, out["choice"], a.frame + lf].tolist()
@@ -191,9 +197,9 @@ def cmd_predict(a: argparse.Namespace) -> int:
 def cmd_grasp(a: argparse.Namespace) -> int:
     import torch
 
-    from ladybot.data.episodes import TARGET_CLASSES
     from ladybot.experiments.grasp import figure3, grasp_experiment, instruction_for, record_episode, rows_text, select_sequences
     from ladybot.io import figure_path
+    from ladybot.language.grounding import CLASSES
     from ladybot.language.instructions import read_instruction_file
 
     torch.set_num_threads(1)  # batch-of-1 inference in a 240 Hz loop: one thread is fastest and steadiest
@@ -207,7 +213,7 @@ def cmd_grasp(a: argparse.Namespace) -> int:
     if a.instruction is not None:
         ins = [instruction_for(a.instruction, a.cls)]
     elif a.instructions:
-        ins = read_instruction_file(a.instructions, TARGET_CLASSES)
+        ins = read_instruction_file(a.instructions, CLASSES)
     res = grasp_experiment(a.run, a.data, mode=a.mode, noise=a.noise, instructions=ins, sequences=a.sequences,
                            seed=a.seed, device=a.device, progress=True, gui=a.gui)
     first = res["rows"][0]

@@ -37,6 +37,7 @@ from ladybot import __version__
 from ladybot.data.episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, generate_episodes, load_split
 from ladybot.errors import LadybotError
 from ladybot.io import atomic_write, write_figure
+from ladybot.language.grounding import CLASSES, NONE
 from ladybot.language.instructions import Instruction, load_bags
 from ladybot.predictors.ladynet import N_BOXES, LaDyNetPredictor, check_run
 from ladybot.predictors.network import LoadedRun, open_run
@@ -44,7 +45,7 @@ from ladybot.report.paper import GRASP_COLUMNS, TABLE3, TABLE5
 from ladybot.sim.controller import ControllerConfig
 from ladybot.sim.episode import DEADLINE_FRAME, OUTCOMES, GroundTruthPredictor, StepInfo, run_episode, wilson_interval
 from ladybot.sim.scene import Scene
-from ladybot.sim.world import FPS
+from ladybot.sim.world import DT, FPS
 from ladybot.tasks.tabletop import TabletopTask
 from ladybot.windows.base import NOISE_LEVELS, parse_noise
 
@@ -56,6 +57,10 @@ CAMERA = {"eye": (0.5, -1.0, 0.75), "target": (0.42, 0.0, 0.05), "fov": 45.0}
 MARKER_RADIUS = 0.012
 """Predicted-position markers [m]; drawn resting on the predicted box's top face."""
 GRASP_NI = ("NI1", "NI2", "NI3", "NI4")
+GRASP_OUTCOMES = (*OUTCOMES, "refused")
+"""Outcomes of a closed-loop sequence: ``refused`` = the run refused the instruction and the arm
+stayed at home (no scene is built, no physics step taken, no joint ever commanded)."""
+REST_CLASS = 2
 
 
 # --------------------------------------------------------------------------- data
@@ -92,6 +97,8 @@ def select_sequences(data_dir: str | Path, cls: str, sequences: int, seed: int =
     """
     if sequences < 1:
         raise LadybotError(f"need at least 1 sequence, got {sequences}")
+    if cls not in TARGET_CLASSES:  # rest / none: every episode holds a box at rest; use the linear rows' ones
+        cls = TARGET_CLASSES[0]
     ci = TARGET_CLASSES.index(cls)
     test = load_split(data_dir, "test")
     check_episodes(test, f"{data_dir}/test.npz")
@@ -158,37 +165,53 @@ def _run_rows(
     try:
         for ins in instructions:
             eps, labels = seqs[ins.cls]
-            ci = TARGET_CLASSES.index(ins.cls)
-            targets = eps.box_of_class(ci)
+            ci = TARGET_CLASSES.index(ins.cls) if ins.cls in TARGET_CLASSES else REST_CLASS
+            targets = eps.box_of_class(ci)  # none: the box at rest stands in (any pick is wrong)
+            if mode == "gt" and ins.cls == NONE:
+                raise LadybotError("gt mode needs a box to grasp; an instruction of class none names none")
             make = make_predictor or (lambda run, i, _sigma: LaDyNetPredictor(run, i))
             predictor_model = make(lr, ins, sigma) if mode == "model" else None
-            counts = dict.fromkeys(OUTCOMES, 0)
+            counts = dict.fromkeys(GRASP_OUTCOMES, 0)
             for j in range(len(eps)):
                 pos = eps.positions[j]
+                record = {"class": ins.cls, "mode": mode, "noise": label, "instruction_id": ins.id,
+                          "episode": labels[j], "episode_seed": int(eps.episode_seed[j]), "target_index": int(targets[j])}
+                if predictor_model is not None and predictor_model.refused:
+                    counts["refused"] += 1  # the arm stays at home: no scene, no step, no command
+                    episodes.append({**record, "outcome": "refused", "reason": predictor_model.refusal_reason,
+                                     "held": None, "grasp_frame": None, "max_joint_speed": 0.0,
+                                     "step_latency_median_s": None})
+                    bar.update(1)
+                    continue
                 if scene is None:
                     scene = Scene(pos, gui=gui)
                 pred = predictor_model if predictor_model is not None else GroundTruthPredictor(pos, int(targets[j]))
                 rng = np.random.default_rng([seed, j])
                 on_step = _gui_pacer(config.dt) if gui else None
+                tic = time.perf_counter()
                 r = run_episode(pos, int(targets[j]), pred, config, sigma, rng, scene=scene, on_step=on_step)
-                counts[r.outcome] += 1
+                wall = time.perf_counter() - tic  # the scene's reset included
+                outcome, reason = r.outcome, r.reason
+                if ins.cls == NONE and outcome == "success":  # it grasped a box for words that name none
+                    outcome, reason = "wrong_pick", f"held box {r.held} for an instruction that names no box"
+                counts[outcome] += 1
                 latencies.append(r.latency_s)
                 episodes.append({
-                    "class": ins.cls, "mode": mode, "noise": label, "instruction_id": ins.id,
-                    "episode": labels[j], "episode_seed": int(eps.episode_seed[j]), "target_index": int(targets[j]),
-                    "outcome": r.outcome, "reason": r.reason, "held": r.held, "grasp_frame": r.grasp_frame,
+                    **record, "outcome": outcome, "reason": reason, "held": r.held, "grasp_frame": r.grasp_frame,
                     "max_joint_speed": r.max_joint_speed,
                     "step_latency_median_s": float(np.median(r.latency_s)) if r.latency_s.size else None,
+                    "sim_frames": r.sim_frames, "wall_s": wall,
                 })
                 bar.update(1)
             n = len(eps)
-            lo, hi = wilson_interval(counts["success"], n)
+            good = counts["refused"] if ins.cls == NONE else counts["success"]  # none: success = refused
+            lo, hi = wilson_interval(good, n)
             rows.append({
                 "class": ins.cls, "mode": mode, "noise": label, "noise_sigma_m": sigma,
                 "instruction_id": ins.id, "instruction": ins.text, "sequences": n,
-                "success": counts["success"] / n, "success_ci": [lo, hi],
+                "success": good / n, "success_ci": [lo, hi],
                 "wrong_pick": counts["wrong_pick"] / n, "fail_pick": counts["fail_pick"] / n,
-                "knocked": counts["knocked"] / n,
+                "knocked": counts["knocked"] / n, "refused": counts["refused"] / n,
                 "counts": counts,
                 "test_sequences": sum(lb.startswith("test:") for lb in labels),
                 "fresh_episode_seeds": [int(eps.episode_seed[j]) for j, lb in enumerate(labels)
@@ -206,12 +229,18 @@ def _gui_pacer(dt: float) -> Callable[[Scene, StepInfo], None]:
     return pace
 
 
-def _latency_summary(latencies: list[np.ndarray]) -> dict:
+def _latency_summary(latencies: list[np.ndarray], episodes: list[dict] | None = None) -> dict:
+    """Control-step latency (median, p99 [ms]) and, from ``episodes``' simulated frames and wall
+    times (each with its scene reset), the real-time factor: simulated time / wall time."""
     lat = np.concatenate(latencies) if latencies else np.zeros(0)
     if lat.size == 0:
         return {"steps": 0}
-    return {"steps": int(lat.size), "median_ms": float(np.median(lat) * 1e3),
-            "p99_ms": float(np.percentile(lat, 99) * 1e3)}
+    out = {"steps": int(lat.size), "median_ms": float(np.median(lat) * 1e3),
+           "p99_ms": float(np.percentile(lat, 99) * 1e3)}
+    wall = sum(e.get("wall_s", 0.0) for e in episodes or [])
+    if wall > 0:
+        out["real_time_factor"] = sum(e.get("sim_frames", 0) for e in episodes) * DT / wall
+    return out
 
 
 def _config(lr: LoadedRun | None, run_dir, data_dir, meta: dict, seed: int, sequences: int, ccfg: ControllerConfig,
@@ -237,8 +266,8 @@ def _resolve_instructions(instructions: Sequence[Instruction] | None) -> list[In
     if not out:
         raise LadybotError("no instructions to run")
     for i in out:
-        if i.cls not in TARGET_CLASSES:
-            raise LadybotError(f"unknown class {i.cls!r} (expected one of {', '.join(TARGET_CLASSES)})")
+        if i.cls not in CLASSES:
+            raise LadybotError(f"unknown class {i.cls!r} (expected one of {', '.join(CLASSES)})")
     return out
 
 
@@ -249,8 +278,8 @@ def instruction_for(text: str, cls: str | None = None) -> Instruction:
     if not text:
         raise LadybotError("empty instruction")
     if cls is not None:
-        if cls not in TARGET_CLASSES:
-            raise LadybotError(f"unknown class {cls!r} (expected one of {', '.join(TARGET_CLASSES)})")
+        if cls not in CLASSES:
+            raise LadybotError(f"unknown class {cls!r} (expected one of {', '.join(CLASSES)})")
         return Instruction(cls, text, "user")
     bags = load_bags("tabletop")
     for c in TARGET_CLASSES:
@@ -262,7 +291,7 @@ def instruction_for(text: str, cls: str | None = None) -> Instruction:
     if len(hits) == 1:
         return Instruction(hits[0], text, "bag")
     raise LadybotError(f"instruction {text!r} is in no bag: say which class it names with --class "
-                       f"({', '.join(TARGET_CLASSES)})")
+                       f"({', '.join(CLASSES)})")
 
 
 def grasp_experiment(
@@ -302,7 +331,7 @@ def grasp_experiment(
         scene.close()
     cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
     cfg.update(mode=mode, noise=rows[0]["noise"], noise_sigma_m=rows[0]["noise_sigma_m"],
-               step_latency=_latency_summary(lat))
+               step_latency=_latency_summary(lat, episodes))
     return {"rows": rows, "episodes": episodes, "config": cfg}
 
 
@@ -346,7 +375,8 @@ def grasp_suite(
         if scene is not None:
             scene.close()
     cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
-    cfg.update(with_gt=with_gt, step_latency=_latency_summary(lat_model))
+    cfg.update(with_gt=with_gt,
+               step_latency=_latency_summary(lat_model, [e for e in episodes if e["mode"] == "model"]))
     return {"rows": rows, "episodes": episodes, "config": cfg}
 
 
@@ -420,7 +450,8 @@ def rows_text(rows: Sequence[dict]) -> str:
         lo, hi = r["success_ci"]
         out.append(f"{r['class']:<8} {r['mode']:<5} noise={r['noise']:<6} {r['instruction_id']:<9} "
                    f"success {r['success']:.2f} [{lo:.2f}, {hi:.2f}]  wrong {r['wrong_pick']:.2f}  "
-                   f"fail {r['fail_pick']:.2f}  knocked {r.get('knocked', 0.0):.2f}  (n={r['sequences']})  "
+                   f"fail {r['fail_pick']:.2f}  knocked {r.get('knocked', 0.0):.2f}  refused {r.get('refused', 0.0):.2f}  "
+                   f"(n={r['sequences']})  "
                    f"\"{r['instruction']}\"")
     return "\n".join(out)
 

@@ -30,7 +30,9 @@ class LaDyNetPredictor:
     loaded_run: from :func:`ladybot.predictors.network.open_run`; instruction: the text (or an
     :class:`~ladybot.language.instructions.Instruction`), embedded once here and cached (``embed_calls``
     counts the encoder calls: 1, or 0 for a run without language); n_boxes: boxes in the scene.
-    Refuses a run trained for another number of boxes or another window.
+    Refuses a run trained for another number of boxes or another window. A grounded run grounds
+    the instruction here, once: ``refused`` is then True with ``refusal_reason``, and the loop
+    must not run the episode (asking to predict is an error).
     """
 
     def __init__(self, loaded_run: LoadedRun, instruction: str | Instruction, n_boxes: int = N_BOXES) -> None:
@@ -48,9 +50,15 @@ class LaDyNetPredictor:
         self.max_s = loaded_run.spec.max_lookahead_s
         self.embed_calls = 0
         self.embedding: torch.Tensor | None = None  # (1, E) cached instruction embedding
+        self.refused, self.refusal_reason = False, ""
         if loaded_run.run.spec.embed_dim:
-            emb = loaded_run.embed([self.instruction])[0]
+            from ladybot.tasks.grounded import decide
+
+            d = decide(loaded_run, [self.instruction])[0]
             self.embed_calls += 1
+            self.refused, self.refusal_reason = d.refused, d.reason
+        if loaded_run.run.spec.embed_dim and not self.refused:
+            emb = d.embedding
             emb = np.asarray(emb, np.float32).reshape(1, -1)
             if emb.shape[1] != loaded_run.run.spec.embed_dim:
                 raise LadybotError(
@@ -59,7 +67,7 @@ class LaDyNetPredictor:
             self.embedding = torch.from_numpy(emb).to(self.device)
         self.model.eval()
         self.fast: FastMLP | None = None
-        if loaded_run.run.spec.arch == "mlp":
+        if loaded_run.run.spec.arch == "mlp" and not self.refused:
             self.fast = FastMLP(self.model)
             self.fast.prime(None if self.embedding is None else self.embedding[0].cpu().numpy())
 
@@ -70,6 +78,8 @@ class LaDyNetPredictor:
         """observed: (N, W+1, 3) absolute observed positions of frames k-W..k [m]; lookahead_s [s],
         clamped to the trained range [1, max_lookahead] frames. Returns softmax scores (N,) and the
         top-scoring box's predicted absolute position (3,) = its observed position at k + offset."""
+        if self.refused:
+            raise LadybotError(f"the instruction was refused ({self.refusal_reason}); nothing to predict")
         observed = np.asarray(observed, dtype=np.float64)
         if observed.shape != (self.n_boxes, self.window + 1, 3):
             raise LadybotError(
@@ -105,7 +115,7 @@ def check_run(lr: LoadedRun, n_boxes: int = N_BOXES) -> None:
             f"{lr.run.path}: trained for {trained} boxes ({spec.n_select} selection outputs), "
             f"the grasp scene has {n_boxes}"
         )
-    if tuple(lr.classes) != TARGET_CLASSES:
+    if tuple(lr.classes[: len(TARGET_CLASSES)]) != TARGET_CLASSES:
         raise LadybotError(f"{lr.run.path}: trained for classes {lr.classes}, the grasp scene names {TARGET_CLASSES}")
 
 

@@ -146,6 +146,15 @@ class FilterPredictor:
         self.last: np.ndarray | None = None  # (N, 3) newest measurement fed to the state
         self.steps = 0  # recursive steps taken (for tests and benchmarks)
 
+    @property
+    def refused(self) -> bool:
+        """LaDyNet's grounding refused the instruction (the loop then does not run the episode)."""
+        return bool(getattr(self.ladynet, "refused", False))
+
+    @property
+    def refusal_reason(self) -> str:
+        return str(getattr(self.ladynet, "refusal_reason", ""))
+
     def reset(self) -> None:
         """Forget the tracks (a new episode starts from its first window)."""
         self.state, self.last = None, None

@@ -55,7 +55,7 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
     if failed:
         parts += ["## Failed stages", ""] + [f"- `{n}`: {e}" for n, e in failed] + [""]
     for name, task in TASKS.items():
-        by_variant = {v: task.aggregate(r) for v in VARIANTS if (r := results("evaluate", name, v))}
+        by_variant = {v: task.aggregate(r) for v in getattr(task, "variants", VARIANTS) if (r := results("evaluate", name, v))}
         if name in cfg.only and by_variant:
             figure = next((r["figure"]["path"] for r in results("evaluate", name) if r.get("figure")), None)
             if cfg.seeds > 1:
@@ -67,7 +67,9 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
                 text = section(results, cfg)
                 if text:
                     parts += [text, ""]
-    for section in EXTRA_SECTIONS:
+    from ladybot.report.language import language_section
+
+    for section in (language_section, *EXTRA_SECTIONS):
         text = section(out, cfg, outcomes)
         if text:
             parts += [text, ""]
@@ -97,8 +99,11 @@ def grasp_section(results, cfg) -> str:
         parts += [filter_grasp_table([r for x in bag for r in x["rows"]], [r for x in filt for r in x["rows"]]), ""]
     lat = [x["config"]["step_latency"] for x in bag + nobag if "median_ms" in x["config"].get("step_latency", {})]
     if lat:
+        rtf = lat[0].get("real_time_factor")
+        rtf_text = f"; headless real-time factor {rtf:.1f}x, scene resets included" if rtf else ""
         parts += [f"Control step (window + LaDyNet + controller + IK), model mode: median "
-                  f"{lat[0]['median_ms']:.2f} ms, p99 {lat[0]['p99_ms']:.2f} ms (240 Hz leaves 4.17 ms).", ""]
+                  f"{lat[0]['median_ms']:.2f} ms, p99 {lat[0]['p99_ms']:.2f} ms (240 Hz leaves 4.17 ms)"
+                  f"{rtf_text}.", ""]
     fig = next((x.get("figure") for x in bag if x.get("figure")), None)
     if fig:
         parts += [f"![Figure 3: a grasp sequence, predicted future positions and selection confidence]({fig})", ""]

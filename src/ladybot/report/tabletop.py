@@ -13,6 +13,7 @@ VARIANT_TITLES = {
     "bag": "LaDyBot trained with the instruction bag",
     "no-bag": "LaDyBot trained without the instruction bag (canonical only)",
     "no-language": "no language (poses and look-ahead only)",
+    "grounded": "grounded words (three boxes, canonical prototypes, refusal; the recommended variant)",
 }
 
 
@@ -23,6 +24,8 @@ def _cell(s: float, e: float, s_sd: float | None = None, e_sd: float | None = No
 
 
 def _ours(r: dict) -> str:
+    if r.get("pose_error_m") is None:  # refused: no pick, no pose
+        return f"{r['success']:.3f} / refused"
     return _cell(r["success"], r["pose_error_m"], r.get("success_std"), r.get("pose_error_m_std"))
 
 
@@ -62,8 +65,8 @@ def extra_rows_table(result: dict) -> str:
         return ""
     lines = ["| class | id | instruction | success ↑ | pose error (m) ↓ | n |", "|---|---|---|---|---|---|"]
     for r in extra:
-        lines.append(f"| {r['class']} | {r['instruction_id']} | {r['instruction']} | {r['success']:.3f} | "
-                     f"{r['pose_error_m']:.4f} | {r['n']} |")
+        err = "refused" if r.get("pose_error_m") is None else f"{r['pose_error_m']:.4f}"
+        lines.append(f"| {r['class']} | {r['instruction_id']} | {r['instruction']} | {r['success']:.3f} | {err} | {r['n']} |")
     return "\n".join(lines)
 
 
@@ -87,7 +90,7 @@ def reference_table(results: dict[str, dict]) -> str:
         ours = []
         for r in results.values():
             canon = [x for x in r["rows"] if x["instruction_id"] == "canonical" and x["class"] == c]
-            ours.append(f"{canon[0]['pose_error_m']:.4f}" if canon else "–")
+            ours.append(f"{canon[0]['pose_error_m']:.4f}" if canon and canon[0]["pose_error_m"] is not None else "–")
         lines.append(f"| {c} | " + " | ".join(f"{ref[k]:.4f}" if k in ref else "–" for k, _ in cols) + " | "
                      + " | ".join(ours) + " |")
     return "\n".join(lines)
@@ -106,7 +109,7 @@ def worse_than_references(results: dict[str, dict]) -> str:
         best = min(cand, key=cand.get)
         for v, r in results.items():
             canon = [x for x in r["rows"] if x["instruction_id"] == "canonical" and x["class"] == c]
-            if canon and canon[0]["pose_error_m"] > cand[best]:
+            if canon and canon[0]["pose_error_m"] is not None and canon[0]["pose_error_m"] > cand[best]:
                 e = canon[0]["pose_error_m"]
                 out.append(f"On {c} boxes LaDyNet {v} ({e:.4f} m) is worse than the {names[best]} "
                            f"({cand[best]:.4f} m), {e / cand[best]:.1f}× its error.")

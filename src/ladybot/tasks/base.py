@@ -86,6 +86,18 @@ class TaskBase:
     eval_seed: int = 0
     profiles: dict[str, dict] = {"paper": {}, "quick": {}}
     model_defaults: dict = {}
+    variants: tuple[str, ...] = ("bag", "no-bag", "no-language")
+    """Training variants the task offers (the paper's three by default)."""
+    default_variant: str = "bag"
+
+    def for_variant(self, variant: str) -> TaskBase:
+        """The task as a variant sees it (default: the same for every variant)."""
+        return self
+
+    def prepare_run(self, run_dir: Path, encoder) -> dict:
+        """Anything a variant fits beside the network before training (saved in the run folder);
+        returns what the run's ``config.json`` records of it under ``task``."""
+        return {}
 
     # ------------------------------------------------------------------ data and folds
     def load(self, data: str | Path) -> Any:
@@ -138,7 +150,7 @@ class TaskBase:
         if instructions is None:
             return self.bags().evaluation_set()
         if isinstance(instructions, (str, Path)):
-            return read_instruction_file(instructions, self.classes)
+            return read_instruction_file(instructions, getattr(self, "instruction_classes", self.classes))
         return list(instructions)
 
     # ------------------------------------------------------------------ command line

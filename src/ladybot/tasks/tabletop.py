@@ -53,6 +53,34 @@ class TabletopTask(TaskBase):
     eval_seed = EVAL_SEED
     profiles = {"paper": {}, "quick": {"epochs": 15, "lr": 1e-3}}
     model_defaults = {"input_transform": "integrate", "lam": 50.0}
+    variants = ("bag", "no-bag", "no-language", "grounded")
+    default_variant = "grounded"
+    instruction_classes = ("linear", "circular", "rest", "none")
+    """Classes an evaluation file may give: the paper's variants cannot name the box at rest nor
+    refuse, and are scored on such rows all the same (a failure each)."""
+
+    def for_variant(self, variant: str) -> TaskBase:
+        """The task as ``variant`` sees it (the grounded variant names three boxes)."""
+        if variant == "grounded":
+            from ladybot.tasks.grounded import GroundedTabletopTask
+
+            return GroundedTabletopTask()
+        return self
+
+    def eval_windows(self, dataset: TabletopData, fold: Fold, spec: WindowSpec, sigma: float) -> tuple[Windows, dict]:
+        """Every class (rest included) can be named in evaluation; the draws do not depend on
+        the number of classes, so the linear and circular columns are those of two classes."""
+        eps = dataset.split("test")
+        w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(self.eval_seed), spec,
+                             noise_sigma=sigma, n_classes=3, keep_observed=True)
+        return w, {"test_windows": len(w)}
+
+    def eval_instructions(self, instructions=None, **options):
+        from ladybot.language.instructions import read_instruction_file
+
+        if isinstance(instructions, (str, Path)):
+            return read_instruction_file(instructions, self.instruction_classes)
+        return super().eval_instructions(instructions, **options)
 
     def load(self, data: str | Path) -> TabletopData:
         meta = read_meta(data)
@@ -69,11 +97,6 @@ class TabletopTask(TaskBase):
         eps = dataset.split("train")
         return tabletop_windows(eps.positions, eps.classes, rng, spec, n_classes=len(self.classes))
 
-    def eval_windows(self, dataset: TabletopData, fold: Fold, spec: WindowSpec, sigma: float) -> tuple[Windows, dict]:
-        eps = dataset.split("test")
-        w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(self.eval_seed), spec,
-                             noise_sigma=sigma, n_classes=len(self.classes), keep_observed=True)
-        return w, {"test_windows": len(w)}
 
     def references(self, windows: Windows, spec: WindowSpec) -> dict:
         """Reference errors on the named box, per class (metres): constant velocity (3-D line),
@@ -85,8 +108,12 @@ class TabletopTask(TaskBase):
         for ci, c in enumerate(self.classes):
             obs = w.observed[rows, w.label[:, ci]]  # (B, W+1, 3)
             cv = constant_velocity(obs, w.lookahead)
-            fit = (constant_velocity(obs, w.lookahead, planar=True) if c == "linear"
-                   else circle_fit(obs, w.lookahead, spec.fps))
+            if c == "linear":
+                fit = constant_velocity(obs, w.lookahead, planar=True)
+            elif c == "circular":
+                fit = circle_fit(obs, w.lookahead, spec.fps)
+            else:
+                fit = cv
             fut = w.future[:, ci]
             out[c] = {
                 "constant_velocity_m": float(pose_errors(cv, fut).mean()),
@@ -104,9 +131,9 @@ class TabletopTask(TaskBase):
 
         e = evals[0]
         switch = {}
-        for iid in dict.fromkeys(r["instruction_id"] for r in e.rows):
-            pair = {self.classes.index(c): e.predictions[(iid, c)] for c in self.classes if (iid, c) in e.predictions}
-            if len(pair) == len(self.classes):
+        for iid in dict.fromkeys(r["instruction_id"] for r in e.rows):  # the paper's pair: linear, circular
+            pair = {TARGET_CLASSES.index(c): e.predictions[(iid, c)] for c in TARGET_CLASSES if (iid, c) in e.predictions}
+            if len(pair) == len(TARGET_CLASSES):
                 switch[iid] = switch_rate(e.windows, pair)
         spec = WindowSpec(**context["window"])
         filters = evaluate_filters(context["data"], e.windows, spec, context["noise_sigma_m"], self.classes)

@@ -124,7 +124,7 @@ def train(
     encoder: defaults to the one ``cfg.language`` names (none for ``no-language``). A task with
     several folds gets ``RUN/run.json`` listing them; each fold is an ordinary resumable run.
     """
-    task = get_task(task)
+    task = get_task(task).for_variant(cfg.variant)
     spec = spec or task.window
     if cfg.model.input_transform == "integrate" and task.model_defaults.get("input_transform") == "none":
         raise LadybotError(f"{task.name} windows are positions relative to a reference, not increments: "
@@ -175,6 +175,7 @@ def _train_folds(task: Task, data, run_dir: Path, cfg: TrainConfig, dataset, cho
                        "window": index["window"], **fold.record}
         if bag_file is not None:
             task_config["bag_file"] = str(bag_file)
+        task_config.update(task.prepare_run(task.fold_dir(run_dir, fold), encoder))
 
         def make_windows(rng: np.random.Generator, fold: Fold = fold) -> Windows:
             return task.train_windows(dataset, fold, rng, spec)
