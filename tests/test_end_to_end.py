@@ -12,7 +12,7 @@ def _train_eval(tmp_path, capsys, predictor: str) -> dict:
     if not (data / "meta.json").exists():
         assert main(["data", "tabletop", "--out", str(data), "--seed", "5"]) == 0
     assert main(["train", "tabletop", "--data", str(data), "--out", str(run), "--profile", "quick",
-                 "--predictor", predictor, "--device", "cpu", "--threads", "1"]) == 0
+                 "--variant", "bag", "--predictor", predictor, "--device", "cpu", "--threads", "1"]) == 0
     capsys.readouterr()
     assert main(["eval", "tabletop", "--run", str(run), "--data", str(data), "--json", "--device", "cpu"]) == 0
     return json.loads(capsys.readouterr().out)
