@@ -40,6 +40,8 @@ def grounded_run(trained):
 def test_the_default_variant_is_grounded_and_refuses_what_it_does_not_understand(trained, grounded_run, capsys):
     conf = json.loads((grounded_run / "config.json").read_text())
     assert conf["train"]["language"]["variant"] == "grounded" and conf["classes"] == ["linear", "circular", "rest"]
+    assert conf["model"]["arch"] == "fitres"  # the recommended predictor; the paper's variants keep the MLP
+    assert json.loads((trained / "run" / "config.json").read_text())["model"]["arch"] == "mlp"
     assert "text_noise" not in conf["train"]["language"] and (grounded_run / "grounder.json").exists()
     base = ["predict", "--run", str(grounded_run), "--data", str(trained / "data"), "--episode", "0",
             "--frame", "120", "--lookahead", "0.25", "--device", "cpu", "--instruction"]

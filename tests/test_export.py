@@ -14,7 +14,7 @@ def run_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("export")
     assert main(["data", "tabletop", "--out", str(d / "data"), "--episodes", "10", "--seed", "2"]) == 0
     assert main(["train", "tabletop", "--data", str(d / "data"), "--out", str(d / "run"), "--profile", "quick",
-                 "--epochs", "1", "--device", "cpu", "--threads", "1"]) == 0
+                 "--epochs", "1", "--device", "cpu", "--threads", "1", "--predictor", "mlp"]) == 0
     return d / "run"
 
 

@@ -23,8 +23,10 @@ def _add_train_args(p: argparse.ArgumentParser, task) -> None:
     default = getattr(task, "default_variant", "bag")
     p.add_argument("--variant", choices=variants, default=default, help=f"default {default}")
     p.add_argument("--profile", choices=tuple(task.profiles), default="paper")
+    rec = ", ".join(f"{a} for --variant {v}" for v, a in getattr(task, "recommended_arch", {}).items())
     p.add_argument("--arch", "--predictor", dest="arch",
-                   help="network: mlp (default, the paper's 2 x 256) or fitres (gated line/circle fits + residual)")
+                   help="network: mlp (the paper's 2 x 256) or fitres (gated line/circle fits + residual); "
+                        f"default {rec + ', else ' if rec else ''}mlp")
     p.add_argument("--encoder", default="minilm", help="minilm (default, offline) or roberta")
     p.add_argument("--encoder-path", help="local folder of the roberta weights")
     p.add_argument("--epochs", type=int)
@@ -143,6 +145,8 @@ def cmd_train(a: argparse.Namespace) -> int:
     from ladybot.training.loop import train
 
     task = get_task(a.task)
+    if a.arch is None:
+        a.arch = getattr(task, "recommended_arch", {}).get(a.variant)
     cfg = resolve_config(task.name, a.profile, **_train_overrides(a))
     check_run_folder(Path(a.out), "any")  # before any data or encoder is loaded
     index = train(task, a.data, a.out, cfg, **task.cli_train_options(a))

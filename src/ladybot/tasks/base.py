@@ -89,6 +89,9 @@ class TaskBase:
     variants: tuple[str, ...] = ("bag", "no-bag", "no-language")
     """Training variants the task offers (the paper's three by default)."""
     default_variant: str = "bag"
+    recommended_arch: dict[str, str] = {}
+    """Variant -> the network a plain ``ladybot train`` uses for it when ``--predictor`` is not
+    given (variants not listed get the config's default, the paper's ``mlp``)."""
 
     def for_variant(self, variant: str) -> TaskBase:
         """The task as a variant sees it (default: the same for every variant)."""
