@@ -3,7 +3,6 @@ moments finishes after re-runs with results and weights bitwise equal to an unin
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
@@ -13,27 +12,14 @@ from pathlib import Path
 
 import pytest
 import torch
-from safetensors.torch import load_file
+from test_reproduce import _results, _weights  # the same comparison helpers as the reproduction tests
 
 from ladybot.pipeline.backends import LocalBackend
 from ladybot.pipeline.stages import ReproduceConfig, reproduce
-from ladybot.training.runs import weights_path
 
 ARGS = ["--only", "tabletop", "--episodes", "10", "--epochs", "3", "--workers", "2"]
 CFG = ReproduceConfig(only=("tabletop",), episodes=10, epochs=3)
 SRC = str(Path(__file__).parents[1] / "src")
-
-
-def _results(out: Path) -> dict:
-    res = {}
-    for d in sorted(out.glob("eval-*")):
-        r = json.loads((d / "manifest.json").read_text())["result"]
-        res[d.name] = {"rows": r["rows"], "switch_rate": r["switch_rate"], "reference": r["reference"]}
-    return res
-
-
-def _weights(out: Path) -> dict:
-    return {d.name: load_file(str(weights_path(d))) for d in sorted(out.glob("train-*"))}
 
 
 def _start(out: Path) -> subprocess.Popen:

@@ -17,8 +17,7 @@ from importlib import resources
 
 import numpy as np
 
-from ladybot.errors import LadybotError
-from ladybot.language.grounding import NONE, Embed, Grounding, _fit_softmax, load_sentences
+from ladybot.language.grounding import NONE, Embed, Grounding, _fit_softmax, load_sentences, tsv_rows
 from ladybot.language.instructions import load_bags
 
 
@@ -52,15 +51,8 @@ class ActionRefuser:
 
 def _hand_sentences() -> list[tuple[str, str, str]]:
     raw = resources.files("ladybot").joinpath("language/hands_grounding.tsv").read_text("utf-8")
-    out = []
-    for n, line in enumerate(raw.splitlines(), start=1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        parts = [x.strip() for x in line.split("\t")]
-        if len(parts) != 4:
-            raise LadybotError(f"ladybot/language/hands_grounding.tsv:{n}: expected 4 fields")
-        out.append((parts[0], parts[1], parts[3]))
-    return out
+    rows = tsv_rows(raw, "ladybot/language/hands_grounding.tsv", "set<TAB>class<TAB>kind<TAB>text")
+    return [(parts[0], parts[1], parts[3]) for _, parts in rows]
 
 
 _CACHE: dict[tuple[str, int], ActionRefuser] = {}

@@ -84,6 +84,21 @@ class Sentence:
         return "moving" if self.kind == "moving" else self.cls
 
 
+def tsv_rows(raw: str, where: str, layout: str) -> list[tuple[int, list[str]]]:
+    """``(line number, stripped fields)`` of a sentence table, comments and blank lines skipped;
+    a row whose field count differs from ``layout``'s is a clear error naming the line."""
+    n_fields = layout.count("<TAB>") + 1
+    rows = []
+    for n, line in enumerate(raw.splitlines(), start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        parts = [x.strip() for x in line.split("\t")]
+        if len(parts) != n_fields:
+            raise LadybotError(f"{where}:{n}: expected {layout}, got {len(parts)} fields")
+        rows.append((n, parts))
+    return rows
+
+
 def load_sentences(path: str | Path | None = None, with_paper_bag: bool = True) -> list[Sentence]:
     """The grounding sentences (``language/grounding.tsv`` or ``path``), plus Table 1's training
     bag as set ``train``, kind ``paper`` (``with_paper_bag``)."""
@@ -96,13 +111,7 @@ def load_sentences(path: str | Path | None = None, with_paper_bag: bool = True) 
             raise LadybotError(f"{path}: grounding file not found")
         raw, where = p.read_text("utf-8"), str(path)
     out = []
-    for n, line in enumerate(raw.splitlines(), start=1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        parts = [x.strip() for x in line.split("\t")]
-        if len(parts) != 4:
-            raise LadybotError(f"{where}:{n}: expected set<TAB>class<TAB>kind<TAB>text, got {len(parts)} fields")
-        s, c, k, t = parts
+    for n, (s, c, k, t) in tsv_rows(raw, where, "set<TAB>class<TAB>kind<TAB>text"):
         if s not in SETS or c not in CLASSES or k not in KINDS or not t:
             raise LadybotError(f"{where}:{n}: bad row (set {SETS}, class {CLASSES}, kind {KINDS}, non-empty text)")
         out.append(Sentence(s, c, k, " ".join(t.split())))
