@@ -152,3 +152,17 @@ def test_a_stage_whose_inputs_change_while_it_runs_is_not_marked_done(tmp_path):
         execute(tmp_path, b, kb, {"a": ka})
     assert not (tmp_path / "b" / "manifest.json").exists()
     assert prepare(tmp_path, b, kb) == "resume"  # its partial outputs are kept for a re-run
+
+
+def test_every_stage_of_both_profiles_gets_a_plain_config():
+    """The graph of the default reproduction, quick and paper: every grasp stage runs a whole number
+    of sequences (the profile's default), and every config is plain JSON."""
+    from ladybot.pipeline.stages import GRASP_SEQUENCES, build_graph
+
+    for profile in ("quick", "paper"):
+        g = build_graph(ReproduceConfig(profile=profile))
+        grasp = [j for j in g.jobs if j.stage.endswith((":grasp", ":grasp_filters"))]
+        assert len(grasp) >= 3
+        for j in grasp:
+            assert j.config["sequences"] == GRASP_SEQUENCES[profile], j.name
+        assert json.loads(json.dumps([j.config for j in g.jobs])) == [j.config for j in g.jobs]

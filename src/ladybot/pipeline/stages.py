@@ -207,7 +207,7 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
                         device=cfg.device, figure=v == "bag" and s == 0)), (tr.name, data_job.name)))
                 if grasp_here and v == "bag":
                     g.add(Job(f"grasp-filters-{v}-s{s}", _stage("grasp_filters"), asdict(GraspStage(
-                        v, s, tr.name, data_job.name, with_gt=False, sequences=cfg.sequences or GRASP_SEQUENCES,
+                        v, s, tr.name, data_job.name, with_gt=False, sequences=cfg.sequences or GRASP_SEQUENCES[cfg.profile],
                         device=cfg.device)), (tr.name, data_job.name)))
     return g
 
