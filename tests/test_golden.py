@@ -22,12 +22,18 @@ ADDED = {"refused", "control: other action's words"}
 recorded figures themselves must still be equal."""
 
 
-def _numbers(obj):
+def _without(obj, drop: set[str]):
+    """``obj`` with the keys in ``drop`` removed at every depth."""
     if isinstance(obj, dict):
-        return {k: _numbers(v) for k, v in obj.items() if k not in VOLATILE | ADDED}
+        return {k: _without(v, drop) for k, v in obj.items() if k not in drop}
     if isinstance(obj, list):
-        return [_numbers(v) for v in obj]
+        return [_without(v, drop) for v in obj]
     return obj
+
+
+def _numbers(obj):
+    """The recorded figures only (no config, paths, versions, timings)."""
+    return _without(obj, VOLATILE | ADDED)
 
 
 def _run_json(capsys, argv: list[str]) -> dict:
@@ -64,11 +70,7 @@ TIMING_KEYS = {"median_ms", "p99_ms", "step_latency_median_s", "wall_s", "real_t
 
 def _untimed(obj):
     """The object without timing/latency fields (they vary run to run); config stays compared."""
-    if isinstance(obj, dict):
-        return {k: _untimed(v) for k, v in obj.items() if k not in TIMING_KEYS | ADDED}
-    if isinstance(obj, list):
-        return [_untimed(v) for v in obj]
-    return obj
+    return _without(obj, TIMING_KEYS | ADDED)
 
 
 def test_grasp_unchanged(tmp_path, monkeypatch, capsys) -> None:
