@@ -335,6 +335,16 @@ def grasp_experiment(
     return {"rows": rows, "episodes": episodes, "config": cfg}
 
 
+def suite_setup(run_dir: str | Path, data_dir: str | Path, device: str) -> tuple[LoadedRun, dict, object, list]:
+    """What every grasp suite starts from: the run (checked against the scene), the data's
+    meta (checked against the run), the table-top bags and the canonical instruction of each class."""
+    lr = open_run(run_dir, "tabletop", device)
+    check_run(lr)
+    meta = _check_data(lr, data_dir)
+    bags = load_bags("tabletop")
+    return lr, meta, bags, [Instruction(c, bags.canonical[c], "canonical") for c in TARGET_CLASSES]
+
+
 def grasp_suite(
     run_dir: str | Path,
     data_dir: str | Path,
@@ -351,11 +361,7 @@ def grasp_suite(
     every episode. Returns ``{"rows", "episodes", "config"}`` with ``config["step_latency"]``
     over the model-mode steps."""
     ccfg = config or ControllerConfig()
-    lr = open_run(run_dir, "tabletop", device)
-    check_run(lr)
-    meta = _check_data(lr, data_dir)
-    bags = load_bags("tabletop")
-    canonical = [Instruction(c, bags.canonical[c], "canonical") for c in TARGET_CLASSES]
+    lr, meta, bags, canonical = suite_setup(run_dir, data_dir, device)
     ni = [Instruction(c, bags.test[c][i], GRASP_NI[i]) for c in TARGET_CLASSES for i in range(len(GRASP_NI))]
     plan: list[tuple[str, str, list[Instruction]]] = []
     if with_gt:

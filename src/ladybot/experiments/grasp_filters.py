@@ -15,11 +15,9 @@ from pathlib import Path
 
 from ladybot.data.episodes import TARGET_CLASSES
 from ladybot.errors import LadybotError
-from ladybot.experiments.grasp import _check_data, _config, _latency_summary, _run_rows
-from ladybot.language.instructions import Instruction, load_bags
+from ladybot.experiments.grasp import _config, _latency_summary, _run_rows, suite_setup
 from ladybot.predictors.filters import FILTERS
-from ladybot.predictors.ladynet import LaDyNetPredictor, check_run
-from ladybot.predictors.network import open_run
+from ladybot.predictors.ladynet import LaDyNetPredictor
 from ladybot.predictors.tabletop_filters import FilterPredictor, fit_on_training, ground_class
 from ladybot.sim.controller import ControllerConfig
 
@@ -45,11 +43,7 @@ def filter_grasp_suite(
     if bad:
         raise LadybotError(f"unknown filter(s) {', '.join(bad)} (choose from {', '.join(FILTERS)})")
     ccfg = config or ControllerConfig()
-    lr = open_run(run_dir, "tabletop", device)
-    check_run(lr)
-    meta = _check_data(lr, data_dir)
-    bags = load_bags("tabletop")
-    canonical = [Instruction(c, bags.canonical[c], "canonical") for c in TARGET_CLASSES]
+    lr, meta, bags, canonical = suite_setup(run_dir, data_dir, device)
     encoder = lr.encoder
     if encoder is None:
         from ladybot.language.encoders import make_encoder
