@@ -1,6 +1,7 @@
 """Grounding options compared on the VALIDATION sentences (test sentences are never read here).
 
-For each method and L2 weight: fit on the training set, choose the refusal threshold on the
+For each training set (with or without the vocabulary review's rows), method and L2 weight: fit
+on the training set, choose the refusal threshold on the
 validation set (at most 1 % of valid sentences refused by it), report validation accuracy per
 class, on negations, the share of ``none`` refused and of valid sentences refused.
 
@@ -18,7 +19,9 @@ import torch
 from ladybot.language.encoders import make_encoder
 from ladybot.language.grounding import calibrate_threshold, fit_grounder, grounding_metrics, load_sentences
 
-OPTIONS = [("prototype", 0.0)] + [(m, l2) for m in ("classifier", "negation-rule") for l2 in (1e-5, 1e-4, 1e-3, 1e-2)]
+OPTIONS = [(v, "prototype", 0.0) for v in (False, True)] + [
+    (v, m, l2) for v in (False, True) for m in ("classifier", "negation-rule") for l2 in (1e-6, 1e-5, 1e-4, 1e-3, 1e-2)]
+"""(with the vocabulary review's training rows, method, L2)."""
 
 
 def main() -> None:
@@ -27,20 +30,21 @@ def main() -> None:
     a = ap.parse_args()
     torch.set_num_threads(1)
     enc = make_encoder("minilm")
-    sents = load_sentences()
-    train = [s for s in sents if s.set == "train"]
-    val = [s for s in sents if s.set == "val"]
+    sets = {v: load_sentences(with_vocab=v) for v in (False, True)}
+    val = [s for s in sets[True] if s.set == "val"]
     rows = []
-    for method, l2 in OPTIONS:
+    for vocab, method, l2 in OPTIONS:
+        train = [s for s in sets[vocab] if s.set == "train"]
         t0 = time.perf_counter()
         g = fit_grounder(train, enc.encode, method, l2)
         g.threshold = calibrate_threshold(g, val, enc.encode)
         m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
-        rows.append({"method": method, "l2": l2, "threshold": g.threshold, **m, "fit_s": time.perf_counter() - t0})
-        print(f"{method:14s} l2={l2:<7g} thr={g.threshold:6.3f} " + " ".join(
+        rows.append({"vocab": vocab, "n_train": len(train), "method": method, "l2": l2, "threshold": g.threshold, **m,
+                     "fit_s": time.perf_counter() - t0})
+        print(f"vocab={vocab!s:5s} {method:14s} l2={l2:<7g} thr={g.threshold:6.3f} " + " ".join(
             f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")))
     with open(a.out, "w") as f:
-        json.dump({"set": "val", "n_train": len(train), "n_val": len(val), "rows": rows}, f, indent=2)
+        json.dump({"set": "val", "n_val": len(val), "rows": rows}, f, indent=2)
 
 
 if __name__ == "__main__":

@@ -49,6 +49,7 @@ LABELS = (*BOX_CLASSES, "moving", NONE)
 METHODS = ("prototype", "classifier", "negation-rule")
 KINDS = ("canonical", "plain", "negation", "phrase", "unrelated", "unknown", "ambiguous", "moving", "paper")
 SETS = ("train", "val", "test")
+VOCAB_FILE = "grounding_vocab.tsv"
 
 NEGATION = re.compile(
     r"\b(?:not|never|without|no|nor|except|rather than|instead of|other than|no longer)\b|n't\b", re.IGNORECASE
@@ -99,22 +100,34 @@ def tsv_rows(raw: str, where: str, layout: str) -> list[tuple[int, list[str]]]:
     return rows
 
 
-def load_sentences(path: str | Path | None = None, with_paper_bag: bool = True) -> list[Sentence]:
-    """The grounding sentences (``language/grounding.tsv`` or ``path``), plus Table 1's training
-    bag as set ``train``, kind ``paper`` (``with_paper_bag``)."""
-    if path is None:
-        raw = resources.files("ladybot").joinpath("language/grounding.tsv").read_text("utf-8")
-        where = "ladybot/language/grounding.tsv"
-    else:
-        p = Path(path)
-        if not p.is_file():
-            raise LadybotError(f"{path}: grounding file not found")
-        raw, where = p.read_text("utf-8"), str(path)
+def _read_sentences(raw: str, where: str) -> list[Sentence]:
     out = []
     for n, (s, c, k, t) in tsv_rows(raw, where, "set<TAB>class<TAB>kind<TAB>text"):
         if s not in SETS or c not in CLASSES or k not in KINDS or not t:
             raise LadybotError(f"{where}:{n}: bad row (set {SETS}, class {CLASSES}, kind {KINDS}, non-empty text)")
         out.append(Sentence(s, c, k, " ".join(t.split())))
+    return out
+
+
+def load_sentences(path: str | Path | None = None, with_paper_bag: bool = True, with_vocab: bool = True) -> list[Sentence]:
+    """The grounding sentences (``language/grounding.tsv`` or ``path``), plus the vocabulary
+    review's training rows (``language/grounding_vocab.tsv``, written by
+    ``benchmarks/grounding_vocab.py``; ``with_vocab``, package file only) and Table 1's training
+    bag as set ``train``, kind ``paper`` (``with_paper_bag``)."""
+    if path is None:
+        pkg = resources.files("ladybot")
+        out = _read_sentences(pkg.joinpath("language/grounding.tsv").read_text("utf-8"), "ladybot/language/grounding.tsv")
+        if with_vocab:
+            vocab = _read_sentences(pkg.joinpath(f"language/{VOCAB_FILE}").read_text("utf-8"),
+                                    f"ladybot/language/{VOCAB_FILE}")
+            if any(s.set != "train" for s in vocab):
+                raise LadybotError(f"ladybot/language/{VOCAB_FILE}: vocabulary rows are training rows only")
+            out += vocab
+    else:
+        p = Path(path)
+        if not p.is_file():
+            raise LadybotError(f"{path}: grounding file not found")
+        out = _read_sentences(p.read_text("utf-8"), str(path))
     if with_paper_bag:
         bags = load_bags("tabletop")
         out += [Sentence("train", c, "paper", t) for c in bags.classes for t in bags.train[c]]
