@@ -1,7 +1,8 @@
 """The language table measured: bag, no-bag and grounded side by side (test sentences, NI).
 
-Trains (or resumes) the three variants on one data set, then scores Table 1's NI sentences and
-our held-out test sentences (``grounding.tsv``, set ``test``) for selection and refusal on the
+Trains (or resumes) the three variants on one data set, each with the network a plain
+``ladybot train tabletop --variant V`` trains (grounded: fitres; the paper's variants: the MLP), then scores Table 1's NI
+sentences and our held-out test sentences (``grounding.tsv``, set ``test``) for selection and refusal on the
 fixed test windows, plus the paper's evaluation rows (Tables 2/4 layout) of each run.
 
     PYTHONPATH=src python benchmarks/bench_language.py --data DATA --runs DIR [--profile quick]
@@ -18,6 +19,7 @@ import torch
 
 from ladybot.evaluation.evaluate import evaluate
 from ladybot.report.language import language_table
+from ladybot.tasks import TASKS
 from ladybot.tasks.grounded import evaluate_language
 from ladybot.training.config import resolve_config
 from ladybot.training.loop import train
@@ -36,12 +38,13 @@ def main() -> None:
     for v in a.variants.split(","):
         run = Path(a.runs) / f"{v}-{a.profile}"
         t0 = time.perf_counter()
-        train("tabletop", a.data, run, resolve_config("tabletop", a.profile, variant=v, threads=1, device="cpu"),
-              progress=False)
+        arch = TASKS["tabletop"].recommended_arch.get(v)  # what `ladybot train tabletop --variant v` trains
+        train("tabletop", a.data, run, resolve_config("tabletop", a.profile, variant=v, arch=arch, threads=1,
+                                                      device="cpu"), progress=False)
         t1 = time.perf_counter()
         ev = evaluate("tabletop", run, a.data, device="cpu")
         lang = evaluate_language(run, a.data, device="cpu")
-        res["variants"][v] = {"train_s": t1 - t0, "rows": ev["rows"], "switch_rate": ev["switch_rate"],
+        res["variants"][v] = {"arch": arch or "mlp", "train_s": t1 - t0, "rows": ev["rows"], "switch_rate": ev["switch_rate"],
                               "language": lang}
         print(v, json.dumps(lang["summary"]), flush=True)
     Path(a.out).write_text(json.dumps(res, indent=2) + "\n")

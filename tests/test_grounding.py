@@ -219,6 +219,31 @@ def test_a_refused_instruction_never_moves_the_arm(fake_encoder, small_data, mon
         p.predict(np.zeros((3, 51, 3)), 0.1)
 
 
+def test_the_grounded_grasp_suite_reports_every_instruction_and_a_refusal_keeps_the_arm_home(
+        fake_encoder, small_data, monkeypatch):
+    import ladybot.experiments.grasp as grasp
+    import ladybot.experiments.grasp_grounded as gg
+
+    def no_episode(*a, **k):
+        raise AssertionError("a refused instruction ran an episode")
+
+    monkeypatch.setattr(grasp, "run_episode", no_episode)
+    lr = _grounded_fake_run(fake_encoder, _RefuseAll())
+    monkeypatch.setattr(gg, "suite_setup", lambda run, data, device: (lr, {"hash": "h"}, None, None))
+    monkeypatch.setattr(gg, "_config", lambda *a: {})  # the fake run has no training config
+    res = gg.grounded_grasp_suite("run", small_data[0], sequences=2, progress=False)
+    ins = gg.grounded_instructions()
+    assert [r["instruction"] for r in res["rows"]] == [i.text for i in ins]
+    assert [i.cls for i in ins] == ["linear", "circular", "rest", "circular", "none"]
+    assert all(r["refused"] == 1.0 and r["arm_moved"] == 0 for r in res["rows"])
+    assert [r["success"] for r in res["rows"]] == [0.0, 0.0, 0.0, 0.0, 1.0]  # refusing is right for none only
+    table = gg.grounded_grasp_table(res["rows"])
+    assert table.count("| 0 of 2 |") == 5 and "2/2 (" in table
+    pooled = gg.pooled_rows([res["rows"], res["rows"]])
+    assert [r["sequences"] for r in pooled] == [4] * 5 and pooled[-1]["success"] == 1.0
+    assert pooled[-1]["success_ci"][0] > gg.pooled_rows([res["rows"]])[-1]["success_ci"][0]  # more sequences, tighter
+
+
 def test_only_the_bag_variant_records_augmentation(tmp_path, fake_encoder, small_data):
     for v in ("bag", "no-bag", "no-language"):
         cfg = resolve_config("tabletop", "quick", variant=v, epochs=1, batch_size=4096, device="cpu", threads=1)

@@ -161,8 +161,12 @@ def test_every_stage_of_both_profiles_gets_a_plain_config():
 
     for profile in ("quick", "paper"):
         g = build_graph(ReproduceConfig(profile=profile))
-        grasp = [j for j in g.jobs if j.stage.endswith((":grasp", ":grasp_filters"))]
-        assert len(grasp) >= 3
+        grasp = [j for j in g.jobs if j.stage.endswith((":grasp", ":grasp_filters", ":grasp_grounded"))]
+        assert len(grasp) >= 4 and any(j.stage.endswith(":grasp_grounded") for j in grasp)
         for j in grasp:
             assert j.config["sequences"] == GRASP_SEQUENCES[profile], j.name
         assert json.loads(json.dumps([j.config for j in g.jobs])) == [j.config for j in g.jobs]
+        arch = {j.config["variant"]: j.config["train"].get("arch") for j in g.jobs
+                if j.stage.endswith(":train") and j.config["task"] == "tabletop"}
+        # what a plain `ladybot train tabletop` trains; the paper's variants keep the MLP (golden tests)
+        assert arch == {"bag": None, "no-bag": None, "no-language": None, "grounded": "fitres"}

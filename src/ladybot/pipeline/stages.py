@@ -136,6 +136,15 @@ def grasp(out: Path, d: Path, config: dict) -> dict:
     return res
 
 
+def grasp_grounded(out: Path, d: Path, config: dict) -> dict:
+    """The grounded run in the closed loop: canonical words, a negation, a refused sentence."""
+    from ladybot.experiments.grasp_grounded import grounded_grasp_suite
+
+    cfg = GraspStage(**config)
+    return grounded_grasp_suite(out / cfg.run, out / cfg.data, sequences=cfg.sequences, seed=cfg.seed,
+                                device=cfg.device, progress=False)
+
+
 def grasp_filters(out: Path, d: Path, config: dict) -> dict:
     """LaDyNet selects, a filter predicts: the LB columns once per filter (beside Table 3)."""
     from ladybot.experiments.grasp_filters import filter_grasp_suite
@@ -176,7 +185,8 @@ def parts() -> tuple[str, ...]:
 
 def build_graph(cfg: ReproduceConfig) -> Graph:
     """Every stage of the reproduction as a job graph: per seed and task, the data, each
-    variant's training and evaluation; per seed, the grasp suites of the table-top models."""
+    variant's training (with the task's recommended network for it) and evaluation; per seed,
+    the grasp suites of the table-top models (bag, no-bag, the filters, grounded)."""
     from ladybot.tasks import TASKS
     from ladybot.training.config import VARIANTS
 
@@ -189,25 +199,33 @@ def build_graph(cfg: ReproduceConfig) -> Graph:
             options = task.reproduce_data_options(cfg)
             data_job = g.add(Job(f"data-{name}-s{s}", _stage("data"), asdict(DataStage(name, s, options))))
             user = task.user_data(options)
+            sequences = cfg.sequences or GRASP_SEQUENCES[cfg.profile]
             for v in getattr(task, "variants", VARIANTS):
-                if name not in cfg.only and v in ("no-language", "grounded"):
-                    continue  # the grasp tables use the bag and no-bag models only
+                if name not in cfg.only and v == "no-language":
+                    continue  # the grasp stages use the bag, no-bag and grounded models only
+                # what a user gets by default: the task's recommended network for the variant
+                # (grounded: fitres); the paper's variants keep the paper's MLP
+                arch = getattr(task, "recommended_arch", {}).get(v)
                 tr = g.add(Job(f"train-{name}-{v}-s{s}", _stage("train"), asdict(TrainStage(
                     name, v, s, cfg.profile, data_job.name, user,
-                    {"variant": v, "seed": s, "encoder": cfg.encoder, "device": cfg.device, "epochs": cfg.epochs})),
+                    {"variant": v, "seed": s, "encoder": cfg.encoder, "device": cfg.device, "epochs": cfg.epochs,
+                     **({"arch": arch} if arch else {})})),  # the paper's variants' job configs as before
                     (data_job.name,)))
                 if name in cfg.only:
                     g.add(Job(f"eval-{name}-{v}-s{s}", _stage("evaluate"), asdict(EvalStage(
                         name, v, s, tr.name, data_job.name, user, cfg.device, figure=v == "bag" and s == 0,
                         options=task.reproduce_eval_options)), (tr.name, data_job.name)))
-                if grasp_here and v not in ("no-language", "grounded"):  # Tables 3 and 5: the paper's models
+                if grasp_here and v in ("bag", "no-bag"):  # Tables 3 and 5: the paper's models
                     g.add(Job(f"grasp-{v}-s{s}", _stage("grasp"), asdict(GraspStage(
-                        v, s, tr.name, data_job.name, with_gt=v == "bag",
-                        sequences=cfg.sequences or GRASP_SEQUENCES[cfg.profile],
+                        v, s, tr.name, data_job.name, with_gt=v == "bag", sequences=sequences,
                         device=cfg.device, figure=v == "bag" and s == 0)), (tr.name, data_job.name)))
                 if grasp_here and v == "bag":
                     g.add(Job(f"grasp-filters-{v}-s{s}", _stage("grasp_filters"), asdict(GraspStage(
-                        v, s, tr.name, data_job.name, with_gt=False, sequences=cfg.sequences or GRASP_SEQUENCES[cfg.profile],
+                        v, s, tr.name, data_job.name, with_gt=False, sequences=sequences,
+                        device=cfg.device)), (tr.name, data_job.name)))
+                if grasp_here and v == "grounded":  # the default variant: canonical, negation, refused
+                    g.add(Job(f"grasp-grounded-s{s}", _stage("grasp_grounded"), asdict(GraspStage(
+                        v, s, tr.name, data_job.name, with_gt=False, sequences=sequences,
                         device=cfg.device)), (tr.name, data_job.name)))
     return g
 

@@ -85,13 +85,24 @@ def grasp_section(results, cfg) -> str:
     from ladybot.experiments.grasp import grasp_tables
 
     bag, nobag = results("grasp", "tabletop", "bag"), results("grasp", "tabletop", "no-bag")
-    if not (bag or nobag):
+    grounded = results("grasp_grounded", "tabletop", "grounded")
+    if not (bag or nobag or grounded):
         return ""
     parts = ["## Closed loop: grasping moving boxes in PyBullet", ""]
     if cfg.seeds > 1:
         parts += [f"Rates pooled over {cfg.seeds} seeds (each seed: its own data, model and noise draws).", ""]
-    parts += [grasp_tables([r for x in bag for r in x["rows"]] or None,
-                           [r for x in nobag for r in x["rows"]] or None), ""]
+    if bag or nobag:
+        parts += [grasp_tables([r for x in bag for r in x["rows"]] or None,
+                               [r for x in nobag for r in x["rows"]] or None), ""]
+    if grounded:
+        from ladybot.experiments.grasp_grounded import grounded_grasp_table, pooled_rows
+
+        parts += ["### The grounded variant (the default `ladybot train tabletop`) in the closed loop", "",
+                  "Canonical instruction of each box, one negation and one sentence that names no box, noise none, "
+                  "the same unseen sequences as the tables above. For the refused sentence success means refused; a "
+                  "refused instruction builds no scene and commands no joint (the last column counts the refused "
+                  "sequences in which the arm left home).", "",
+                  grounded_grasp_table(pooled_rows([x["rows"] for x in grounded])), ""]
     filt = results("grasp_filters", "tabletop", "bag")
     if filt:
         from ladybot.experiments.grasp_filters import filter_grasp_table

@@ -1,0 +1,108 @@
+"""The grounded variant in the closed loop: canonical words, a negation, a refused sentence.
+
+:func:`grounded_grasp_suite` runs the grounded run (the default ``ladybot train tabletop``) on the
+canonical instruction of each box (Table 1's for linear and circular, ours for rest), one
+negation and one sentence that names no box, at noise none, on the same unseen sequences as the
+paper's grasp suites (:func:`ladybot.experiments.grasp.select_sequences`). A refused instruction
+builds no scene and takes no physics step: the arm stays at home, and the table counts the
+refused sequences in which a joint was commanded (``arm_moved``, 0 by construction, checked).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from ladybot.experiments.grasp import _config, _latency_summary, _run_rows, suite_setup
+from ladybot.language.grounding import NONE, canonical_texts
+from ladybot.language.instructions import Instruction
+from ladybot.sim.controller import ControllerConfig
+
+NEGATION_TEXT = "Take the moving box that does not go in a straight line"
+"""The suite's negation (names the circular box); a validation sentence of ``grounding.tsv``."""
+REFUSED_TEXT = "What is the weather like today"
+"""The suite's sentence that names no box (a validation sentence of ``grounding.tsv``)."""
+
+
+def grounded_instructions() -> list[Instruction]:
+    """Canonical linear, circular and rest, the negation (circular) and the refused sentence."""
+    canon = canonical_texts()
+    return [*(Instruction(c, canon[c], "canonical") for c in ("linear", "circular", "rest")),
+            Instruction("circular", NEGATION_TEXT, "negation"), Instruction(NONE, REFUSED_TEXT, "refused")]
+
+
+def grounded_grasp_suite(
+    run_dir: str | Path,
+    data_dir: str | Path,
+    *,
+    sequences: int = 10,
+    seed: int = 0,
+    device: str = "cpu",
+    progress: bool = True,
+    config: ControllerConfig | None = None,
+    instructions: Sequence[Instruction] | None = None,
+) -> dict:
+    """``sequences`` unseen sequences per instruction (default :func:`grounded_instructions`), noise
+    none. Returns ``{"rows", "episodes", "config"}``; each row adds ``arm_moved``: refused
+    sequences in which the arm left home."""
+    ccfg = config or ControllerConfig()
+    lr, meta, _, _ = suite_setup(run_dir, data_dir, device)
+    ins = list(instructions) if instructions is not None else grounded_instructions()
+    scene = None
+    try:
+        rows, episodes, scene, lat = _run_rows(lr, data_dir, "model", "none", ins, sequences, seed, ccfg, scene, progress)
+    finally:
+        if scene is not None:
+            scene.close()
+    for r in rows:
+        mine = [e for e in episodes if e["instruction_id"] == r["instruction_id"] and e["class"] == r["class"]]
+        r["arm_moved"] = sum(1 for e in mine if e["outcome"] == "refused" and e["max_joint_speed"] > 0)
+    cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
+    cfg.update(step_latency=_latency_summary(lat, episodes))
+    return {"rows": rows, "episodes": episodes, "config": cfg}
+
+
+def grounded_grasp_table(rows: Sequence[dict]) -> str:
+    """Markdown: per instruction, success / wrong pick / fail pick / knocked / refused rates, the
+    successes over n with the Wilson 95 % interval, and the refused sequences that moved the arm."""
+    lines = ["| instruction | class | success | wrong pick | fail pick | knocked | refused | successes (Wilson 95 %) "
+             "| arm left home when refused |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        n = r["sequences"]
+        lo, hi = r["success_ci"]
+        k = round(r["success"] * n)
+        refused = r["counts"]["refused"]
+        moved = "–" if not refused else f"{r.get('arm_moved')} of {refused}"
+        lines.append(f"| {r['instruction']} ({r['instruction_id']}) | {r['class']} | {r['success']:.2f} | "
+                     f"{r['wrong_pick']:.2f} | {r['fail_pick']:.2f} | {r['knocked']:.2f} | {r['refused']:.2f} | "
+                     f"{k}/{n} ({lo:.2f}–{hi:.2f}) | "
+                     f"{moved} |")
+    return "\n".join(lines)
+
+
+def pooled_rows(per_seed: Sequence[Sequence[dict]]) -> list[dict]:
+    """Rows of several seeds' suites pooled per instruction: counts summed, rates and the Wilson
+    interval recomputed (one seed: its rows as they are)."""
+    from ladybot.sim.episode import wilson_interval
+
+    if len(per_seed) == 1:
+        return list(per_seed[0])
+    out: dict[tuple[str, str], dict] = {}
+    for rows in per_seed:
+        for r in rows:
+            key = (r["class"], r["instruction_id"])
+            if key not in out:
+                out[key] = {**r, "counts": dict(r["counts"]), "sequences": 0, "arm_moved": 0}
+                out[key]["counts"] = dict.fromkeys(r["counts"], 0)
+            o = out[key]
+            o["sequences"] += r["sequences"]
+            o["arm_moved"] += r.get("arm_moved", 0)
+            for k, v in r["counts"].items():
+                o["counts"][k] += v
+    for o in out.values():
+        n, c = o["sequences"], o["counts"]
+        good = c["refused"] if o["class"] == NONE else c["success"]
+        o.update(success=good / n, success_ci=list(wilson_interval(good, n)),
+                 **{k: c[k] / n for k in ("wrong_pick", "fail_pick", "knocked", "refused")})
+    return list(out.values())
