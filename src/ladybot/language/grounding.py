@@ -21,7 +21,9 @@ The grounder works on sentence embeddings (MiniLM by default) only, once per ins
 Methods compared on the validation set (``benchmarks/bench_grounding.py``): ``prototype``
 (cosine to each class's mean training embedding, refuse below a similarity threshold, no
 ``none`` examples), ``classifier`` (step 1 alone, negations learnt from examples) and
-``negation-rule`` (steps 1 and 2).
+``negation-rule`` (steps 1 and 2) and ``phrase`` (steps 1 and 2, and a sentence without negation
+that step 1 refuses is read again by its motion phrase alone, the words after "that", "which",
+"with", ...: :data:`PHRASE_MIN`).
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ CLASSES = (*BOX_CLASSES, NONE)
 """Classes a grounding sentence or a user's instruction file may give."""
 LABELS = (*BOX_CLASSES, "moving", NONE)
 """The classifier's internal labels."""
-METHODS = ("prototype", "classifier", "negation-rule")
+METHODS = ("prototype", "classifier", "negation-rule", "phrase")
 KINDS = ("canonical", "plain", "negation", "phrase", "unrelated", "unknown", "ambiguous", "moving", "paper")
 SETS = ("train", "val", "test")
 VOCAB_FILE = "grounding_vocab.tsv"
@@ -59,6 +61,12 @@ QUALIFIED_RATIO = 0.5
 """A sentence read as "the moving box" is read as box class ``b`` instead when
 ``P(b) >= QUALIFIED_RATIO * P(moving)``: a motion word qualifies the generic one ("the linearly
 moving cube"). Every ratio in [0.1, 0.9] gives the same validation decisions; 0.5 is their middle."""
+RELATIVE = re.compile(r"\b(?:that|which|who|whose|with|is|are)\b", re.IGNORECASE)
+"""Markers after which an instruction's motion phrase starts ("the box *that* whirls around")."""
+PHRASE_MIN = 0.5
+"""Method ``phrase``: a sentence the whole-sentence reading refuses is grounded by its motion
+phrase alone when that phrase reads as a box with at least this probability (and the threshold);
+chosen on the validation sentences (``benchmarks/bench_grounding.py``)."""
 NEGATE = {"linear": "circular", "circular": "linear", "moving": "rest", "rest": "moving", NONE: NONE}
 """What "not <label>" names among the three boxes."""
 
@@ -144,6 +152,13 @@ def canonical_texts(sentences: Sequence[Sentence] | None = None) -> dict[str, st
     return {"linear": bags.canonical["linear"], "circular": bags.canonical["circular"], "rest": rest[0]}
 
 
+def motion_phrase(text: str) -> str | None:
+    """The words after the first relative marker (``RELATIVE``), or None without one."""
+    m = RELATIVE.search(text)
+    tail = text[m.end():].strip(" ,;.?!-") if m else ""
+    return tail or None
+
+
 def split_negation(text: str) -> tuple[str, str] | None:
     """``(head, scope)`` around the first negation cue, or None without one."""
     m = NEGATION.search(text)
@@ -224,10 +239,19 @@ class Grounder:
                 out.append(Grounding(t, BOX_CLASSES[c] if ok else None, float(s[c]),
                                      "" if ok else f"similarity {s[c]:.2f} to the nearest class is below {self.threshold:.2f}"))
             return out
-        splits = [split_negation(t) if self.method == "negation-rule" else None for t in texts]
-        parts = list(dict.fromkeys([*texts, *(p for s in splits if s for p in s if p)]))
+        splits = [split_negation(t) if self.method in ("negation-rule", "phrase") else None for t in texts]
+        tails = [motion_phrase(t) if self.method == "phrase" and s is None else None for t, s in zip(texts, splits)]
+        parts = list(dict.fromkeys([*texts, *(p for s in splits if s for p in s if p), *(t for t in tails if t)]))
         p = dict(zip(parts, self.probs(embed(parts)))) if parts else {}
-        return [self._decide(t, p[t], None if s is None else (p.get(s[0]), p.get(s[1]))) for t, s in zip(texts, splits)]
+        out = []
+        for t, s, tail in zip(texts, splits, tails):
+            g = self._decide(t, p[t], None if s is None else (p.get(s[0]), p.get(s[1])))
+            if g.refused and tail is not None:  # the motion phrase alone ("... that whirls around")
+                label, conf = self._read(p[tail])
+                if label in BOX_CLASSES and conf >= max(PHRASE_MIN, self.threshold):
+                    g = Grounding(t, label, conf, f"motion phrase {tail!r} ({label})")
+            out.append(g)
+        return out
 
     @staticmethod
     def _read(p: np.ndarray) -> tuple[str, float]:
@@ -287,7 +311,7 @@ def fit_grounder(train: Sequence[Sentence], embed: Embed, method: str = "negatio
         proto = np.stack([emb[[i for i, s in enumerate(rows) if s.cls == c]].mean(axis=0) for c in BOX_CLASSES])
         proto /= np.linalg.norm(proto, axis=1, keepdims=True)
         return Grounder(method, proto.astype(np.float64), np.zeros(len(BOX_CLASSES)), 0.0, 0.0)
-    # negation-rule learns only positive readings; negated sentences are left to the rule
+    # negation-rule and phrase learn only positive readings; negated sentences are left to the rule
     rows = [s for s in train if method == "classifier" or not (s.kind == "negation" or NEGATION.search(s.text))]
     emb = embed([s.text for s in rows])
     w, b = _fit_softmax(emb, np.array([LABELS.index(s.label) for s in rows]), len(LABELS), l2)
@@ -315,14 +339,25 @@ def grounding_metrics(groundings: Sequence[Grounding], sentences: Sequence[Sente
 def calibrate_threshold(grounder: Grounder, val: Sequence[Sentence], embed: Embed, max_valid_refused: float = 0.01) -> float:
     """The threshold that makes the most validation decisions right, among those refusing at
     most ``max_valid_refused`` of the valid validation sentences; the lowest such on ties."""
-    g0 = Grounder(grounder.method, grounder.weight, grounder.bias, -np.inf, grounder.l2)
-    gs = g0.ground([s.text for s in val], embed)
+    memo: dict[str, np.ndarray] = {}
+
+    def cached(texts: list[str]) -> np.ndarray:
+        new = [t for t in dict.fromkeys(texts) if t not in memo]
+        if new:
+            memo.update(zip(new, embed(new)))
+        return np.stack([memo[t] for t in texts])
+
+    def at(t: float) -> list[Grounding]:
+        return Grounder(grounder.method, grounder.weight, grounder.bias, t, grounder.l2).ground(texts, cached)
+
+    texts = [s.text for s in val]
+    gs = at(-np.inf)
     conf = np.array([g.confidence for g in gs])
     cands = np.unique(np.concatenate([[-np.inf if grounder.method == "prototype" else 0.0], conf]))
     best, best_score = cands[0], -1.0
     valid = np.array([s.cls != NONE for s in val])
     for t in cands:
-        gt = [g if (g.cls is None or g.confidence >= t) else Grounding(g.text, None, g.confidence, "below") for g in gs]
+        gt = at(t)  # the whole decision at this threshold (method phrase reads refused sentences again)
         refused = np.array([g.cls is None for g in gt])
         ok = np.array([(g.cls is None) if s.cls == NONE else (g.cls == s.cls) for g, s in zip(gt, val)])
         # refusals caused by the threshold (the classifier's own refusals are not the threshold's)

@@ -44,7 +44,7 @@ from ladybot.windows.base import Windows
 
 VARIANT = "grounded"
 GROUNDER_FILE = "grounder.json"
-GROUNDING_METHOD = "negation-rule"
+GROUNDING_METHOD = "phrase"
 GROUNDING_L2 = 1e-5
 """Method and L2 weight chosen on the validation sentences (``benchmarks/bench_grounding.py``,
 ``benchmarks/results_grounding.json``)."""
