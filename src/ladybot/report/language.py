@@ -67,9 +67,9 @@ def language_section(out, cfg, outcomes: dict) -> str:
         "### Language: which box the words name, and what is refused",
         "",
         "Per sentence group: mean selection success over the sentences (its minimum in brackets) and the "
-        "share of sentences refused, on the fixed test windows. Our test sentences were written before "
-        "anything was measured and never used to tune; `none` rows count a refusal as success. The paper's "
-        "variants cannot name the box at rest nor refuse.",
+        "share of sentences refused, on the fixed test windows. Our test sentences (test v2 of `grounding.tsv`) "
+        "were written before any measurement with them and never used to tune; `none` rows count a refusal as "
+        "success. The paper's variants cannot name the box at rest nor refuse.",
         "",
         language_table({v: _mean_summary(s) for v, s in by.items()}),
         "",
