@@ -54,6 +54,28 @@ def test_the_three_sets_are_disjoint_and_the_paper_ni_sentences_are_test_only():
     assert len(ni) == 8
 
 
+def test_the_vocabulary_review_keeps_test_v2_words_and_ni_trigrams_out_of_training():
+    """grounding_vocab.tsv (benchmarks/grounding_vocab.py) is training-only and honours its guards."""
+    base = load_sentences(with_vocab=False)
+    vocab = [s for s in load_sentences(with_paper_bag=False) if s not in set(base)]
+    assert len(vocab) > 500 and {s.set for s in vocab} == {"train"}
+
+    def words(t):
+        return normalise(t).split()
+
+    def trigrams(t):
+        w = words(t)
+        return {tuple(w[i:i + 3]) for i in range(len(w) - 2)}
+
+    paper = load_bags("tabletop")
+    ni = set().union(*(trigrams(t) for c in paper.classes for t in paper.test[c]))
+    seen = set().union(*(set(words(s.text)) for s in base if s.set != "test"))
+    test_only = set().union(*(set(words(s.text)) for s in base if s.set == "test")) - seen
+    assert "inert" in test_only and "straightforward" not in test_only
+    assert not [s.text for s in vocab if trigrams(s.text) & ni or set(words(s.text)) & test_only]
+    assert any("straightforward" in words(s.text) for s in vocab)  # the NI 4 review, as the README says
+
+
 def test_each_held_out_set_has_30_sentences_per_class_with_negations():
     sents = load_sentences()
     for split in ("val", "test"):
