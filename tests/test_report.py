@@ -48,3 +48,23 @@ def test_html_is_self_contained(tmp_path):
     plt.savefig(tmp_path / "p.png")
     html = markdown_to_html("# T\n\n| a | b |\n|---|---|\n| 1 | **2** |\n\n![cap](p.png)\n", tmp_path)
     assert "<table>" in html and "<b>2</b>" in html and "data:image/png;base64," in html and "p.png\"" not in html
+
+
+def test_the_grasp_section_shows_the_grounded_closed_loop_alone_or_beside_the_paper_tables():
+    from types import SimpleNamespace
+
+    from ladybot.report.full import grasp_section
+
+    row = {"class": "none", "instruction_id": "refused", "instruction": "What is the weather like today",
+           "sequences": 10, "success": 1.0, "success_ci": [0.72, 1.0], "wrong_pick": 0.0, "fail_pick": 0.0,
+           "knocked": 0.0, "refused": 1.0, "arm_moved": 0,
+           "counts": {"success": 0, "wrong_pick": 0, "fail_pick": 0, "knocked": 0, "refused": 10}}
+    grounded = [{"rows": [row], "config": {}}]
+
+    def results(function, task, variant=None):
+        return grounded if function == "grasp_grounded" and variant == "grounded" else []
+
+    md = grasp_section(results, SimpleNamespace(seeds=1))
+    assert "grounded variant" in md and "| What is the weather like today (refused) | none | 1.00 |" in md
+    assert "10/10 (0.72–1.00) | 0 of 10 |" in md and "Table 3" not in md
+    assert grasp_section(lambda *a, **k: [], SimpleNamespace(seeds=1)) == ""
