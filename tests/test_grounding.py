@@ -255,14 +255,15 @@ def test_the_grounded_grasp_suite_reports_every_instruction_and_a_refusal_keeps_
     monkeypatch.setattr(gg, "_config", lambda *a: {})  # the fake run has no training config
     res = gg.grounded_grasp_suite("run", small_data[0], sequences=2, progress=False)
     ins = gg.grounded_instructions()
-    assert [r["instruction"] for r in res["rows"]] == [i.text for i in ins]
+    assert [r["instruction"] for r in res["rows"]] == [i.text for i in ins] * 2
+    assert [r["noise"] for r in res["rows"]] == ["none"] * 5 + ["high"] * 5
     assert [i.cls for i in ins] == ["linear", "circular", "rest", "circular", "none"]
     assert all(r["refused"] == 1.0 and r["arm_moved"] == 0 for r in res["rows"])
-    assert [r["success"] for r in res["rows"]] == [0.0, 0.0, 0.0, 0.0, 1.0]  # refusing is right for none only
+    assert [r["success"] for r in res["rows"]] == [0.0, 0.0, 0.0, 0.0, 1.0] * 2  # refusing is right for none only
     table = gg.grounded_grasp_table(res["rows"])
-    assert table.count("| 0 of 2 |") == 5 and "2/2 (" in table
+    assert table.count("| 0 of 2 |") == 10 and "| none | high | 1.00 |" in table and "2/2 (" in table
     pooled = gg.pooled_rows([res["rows"], res["rows"]])
-    assert [r["sequences"] for r in pooled] == [4] * 5 and pooled[-1]["success"] == 1.0
+    assert [r["sequences"] for r in pooled] == [4] * 10 and pooled[-1]["success"] == 1.0
     assert pooled[-1]["success_ci"][0] > gg.pooled_rows([res["rows"]])[-1]["success_ci"][0]  # more sequences, tighter
 
 

@@ -55,7 +55,7 @@ def test_the_grasp_section_shows_the_grounded_closed_loop_alone_or_beside_the_pa
 
     from ladybot.report.full import grasp_section
 
-    row = {"class": "none", "instruction_id": "refused", "instruction": "What is the weather like today",
+    row = {"class": "none", "instruction_id": "refused", "noise": "none", "instruction": "What is the weather like today",
            "sequences": 10, "success": 1.0, "success_ci": [0.72, 1.0], "wrong_pick": 0.0, "fail_pick": 0.0,
            "knocked": 0.0, "refused": 1.0, "arm_moved": 0,
            "counts": {"success": 0, "wrong_pick": 0, "fail_pick": 0, "knocked": 0, "refused": 10}}
@@ -65,6 +65,6 @@ def test_the_grasp_section_shows_the_grounded_closed_loop_alone_or_beside_the_pa
         return grounded if function == "grasp_grounded" and variant == "grounded" else []
 
     md = grasp_section(results, SimpleNamespace(seeds=1))
-    assert "grounded variant" in md and "| What is the weather like today (refused) | none | 1.00 |" in md
+    assert "grounded variant" in md and "| What is the weather like today (refused) | none | none | 1.00 |" in md
     assert "10/10 (0.72–1.00) | 0 of 10 |" in md and "Table 3" not in md
     assert grasp_section(lambda *a, **k: [], SimpleNamespace(seeds=1)) == ""

@@ -2,10 +2,11 @@
 
 :func:`grounded_grasp_suite` runs the grounded run (the default ``ladybot train tabletop``) on the
 canonical instruction of each box (Table 1's for linear and circular, ours for rest), one
-negation and one sentence that names no box, at noise none, on the same unseen sequences as the
-paper's grasp suites (:func:`ladybot.experiments.grasp.select_sequences`). A refused instruction
-builds no scene and takes no physics step: the arm stays at home, and the table counts the
-refused sequences in which a joint was commanded (``arm_moved``, 0 by construction, checked).
+negation and one sentence that names no box, at noise none (the paper's LB condition) and high
+(sigma = 1 cm, the training noise), on the same unseen sequences as the paper's grasp suites
+(:func:`ladybot.experiments.grasp.select_sequences`). A refused instruction builds no scene and
+takes no physics step: the arm stays at home, and the table counts the refused sequences in
+which a joint was commanded (``arm_moved``, 0 by construction, checked).
 """
 
 from __future__ import annotations
@@ -22,6 +23,10 @@ NEGATION_TEXT = "Take the moving box that does not go in a straight line"
 """The suite's negation (names the circular box); a validation sentence of ``grounding.tsv``."""
 REFUSED_TEXT = "What is the weather like today"
 """The suite's sentence that names no box (a validation sentence of ``grounding.tsv``)."""
+NOISES = ("none", "high")
+"""Pose-noise levels of the suite: the paper's LB condition (none) and the networks' training
+noise (high, sigma = 1 cm): the ``fitres`` network's fit-quality features are out of range on
+noise-free windows, and the two rows tell that apart from a grounding fault."""
 
 
 def grounded_instructions() -> list[Instruction]:
@@ -41,21 +46,26 @@ def grounded_grasp_suite(
     progress: bool = True,
     config: ControllerConfig | None = None,
     instructions: Sequence[Instruction] | None = None,
+    noises: Sequence[str] = NOISES,
 ) -> dict:
-    """``sequences`` unseen sequences per instruction (default :func:`grounded_instructions`), noise
-    none. Returns ``{"rows", "episodes", "config"}``; each row adds ``arm_moved``: refused
+    """``sequences`` unseen sequences per instruction (default :func:`grounded_instructions`) and
+    noise level. Returns ``{"rows", "episodes", "config"}``; each row adds ``arm_moved``: refused
     sequences in which the arm left home."""
     ccfg = config or ControllerConfig()
     lr, meta, _, _ = suite_setup(run_dir, data_dir, device)
     ins = list(instructions) if instructions is not None else grounded_instructions()
     scene = None
+    rows, episodes, lat = [], [], []
     try:
-        rows, episodes, scene, lat = _run_rows(lr, data_dir, "model", "none", ins, sequences, seed, ccfg, scene, progress)
+        for noise in noises:
+            r, e, scene, la = _run_rows(lr, data_dir, "model", noise, ins, sequences, seed, ccfg, scene, progress)
+            rows, episodes, lat = rows + r, episodes + e, lat + la
     finally:
         if scene is not None:
             scene.close()
     for r in rows:
-        mine = [e for e in episodes if e["instruction_id"] == r["instruction_id"] and e["class"] == r["class"]]
+        mine = [e for e in episodes if e["instruction_id"] == r["instruction_id"] and e["class"] == r["class"]
+                and e["noise"] == r["noise"]]
         r["arm_moved"] = sum(1 for e in mine if e["outcome"] == "refused" and e["max_joint_speed"] > 0)
     cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
     cfg.update(step_latency=_latency_summary(lat, episodes))
@@ -65,16 +75,17 @@ def grounded_grasp_suite(
 def grounded_grasp_table(rows: Sequence[dict]) -> str:
     """Markdown: per instruction, success / wrong pick / fail pick / knocked / refused rates, the
     successes over n with the Wilson 95 % interval, and the refused sequences that moved the arm."""
-    lines = ["| instruction | class | success | wrong pick | fail pick | knocked | refused | successes (Wilson 95 %) "
+    lines = ["| instruction | class | noise | success | wrong pick | fail pick | knocked | refused | successes (Wilson 95 %) "
              "| arm left home when refused |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         n = r["sequences"]
         lo, hi = r["success_ci"]
         k = round(r["success"] * n)
         refused = r["counts"]["refused"]
         moved = "–" if not refused else f"{r.get('arm_moved')} of {refused}"
-        lines.append(f"| {r['instruction']} ({r['instruction_id']}) | {r['class']} | {r['success']:.2f} | "
+        lines.append(f"| {r['instruction']} ({r['instruction_id']}) | {r['class']} | {r['noise']} | "
+                     f"{r['success']:.2f} | "
                      f"{r['wrong_pick']:.2f} | {r['fail_pick']:.2f} | {r['knocked']:.2f} | {r['refused']:.2f} | "
                      f"{k}/{n} ({lo:.2f}–{hi:.2f}) | "
                      f"{moved} |")
@@ -91,7 +102,7 @@ def pooled_rows(per_seed: Sequence[Sequence[dict]]) -> list[dict]:
     out: dict[tuple[str, str], dict] = {}
     for rows in per_seed:
         for r in rows:
-            key = (r["class"], r["instruction_id"])
+            key = (r["class"], r["instruction_id"], r["noise"])
             if key not in out:
                 out[key] = {**r, "counts": dict(r["counts"]), "sequences": 0, "arm_moved": 0}
                 out[key]["counts"] = dict.fromkeys(r["counts"], 0)
