@@ -162,6 +162,8 @@ def test_reset_options(env, small_data, tmp_path):
     with pytest.raises(LadybotError, match="data_dir"):
         env.reset(options={"episode": 0})
     with pytest.raises(LadybotError, match="unknown reset options"):
+        env.reset(options={"speed": 0})
+    with pytest.raises(LadybotError, match="must be a ladybot.envs.sequences.Sequence"):
         env.reset(options={"sequence": 0})
     with pytest.raises(LadybotError, match="printable ASCII"):
         env.reset(seed=0, options={"instruction": "pick the box \u2192 now"})

@@ -200,17 +200,16 @@ def test_a_refused_instruction_never_moves_the_arm(fake_encoder, small_data, mon
     def no_episode(*a, **k):
         raise AssertionError("a refused instruction ran an episode")
 
-    class NoScene:
-        def __init__(self, *a, **k):
-            raise AssertionError("a refused instruction built a scene")
+    def no_env(*a, **k):
+        raise AssertionError("a refused instruction built an environment (and its scene)")
 
-    monkeypatch.setattr(grasp, "run_episode", no_episode)
-    monkeypatch.setattr(grasp, "Scene", NoScene)
+    monkeypatch.setattr(grasp, "rollout", no_episode)
+    monkeypatch.setattr(grasp, "make_grasp_env", no_env)
     lr = _grounded_fake_run(fake_encoder, _RefuseAll())
     ins = [Instruction("linear", "what is the weather like", "user"), Instruction("none", "bring me coffee", "user")]
-    rows, episodes, scene, lat = grasp._run_rows(lr, small_data[0], "model", "none", ins, 2, 0, ControllerConfig(),
-                                                 None, False)
-    assert scene is None and lat == []
+    rows, episodes, env, lat = grasp._run_rows(lr, small_data[0], "model", "none", ins, 2, 0, ControllerConfig(),
+                                               None, False)
+    assert env is None and lat == []
     assert [e["outcome"] for e in episodes] == ["refused"] * 4
     assert all(e["max_joint_speed"] == 0.0 and e["held"] is None for e in episodes)
     assert [(r["success"], r["refused"]) for r in rows] == [(0.0, 1.0), (1.0, 1.0)]

@@ -40,7 +40,7 @@ holding).
 Outcome (``info["outcome"]``, with ``info["reason"]``, at the last step), as in the experiments:
 
 - ``terminated``: ``success`` (+1 reward: the target held above the lift check height
-  ``box_half_height + lift_height / 2`` and within 6 cm of the cup for :data:`HOLD_S` = 0.5 s),
+  ``box_half_height + lift_height / 2`` and within 8 cm of the cup (``HELD_DISTANCE``) for :data:`HOLD_S` = 0.5 s),
   ``wrong_pick`` (a distractor so held), ``knocked`` (the target knocked off its path by a
   contact before any grasp), ``fail_pick`` (the seal broke or the suction let go after a grasp,
   or a scene fault: IK out of reach, a box leaving the workspace, NaN physics);
@@ -50,7 +50,9 @@ Outcome (``info["outcome"]``, with ``info["reason"]``, at the last step), as in 
 
 Reward: 1.0 on the success step, else 0. ``reset(seed, options)`` options: ``episode`` (index in
 ``data_dir``'s ``split``; without it a fresh sequence is generated from the seed, see
-:mod:`ladybot.envs.sequences`), ``target_class`` (``linear``/``circular``; default the
+:mod:`ladybot.envs.sequences`), ``sequence`` (a :class:`ladybot.envs.sequences.Sequence` run
+as given, e.g. the experiments' fresh or training-split sequences; its ``target_class`` may be 2,
+the box at rest, with an ``instruction``), ``target_class`` (``linear``/``circular``; default the
 episode's), ``instruction`` (text; default the target class's canonical instruction),
 ``noise`` (``none``/``low``/``high`` or sigma [m]; default the constructor's) and
 ``noise_seed`` (seed of the noise draw; default the env's seeded generator).
@@ -59,6 +61,7 @@ episode's), ``instruction`` (text; default the target class's canonical instruct
 from __future__ import annotations
 
 import string
+import time
 from pathlib import Path
 from typing import Any
 
@@ -71,7 +74,7 @@ from ladybot.envs.sequences import Sequence, from_data, generated, parse_target_
 from ladybot.errors import LadybotError
 from ladybot.language.instructions import load_bags
 from ladybot.sim.controller import ControllerConfig
-from ladybot.sim.episode import DEADLINE_FRAME, HOLD_S, WINDOW, classify_outcome
+from ladybot.sim.episode import DEADLINE_FRAME, HELD_DISTANCE, HOLD_S, WINDOW, classify_outcome
 from ladybot.sim.scene import Command, Observation, Scene
 from ladybot.sim.world import BOX_HALF_HEIGHT, DT, FPS, WORKSPACE_X, WORKSPACE_Y
 from ladybot.windows.base import parse_noise
@@ -91,8 +94,11 @@ POSITION_BOUND = 5.0
 SPEED_BOUND = 100.0
 """Bound of observed joint speeds [rad/s] (the motors are capped at pi)."""
 ACTION_MODES = ("cup", "joints")
-CUP_MAX_DISTANCE = 0.06
-"""A held box counts as lifted only within this distance of the cup tip [m] (as the experiments)."""
+CUP_MAX_DISTANCE = HELD_DISTANCE
+"""A held box counts as lifted only within this distance of the cup tip [m] (the experiments' rule,
+:data:`ladybot.sim.episode.HELD_DISTANCE`: the seal may sit anywhere on the top face)."""
+CLASS_NAMES = ("linear", "circular", "rest")
+"""Motion class names of a sequence's boxes (a ``sequence`` option may target the box at rest)."""
 
 
 class GraspMovingBoxEnv(gym.Env):
@@ -104,7 +110,9 @@ class GraspMovingBoxEnv(gym.Env):
     condition; render_size: (W, H) pixels; camera: view kwargs of
     :func:`ladybot.sim.camera.render`; lift_height [m] and lift_frames: the lift the success
     check expects (the paper controller's defaults); action_mode: ``cup`` (cup-tip targets) or
-    ``joints`` (joint goals).
+    ``joints`` (joint goals); clip_actions: clip cup targets to the action bounds (default; False
+    passes them to the IK unchanged, as the paper's loop does; ``info["action_clipped"]`` then
+    says a target was outside); gui: show the PyBullet GUI.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(FPS)}
@@ -120,12 +128,16 @@ class GraspMovingBoxEnv(gym.Env):
         lift_height: float = ControllerConfig.lift_height,
         lift_frames: int = ControllerConfig.lift_frames,
         action_mode: str = "cup",
+        clip_actions: bool = True,
+        gui: bool = False,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise LadybotError(f"render_mode must be None or rgb_array, got {render_mode!r}")
         if action_mode not in ACTION_MODES:
             raise LadybotError(f"action_mode must be one of {', '.join(ACTION_MODES)}, got {action_mode!r}")
         self.action_mode = action_mode
+        self.clip_actions = bool(clip_actions)
+        self.gui = bool(gui)
         if lift_height <= 0 or lift_frames < 1:
             raise LadybotError("lift_height > 0 and lift_frames >= 1 needed")
         self.render_mode = render_mode
@@ -158,6 +170,9 @@ class GraspMovingBoxEnv(gym.Env):
         self.action_space = spaces.Dict({**command, "suction": spaces.Discrete(2)})
         self.scene: Scene | None = None
         self.sequence: Sequence | None = None
+        self.timing: dict[str, float | None] = {"ik_s": None, "observe_s": 0.0}
+        """Wall times of the last reset or step [s] (kept out of ``info``, which is deterministic):
+        ``ik_s`` the step's IK (None: no physics step was taken), ``observe_s`` building the observation."""
         self._done = True
 
     # ----------------------------------------------------------------- episode
@@ -179,11 +194,17 @@ class GraspMovingBoxEnv(gym.Env):
         """New episode (see the module docstring for ``options``); returns (observation, info)."""
         super().reset(seed=seed)
         opts = dict(options or {})
-        unknown = set(opts) - {"episode", "target_class", "instruction", "noise", "noise_seed"}
+        unknown = set(opts) - {"episode", "sequence", "target_class", "instruction", "noise", "noise_seed"}
         if unknown:
             raise LadybotError(f"unknown reset options: {', '.join(sorted(unknown))}")
         tc = parse_target_class(opts.get("target_class"))
-        if opts.get("episode") is not None:
+        if opts.get("sequence") is not None:
+            if opts.get("episode") is not None or tc is not None:
+                raise LadybotError("options['sequence'] goes without 'episode' and 'target_class'")
+            seq = opts["sequence"]
+            if not isinstance(seq, Sequence):
+                raise LadybotError(f"options['sequence'] must be a ladybot.envs.sequences.Sequence, got {type(seq).__name__}")
+        elif opts.get("episode") is not None:
             if self.data_dir is None:
                 raise LadybotError("options['episode'] needs the env's data_dir")
             seq = from_data(self.data_dir, int(opts["episode"]), self.split)
@@ -196,6 +217,8 @@ class GraspMovingBoxEnv(gym.Env):
         self.sequence = seq
         self.target_class = seq.target_class if tc is None else tc
         self.target_index = seq.target_index(self.target_class)
+        if not opts.get("instruction") and self.target_class >= len(TARGET_CLASSES):
+            raise LadybotError(f"a {CLASS_NAMES[self.target_class]} target needs options['instruction']")
         text = opts.get("instruction") or self._canonical[TARGET_CLASSES[self.target_class]]
         self.instruction = _check_instruction(text)
         sigma = parse_noise(opts.get("noise"), self.noise_sigma)
@@ -215,7 +238,7 @@ class GraspMovingBoxEnv(gym.Env):
         self._noise = noise
         self.deadline = min(DEADLINE_FRAME, t_len - 1)
         if self.scene is None:
-            self.scene = Scene(pos)  # the constructor resets to frame 0
+            self.scene = Scene(pos, gui=self.gui)  # the constructor resets to frame 0
         else:
             self.scene.reset(pos)
         self._history = np.zeros_like(noise)
@@ -225,6 +248,7 @@ class GraspMovingBoxEnv(gym.Env):
         self._pending: tuple[str, str, bool] | None = None
         self._done = False
         self._knocked: dict[int, str] = {}
+        self._max_speed = 0.0  # largest |joint velocity| after any non-faulting step [rad/s]
         obs = self.scene.observe()
         self._history[:, 0] = obs.boxes
         for _ in range(WINDOW):  # the paper's wait at home for the first full window
@@ -235,21 +259,26 @@ class GraspMovingBoxEnv(gym.Env):
                 self._pending = (*classify_outcome(None, obs.boxes, obs.cup, self.target_index,
                                                    self.min_height, fault=info["fault"]), False)
                 break
+            self._max_speed = max(self._max_speed, float(np.abs(obs.dq).max()))
             if self.target_index in obs.knocked and obs.held is None:
                 self._pending = ("knocked", info["knocked"][self.target_index], False)
                 break
         self._obs = obs
-        return self._observation(obs), self._info(None, "", {})
+        tic = time.perf_counter()
+        observation = self._observation(obs)
+        self.timing = {"ik_s": None, "observe_s": time.perf_counter() - tic}
+        return observation, self._info(None, "", {})
 
     def step(self, action: dict):
         """Apply ``action`` for one physics step; returns (obs, reward, terminated, truncated, info)."""
         if self._done or self.scene is None:
             raise LadybotError("the episode is over (or never began): call reset()")
+        self.timing = {"ik_s": None, "observe_s": 0.0}
         if self._pending is not None:
             outcome, reason, trunc = self._pending
             return self._finish(self._obs, outcome, reason, trunc, {})
         if self.action_mode == "cup":
-            target, suction, clipped = _parse_action(action, "target", TARGET_LOW, TARGET_HIGH)
+            target, suction, clipped = _parse_action(action, "target", TARGET_LOW, TARGET_HIGH, self.clip_actions)
         else:
             q, suction, clipped = _parse_action(action, "q", np.full(6, -np.pi), np.full(6, np.pi))
             self.scene.arm.command_joints(q)  # the joint goal; target None below keeps it
@@ -259,9 +288,11 @@ class GraspMovingBoxEnv(gym.Env):
             self._history[:, obs.frame] = obs.boxes
         self._obs = obs
         self._knocked = dict(info["knocked"])
+        self.timing["ik_s"] = info["ik_s"]
         extra = {"action_clipped": clipped, "seal_broke": info["seal_broke"], "fault": info["fault"]}
         if terminated:
             return self._finish(obs, *self._classify(obs, fault=info["fault"]), False, extra)
+        self._max_speed = max(self._max_speed, float(np.abs(obs.dq).max()))
         if self._grasp_frame is None:
             if self.target_index in obs.knocked and obs.held is None:
                 return self._finish(obs, "knocked", info["knocked"][self.target_index], False, extra)
@@ -282,7 +313,10 @@ class GraspMovingBoxEnv(gym.Env):
                 return self._finish(obs, *self._classify(obs, lifted=True), False, extra)
             if self._lift_steps >= self.lift_frames + self.hold_frames:
                 return self._finish(obs, *self._classify(obs, lifted=True), True, extra)
-        return self._observation(obs), 0.0, False, False, self._info(None, "", extra)
+        tic = time.perf_counter()
+        observation = self._observation(obs)
+        self.timing["observe_s"] = time.perf_counter() - tic
+        return observation, 0.0, False, False, self._info(None, "", extra)
 
     def _classify(self, obs: Observation, fault: str | None = None, lifted: bool = False) -> tuple[str, str]:
         return classify_outcome(
@@ -317,9 +351,10 @@ class GraspMovingBoxEnv(gym.Env):
         seq = self.sequence
         return {
             "outcome": outcome, "reason": reason, "instruction": self.instruction,
-            "target_index": self.target_index, "target_class": TARGET_CLASSES[self.target_class],
+            "target_index": self.target_index, "target_class": CLASS_NAMES[self.target_class],
             "sequence": seq.source, "episode_seed": seq.episode_seed, "noise_sigma_m": self.episode_noise_sigma,
-            "grasp_frame": self._grasp_frame, "knocked": dict(self._knocked), **extra,
+            "grasp_frame": self._grasp_frame, "knocked": dict(self._knocked), "max_joint_speed": self._max_speed,
+            **extra,
         }
 
     # ----------------------------------------------------------------- rendering, lifetime
@@ -348,8 +383,9 @@ def _check_instruction(text: Any) -> str:
     return text
 
 
-def _parse_action(action: Any, key: str, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, bool, bool]:
-    """(action[key] clipped to [low, high], suction, whether it was clipped)."""
+def _parse_action(action: Any, key: str, low: np.ndarray, high: np.ndarray,
+                  clip: bool = True) -> tuple[np.ndarray, bool, bool]:
+    """(action[key] clipped to [low, high] (unless not ``clip``), suction, whether it was outside)."""
     try:
         value = np.asarray(action[key], dtype=np.float64).reshape(len(low))
         suction = bool(int(np.asarray(action["suction"]).reshape(())))
@@ -358,4 +394,4 @@ def _parse_action(action: Any, key: str, low: np.ndarray, high: np.ndarray) -> t
     if not np.all(np.isfinite(value)):
         raise LadybotError(f"action {key} must be finite, got {value}")
     clipped = np.clip(value, low, high)
-    return clipped, suction, bool(np.any(clipped != value))
+    return (clipped if clip else value), suction, bool(np.any(clipped != value))

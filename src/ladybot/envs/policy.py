@@ -12,11 +12,13 @@ position (3,))`` (the closed-loop predictor protocol; ``reset()`` and ``set_fram
 when present), or a factory ``instruction text -> predictor`` (one predictor per instruction,
 cached), e.g. :func:`ladynet_policy`. :class:`EnvGroundTruth` is the paper's "GT poses" mode
 read from the environment. A user's own policy is any callable ``obs -> action``; :func:`rollout`
-runs one episode of either.
+runs one episode of either (the grasp experiments run every sequence through it), and
+:func:`load_policy_factory` reads ``ladybot grasp --policy package.module:make_policy``.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -150,24 +152,72 @@ def rollout(
     env: Any, policy: Policy, *, seed: int | None = None, options: dict | None = None,
     on_step: Callable[[Any, dict, dict], None] | None = None,
 ) -> dict:
-    """Run one episode of ``policy`` in ``env``; returns the last info plus ``steps`` and
-    ``return``. ``policy.reset()`` is called after ``env.reset`` when it exists; ``on_step(env,
-    obs, info)`` after the reset and after every step."""
+    """Run one episode of ``policy`` in ``env``; returns the last info plus ``steps``, ``return``,
+    ``terminated``, ``truncated``, ``held`` (the box held at the end, None if none),
+    ``sim_frames`` (frames simulated since the reset), ``wall_s`` (the whole episode, reset
+    included [s]) and ``latency_s`` (S,): per control step before the grasp (each step whose
+    observation holds no box), the env building that observation + the policy + the step's IK [s]
+    -- what :func:`ladybot.sim.episode.run_episode` times as a step's latency.
+    ``policy.reset()`` is called after ``env.reset`` when it exists; ``on_step(env, obs, info)``
+    after the reset and after every step."""
+    tic0 = time.perf_counter()
     obs, info = env.reset(seed=seed, options=options)
+    timing = getattr(env.unwrapped, "timing", {})  # the ladybot env's step timings (another env: none)
     if hasattr(policy, "reset"):
         policy.reset()
     if on_step is not None:
         on_step(env, obs, info)
-    total, steps = 0.0, 0
+    total, steps, latency = 0.0, 0, []
     while True:
-        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        approaching = not np.any(obs["held"])
+        tic = time.perf_counter()
+        action = policy(obs)
+        spent = time.perf_counter() - tic + (timing.get("observe_s") or 0.0)
+        obs, reward, terminated, truncated, info = env.step(action)
+        timing = getattr(env.unwrapped, "timing", {})
+        if approaching and timing.get("ik_s") is not None:  # a step the physics took (not an outcome settled at the reset)
+            latency.append(spent + timing["ik_s"])
         total += float(reward)
         steps += 1
         if on_step is not None:
             on_step(env, obs, info)
         if terminated or truncated:
+            held = np.flatnonzero(obs["held"])
             return {**info, "steps": steps, "return": total, "terminated": bool(terminated),
-                    "truncated": bool(truncated)}
+                    "truncated": bool(truncated), "held": int(held[0]) if held.size else None,
+                    "sim_frames": int(env.unwrapped.frame), "wall_s": time.perf_counter() - tic0,
+                    "latency_s": np.array(latency, dtype=float)}
+
+
+def load_policy_factory(spec: str) -> Callable[[Any], Policy]:
+    """``package.module:callable`` -> the callable, a policy factory ``make_policy(env) -> policy``
+    (a policy: observation dict -> action dict, optionally with ``reset()``). A spec that names no
+    importable module or no callable is a :class:`~ladybot.errors.LadybotError`."""
+    import importlib
+
+    module_name, sep, attr = str(spec).partition(":")
+    if not sep or not module_name or not attr:
+        raise LadybotError(f"--policy must be package.module:callable, got {spec!r}")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise LadybotError(f"policy module {module_name!r} cannot be imported ({exc})") from None
+    obj: Any = module
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise LadybotError(f"policy {spec!r}: {module_name} has no {attr!r}")
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise LadybotError(f"policy {spec!r} is not callable (need make_policy(env) -> policy)")
+    return obj
+
+
+def make_user_policy(factory: Callable[[Any], Policy], env: Any, spec: str = "policy") -> Policy:
+    """``factory(env)``, checked to be a callable policy (obs -> action)."""
+    policy = factory(env)
+    if not callable(policy):
+        raise LadybotError(f"{spec}: make_policy(env) must return a callable obs -> action, got {type(policy).__name__}")
+    return policy
 
 
 def _checked(pred: tuple[np.ndarray, np.ndarray], n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -35,6 +35,8 @@ from tqdm import tqdm
 
 from ladybot import __version__
 from ladybot.data.episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, generate_episodes, load_split
+from ladybot.envs.policy import ControllerPolicy, Policy, ground_truth_policy, rollout
+from ladybot.envs.sequences import Sequence as EnvSequence
 from ladybot.errors import LadybotError
 from ladybot.io import atomic_write, write_figure
 from ladybot.language.grounding import CLASSES, NONE
@@ -43,15 +45,16 @@ from ladybot.predictors.ladynet import N_BOXES, LaDyNetPredictor, check_run
 from ladybot.predictors.network import LoadedRun, open_run
 from ladybot.report.paper import GRASP_COLUMNS, TABLE3, TABLE5
 from ladybot.sim.controller import ControllerConfig
-from ladybot.sim.episode import DEADLINE_FRAME, OUTCOMES, GroundTruthPredictor, StepInfo, run_episode, wilson_interval
-from ladybot.sim.scene import Scene
-from ladybot.sim.world import DT, FPS
+from ladybot.sim.episode import DEADLINE_FRAME, OUTCOMES, wilson_interval
+from ladybot.sim.world import BOX_HALF_HEIGHT, DT, FPS
 from ladybot.tasks.tabletop import TabletopTask
 from ladybot.windows.base import NOISE_LEVELS, parse_noise
 
 FRESH_SEED_BASE = 1_000_003
 """Data-generator seed offset for sequences beyond the test split (see the module docstring)."""
-MODES = ("model", "gt")
+MODES = ("model", "gt", "policy")
+"""``model``: the paper's controller with LaDyNet; ``gt``: with the true target and future;
+``policy``: a user's policy (``ladybot grasp --policy package.module:make_policy``)."""
 CAMERA = {"eye": (0.5, -1.0, 0.75), "target": (0.42, 0.0, 0.05), "fov": 45.0}
 """Figure 3 / GIF camera: from the side of the belt, the arm on the left."""
 MARKER_RADIUS = 0.012
@@ -140,6 +143,26 @@ def _check_data(lr: LoadedRun | None, data_dir: str | Path) -> dict:
     return data.meta
 
 
+def make_grasp_env(config: ControllerConfig, gui: bool = False):
+    """The experiments' environment: ``gymnasium.make("ladybot/GraspMovingBox-v0")`` with the
+    controller's lift, and the controller's targets passed to the IK unclipped (the paper's loop
+    bounds none; ``info["action_clipped"]`` still says when one was outside the action space)."""
+    import gymnasium as gym
+
+    from ladybot.envs import ENV_ID
+
+    if config.dt != DT or config.box_half_height != BOX_HALF_HEIGHT:
+        raise LadybotError(f"the controller's dt ({config.dt}) and box half height ({config.box_half_height}) must be "
+                           f"the scene's ({DT}, {BOX_HALF_HEIGHT})")
+    return gym.make(ENV_ID, lift_height=config.lift_height, lift_frames=config.lift_frames, clip_actions=False,
+                    gui=gui)
+
+
+def sequence_of(eps: Episodes, j: int, target_class: int, label: str) -> EnvSequence:
+    """Episode ``j`` of ``eps`` as the env's ``sequence`` reset option, targeting ``target_class``."""
+    return EnvSequence(eps.positions[j], eps.classes[j].astype(int), int(target_class), label, int(eps.episode_seed[j]))
+
+
 def _run_rows(
     lr: LoadedRun | None,
     data_dir: str | Path,
@@ -149,19 +172,23 @@ def _run_rows(
     sequences: int,
     seed: int,
     config: ControllerConfig,
-    scene: Scene | None,
+    env: object | None,
     progress: bool,
     gui: bool = False,
     make_predictor: Callable[[LoadedRun, Instruction, float], object] | None = None,
-) -> tuple[list[dict], list[dict], Scene | None, list[np.ndarray]]:
-    """Rows and per-episode records of one (mode, noise) over ``instructions``.
-
-    ``make_predictor(run, instruction, sigma)``: the model-mode predictor (default LaDyNet's)."""
+    policy_factory: Callable[[object], Policy] | None = None,
+) -> tuple[list[dict], list[dict], object | None, list[np.ndarray]]:
+    """Rows and per-episode records of one (mode, noise) over ``instructions``, every sequence
+    rolled out through the environment ``env`` (made on the first episode if None) and a policy:
+    the paper's controller with LaDyNet (``model``; ``make_predictor(run, instruction, sigma)``
+    another predictor), with the ground truth (``gt``), or ``policy_factory(env)`` (``policy``).
+    Returns (rows, episodes, env, per-episode control-step latencies)."""
     label, sigma = _noise_label(noise)
     seqs = {c: select_sequences(data_dir, c, sequences, seed) for c in dict.fromkeys(i.cls for i in instructions)}
     rows, episodes, latencies = [], [], []
     total = sum(len(seqs[i.cls][1]) for i in instructions)
     bar = tqdm(total=total, desc=f"grasp {mode} {label}", disable=not progress, leave=False)
+    pace = (lambda *_: time.sleep(config.dt)) if gui else None
     try:
         for ins in instructions:
             eps, labels = seqs[ins.cls]
@@ -171,36 +198,41 @@ def _run_rows(
                 raise LadybotError("gt mode needs a box to grasp; an instruction of class none names none")
             make = make_predictor or (lambda run, i, _sigma: LaDyNetPredictor(run, i))
             predictor_model = make(lr, ins, sigma) if mode == "model" else None
+            policy = None
             counts = dict.fromkeys(GRASP_OUTCOMES, 0)
             for j in range(len(eps)):
-                pos = eps.positions[j]
                 record = {"class": ins.cls, "mode": mode, "noise": label, "instruction_id": ins.id,
                           "episode": labels[j], "episode_seed": int(eps.episode_seed[j]), "target_index": int(targets[j])}
                 if predictor_model is not None and predictor_model.refused:
-                    counts["refused"] += 1  # the arm stays at home: no scene, no step, no command
+                    counts["refused"] += 1  # the arm stays at home: no env, no step, no command
                     episodes.append({**record, "outcome": "refused", "reason": predictor_model.refusal_reason,
                                      "held": None, "grasp_frame": None, "max_joint_speed": 0.0,
                                      "step_latency_median_s": None})
                     bar.update(1)
                     continue
-                if scene is None:
-                    scene = Scene(pos, gui=gui)
-                pred = predictor_model if predictor_model is not None else GroundTruthPredictor(pos, int(targets[j]))
-                rng = np.random.default_rng([seed, j])
-                on_step = _gui_pacer(config.dt) if gui else None
-                tic = time.perf_counter()
-                r = run_episode(pos, int(targets[j]), pred, config, sigma, rng, scene=scene, on_step=on_step)
-                wall = time.perf_counter() - tic  # the scene's reset included
-                outcome, reason = r.outcome, r.reason
+                if env is None:
+                    env = make_grasp_env(config, gui)
+                if policy is None:
+                    if mode == "model":
+                        policy = ControllerPolicy(predictor_model, config)
+                    elif mode == "gt":
+                        policy = ground_truth_policy(env, config)
+                    else:
+                        policy = policy_factory(env)
+                r = rollout(env, policy, options={"sequence": sequence_of(eps, j, ci, labels[j]),
+                                                  "instruction": ins.text, "noise": sigma, "noise_seed": [seed, j]},
+                            on_step=pace)
+                outcome, reason = r["outcome"], r["reason"]
                 if ins.cls == NONE and outcome == "success":  # it grasped a box for words that name none
-                    outcome, reason = "wrong_pick", f"held box {r.held} for an instruction that names no box"
+                    outcome, reason = "wrong_pick", f"held box {r['held']} for an instruction that names no box"
                 counts[outcome] += 1
-                latencies.append(r.latency_s)
+                lat = r["latency_s"]
+                latencies.append(lat)
                 episodes.append({
-                    **record, "outcome": outcome, "reason": reason, "held": r.held, "grasp_frame": r.grasp_frame,
-                    "max_joint_speed": r.max_joint_speed,
-                    "step_latency_median_s": float(np.median(r.latency_s)) if r.latency_s.size else None,
-                    "sim_frames": r.sim_frames, "wall_s": wall,
+                    **record, "outcome": outcome, "reason": reason, "held": r["held"], "grasp_frame": r["grasp_frame"],
+                    "max_joint_speed": r["max_joint_speed"],
+                    "step_latency_median_s": float(np.median(lat)) if lat.size else None,
+                    "sim_frames": r["sim_frames"], "wall_s": r["wall_s"],  # the env's reset included
                 })
                 bar.update(1)
             n = len(eps)
@@ -219,14 +251,7 @@ def _run_rows(
             })
     finally:
         bar.close()
-    return rows, episodes, scene, latencies
-
-
-def _gui_pacer(dt: float) -> Callable[[Scene, StepInfo], None]:
-    def pace(scene: Scene, info: StepInfo) -> None:
-        time.sleep(dt)
-
-    return pace
+    return rows, episodes, env, latencies
 
 
 def _latency_summary(latencies: list[np.ndarray], episodes: list[dict] | None = None) -> dict:
@@ -307,14 +332,36 @@ def grasp_experiment(
     progress: bool = True,
     config: ControllerConfig | None = None,
     gui: bool = False,
+    policy: str | Callable[[object], Policy] | None = None,
 ) -> dict:
-    """Grasp ``sequences`` unseen sequences per instruction in one mode at one noise level.
+    """Grasp ``sequences`` unseen sequences per instruction in one mode at one noise level, each
+    rolled out through ``ladybot/GraspMovingBox-v0``.
 
-    mode: ``model`` (LaDyNet from ``run_dir`` picks the box and predicts its future) or ``gt``
-    (true target, true future; ``run_dir`` may be None); noise: none/low/high or sigma [m];
+    mode: ``model`` (LaDyNet from ``run_dir`` picks the box and predicts its future), ``gt``
+    (true target, true future; ``run_dir`` may be None) or ``policy`` (set by ``policy``: a
+    ``package.module:callable`` spec or the callable itself, ``make_policy(env) -> (obs ->
+    action)``, called once; ``run_dir`` may be None); noise: none/low/high or sigma [m];
     instructions: default the canonical instruction of each class. Returns ``{"rows": [...],
     "episodes": [...], "config": {...}}`` (see the module docstring and ``ladybot grasp --json``).
     """
+    factory = None
+    if policy is not None:
+        from ladybot.envs.policy import load_policy_factory, make_user_policy
+
+        spec = policy if isinstance(policy, str) else getattr(policy, "__qualname__", repr(policy))
+        make = load_policy_factory(policy) if isinstance(policy, str) else policy
+        if not callable(make):
+            raise LadybotError(f"policy {spec!r} is not callable (need make_policy(env) -> policy)")
+        built: dict = {}
+
+        def factory(env):  # one policy for the whole experiment
+            if "policy" not in built:
+                built["policy"] = make_user_policy(make, env, spec)
+            return built["policy"]
+
+        mode = "policy"
+    elif mode == "policy":
+        raise LadybotError("policy mode needs a policy (--policy package.module:make_policy)")
     if mode not in MODES:
         raise LadybotError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
     ins = _resolve_instructions(instructions)
@@ -325,13 +372,19 @@ def grasp_experiment(
         check_run(lr)
     elif mode == "model":
         raise LadybotError("model mode needs a run")
-    meta = _check_data(lr if mode == "model" else None, data_dir)  # gt mode never reads the model
-    rows, episodes, scene, lat = _run_rows(lr, data_dir, mode, noise, ins, sequences, seed, ccfg, None, progress, gui)
-    if scene is not None:
-        scene.close()
+    meta = _check_data(lr if mode == "model" else None, data_dir)  # gt and policy modes never read the model
+    env = None
+    try:
+        rows, episodes, env, lat = _run_rows(lr, data_dir, mode, noise, ins, sequences, seed, ccfg, None, progress, gui,
+                                             policy_factory=factory)
+    finally:
+        if env is not None:
+            env.close()
     cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
     cfg.update(mode=mode, noise=rows[0]["noise"], noise_sigma_m=rows[0]["noise_sigma_m"],
                step_latency=_latency_summary(lat, episodes))
+    if factory is not None:
+        cfg["policy"] = spec
     return {"rows": rows, "episodes": episodes, "config": cfg}
 
 
@@ -357,8 +410,8 @@ def grasp_suite(
     config: ControllerConfig | None = None,
 ) -> dict:
     """The paper's grasp columns for one model: GT poses (if ``with_gt``), LB with noise
-    none/low/high on the canonical instructions, LB + NI 1..4 (noise none). One scene serves
-    every episode. Returns ``{"rows", "episodes", "config"}`` with ``config["step_latency"]``
+    none/low/high on the canonical instructions, LB + NI 1..4 (noise none). One environment
+    serves every episode. Returns ``{"rows", "episodes", "config"}`` with ``config["step_latency"]``
     over the model-mode steps."""
     ccfg = config or ControllerConfig()
     lr, meta, bags, canonical = suite_setup(run_dir, data_dir, device)
@@ -369,17 +422,17 @@ def grasp_suite(
     plan += [("model", n, canonical) for n in ("none", "low", "high")]
     plan.append(("model", "none", ni))
     rows, episodes, lat_model = [], [], []
-    scene = None
+    env = None
     try:
         for mode, noise, ins in plan:
-            r, e, scene, lat = _run_rows(lr, data_dir, mode, noise, ins, sequences, seed, ccfg, scene, progress)
+            r, e, env, lat = _run_rows(lr, data_dir, mode, noise, ins, sequences, seed, ccfg, env, progress)
             rows += r
             episodes += e
             if mode == "model":
                 lat_model += lat
     finally:
-        if scene is not None:
-            scene.close()
+        if env is not None:
+            env.close()
     cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
     cfg.update(with_gt=with_gt,
                step_latency=_latency_summary(lat_model, [e for e in episodes if e["mode"] == "model"]))
@@ -469,14 +522,15 @@ def _traced_episode(
     snap_frames: Sequence[int], gif_every: int | None, gif_size: tuple[int, int], render_size: tuple[int, int],
     config: ControllerConfig | None = None,
 ) -> dict:
-    """Run one test-split episode, rendering snapshots at ``snap_frames`` (and the final state)
-    with the predicted future positions as markers; optionally GIF frames every ``gif_every``."""
+    """Run one test-split episode through the environment, rendering snapshots at ``snap_frames``
+    (and the final state) with the predicted future positions as markers; optionally GIF frames
+    every ``gif_every`` (from frame 49, the last of the wait at home, which the env's reset runs).
+    ``result``: outcome, reason, grasp_frame, and per control step ``frames`` (S,), ``scores`` (S, N)."""
     ccfg = config or ControllerConfig()
     test = load_split(data_dir, "test")
     check_episodes(test, f"{data_dir}/test.npz")
     if not 0 <= episode < len(test):
         raise LadybotError(f"episode {episode} out of range (the test split has {len(test)})")
-    pos = test.positions[episode]
     ci = int(test.target_class[episode])
     cls = TARGET_CLASSES[ci]
     target = int(test.box_of_class(ci)[episode])
@@ -491,40 +545,48 @@ def _traced_episode(
         lr = open_run(run_dir, "tabletop", device)
         check_run(lr)
     _check_data(lr if mode == "model" else None, data_dir)
-    if mode == "model":
-        if lr is None:
-            raise LadybotError("model mode needs a run")
-        pred = LaDyNetPredictor(lr, ins)
-    else:
-        pred = GroundTruthPredictor(pos, target)
+    if mode == "model" and lr is None:
+        raise LadybotError("model mode needs a run")
     _, sigma = _noise_label(noise)
     snaps: dict[int, np.ndarray] = {}
     gif: list[np.ndarray] = []
     trail: list[np.ndarray] = []
     want = set(int(f) for f in snap_frames)
 
-    def on_step(scene: Scene, info: StepInfo) -> None:
-        if info.predicted is not None:
-            trail.append(info.predicted)
-        if info.frame in want or (gif_every and info.frame % gif_every == 0):
+    frames: list[int] = []
+    scores: list[np.ndarray] = []
+    env = make_grasp_env(ccfg)
+    policy = ControllerPolicy(LaDyNetPredictor(lr, ins), ccfg) if mode == "model" else ground_truth_policy(env, ccfg)
+
+    def on_step(e, obs: dict, info: dict) -> None:
+        scene = e.unwrapped.scene
+        k = e.unwrapped.frame - 1  # the frame this step acted on (the scene is now at k + 1)
+        if policy.predicted is not None:
+            trail.append(policy.predicted)
+            frames.append(k)
+            scores.append(policy.scores)
+        if k in want or (gif_every and k % gif_every == 0):
             pts = np.array(trail[-1:] + trail[-30::6]) if trail else np.zeros((0, 3))
             scene.set_markers(pts + [0.0, 0.0, ccfg.box_half_height + MARKER_RADIUS], radius=MARKER_RADIUS)
-            if info.frame in want:
-                snaps[info.frame] = scene.render(*render_size, **CAMERA)
-            if gif_every and info.frame % gif_every == 0:
+            if k in want:
+                snaps[k] = scene.render(*render_size, **CAMERA)
+            if gif_every and k % gif_every == 0:
                 gif.append(scene.render(*gif_size, **CAMERA))
 
-    scene = Scene(pos)
     try:
-        r = run_episode(pos, target, pred, ccfg, sigma, np.random.default_rng([seed, episode]), scene=scene,
-                        on_step=on_step)
+        r = rollout(env, policy, options={"sequence": sequence_of(test, episode, ci, f"test:{episode}"),
+                                          "instruction": ins.text, "noise": sigma, "noise_seed": [seed, episode]},
+                    on_step=on_step)
+        scene = env.unwrapped.scene
         scene.set_markers(np.zeros((0, 3)))
         final = scene.render(*render_size, **CAMERA)
         if gif_every:
             gif.append(scene.render(*gif_size, **CAMERA))
     finally:
-        scene.close()
-    return {"result": r, "snaps": snaps, "final": final, "final_frame": r.sim_frames, "gif": gif,
+        env.close()
+    result = {"outcome": r["outcome"], "reason": r["reason"], "grasp_frame": r["grasp_frame"],
+              "frames": np.array(frames, dtype=int), "scores": np.array(scores, dtype=float).reshape(-1, N_BOXES)}
+    return {"result": result, "snaps": snaps, "final": final, "final_frame": r["sim_frames"], "gif": gif,
             "instruction": ins, "target": target, "classes": test.classes[episode]}
 
 
@@ -625,9 +687,9 @@ def figure3(
     names = ["linear", "circular", "rest"]
     labels = [f"box {i} ({names[int(c)]})" + (" ← target" if i == t["target"] else "")
               for i, c in enumerate(t["classes"])]
-    if r.frames.size:
-        f0, f1 = int(r.frames[0]), int(r.frames[-1])
-        im = ax.imshow(r.scores.T, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=1,
+    if r["frames"].size:
+        f0, f1 = int(r["frames"][0]), int(r["frames"][-1])
+        im = ax.imshow(r["scores"].T, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=1,
                        extent=(f0 - 0.5, f1 + 0.5, -0.5, N_BOXES - 0.5), interpolation="nearest")
         fig.colorbar(im, ax=ax, label="selection confidence")
         for s in snap:
@@ -637,13 +699,13 @@ def figure3(
     ax.set_yticks(range(N_BOXES), labels)
     ax.set_xlabel("frame k (control step at 240 Hz)")
     ins = t["instruction"]
-    fig.suptitle(f"\"{ins.text}\" ({mode}): {r.outcome}" + (f" — {r.reason}" if r.reason else ""), fontsize=10)
+    fig.suptitle(f"\"{ins.text}\" ({mode}): {r['outcome']}" + (f" — {r['reason']}" if r["reason"] else ""), fontsize=10)
     fig.tight_layout()
     out_png = Path(out_png)
     write_figure(out_png, fig, dpi=110)
     plt.close(fig)
-    out = {"path": str(out_png), "episode": episode, "instruction": ins.text, "outcome": r.outcome,
-           "reason": r.reason, "grasp_frame": r.grasp_frame, "steps": [s for s in snap if s in t["snaps"]]}
+    out = {"path": str(out_png), "episode": episode, "instruction": ins.text, "outcome": r["outcome"],
+           "reason": r["reason"], "grasp_frame": r["grasp_frame"], "steps": [s for s in snap if s in t["snaps"]]}
     if record:
         from ladybot.envs.recording import write_video
 

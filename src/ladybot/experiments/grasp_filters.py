@@ -51,7 +51,7 @@ def filter_grasp_suite(
         encoder = make_encoder("minilm")
     grounded = {i.text: ground_class(encoder, i.text, bags) for i in canonical}
     rows, episodes, lat, fits = [], [], [], {}
-    scene = None
+    env = None
     try:
         for name in filters:
             for noise in noises:
@@ -60,14 +60,14 @@ def filter_grasp_suite(
                     fits[f"{sigma:g}"] = {"params": params.to_dict(), "fit": record}
                     return FilterPredictor(LaDyNetPredictor(run, ins), name, params, grounded[ins.text])
 
-                r, e, scene, la = _run_rows(lr, data_dir, "model", noise, canonical, sequences, seed, ccfg, scene,
-                                            progress, make_predictor=make)
+                r, e, env, la = _run_rows(lr, data_dir, "model", noise, canonical, sequences, seed, ccfg, env,
+                                          progress, make_predictor=make)
                 rows += [{**x, "predictor": name} for x in r]
                 episodes += [{**x, "predictor": name} for x in e]
                 lat += la
     finally:
-        if scene is not None:
-            scene.close()
+        if env is not None:
+            env.close()
     cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
     cfg.update(filters=list(filters), grounded=grounded, filter_fits=fits, step_latency=_latency_summary(lat),
                selection="LaDyNet scores of the run; position: the filter on the chosen box")

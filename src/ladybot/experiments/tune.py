@@ -1,6 +1,7 @@
 """``ladybot tune grasp``: the controller's alpha, beta and descent funnel, chosen on training data.
 
-The grid runs the closed loop on episodes of the data folder's **training split only** (the
+The grid runs the closed loop (each episode through ``ladybot/GraspMovingBox-v0``) on episodes
+of the data folder's **training split only** (the
 first ``episodes`` per target class, in file order), so no test sequence ever informs a choice,
 and needs no trained model: the predictor is the ground truth (true target, true future) with
 its predicted position perturbed by N(0, sigma) per axis and control step (``noise``, default
@@ -30,10 +31,12 @@ from pathlib import Path
 import numpy as np
 
 from ladybot.data.episodes import TARGET_CLASSES, load_split, read_meta
+from ladybot.envs.policy import ControllerPolicy, rollout
+from ladybot.envs.sequences import Sequence
 from ladybot.errors import LadybotError
+from ladybot.language.instructions import load_bags
 from ladybot.sim.controller import ControllerConfig
-from ladybot.sim.episode import GroundTruthPredictor, run_episode
-from ladybot.sim.scene import Scene
+from ladybot.sim.episode import GroundTruthPredictor
 
 ALPHAS = (0.25, 0.5, 1.0)
 """eq. 6 gains tried [s/m]."""
@@ -59,8 +62,9 @@ class PerturbedGroundTruth:
         return scores, future + self.rng.normal(0.0, self.sigma, 3)
 
 
-def _training_sequences(data_dir: str | Path, episodes: int) -> list[tuple[np.ndarray, int, str]]:
-    from ladybot.experiments.grasp import check_episodes
+def _training_sequences(data_dir: str | Path, episodes: int) -> list[tuple[np.ndarray, int, str, Sequence]]:
+    """(positions, target index, class, the env's sequence) of the first ``episodes`` per class."""
+    from ladybot.experiments.grasp import check_episodes, sequence_of
 
     train = load_split(data_dir, "train")
     check_episodes(train, f"{data_dir}/train.npz")
@@ -70,7 +74,8 @@ def _training_sequences(data_dir: str | Path, episodes: int) -> list[tuple[np.nd
         if len(idx) < episodes:
             raise LadybotError(f"{data_dir}: the training split has {len(idx)} {cls} episodes, {episodes} asked")
         targets = train.box_of_class(ci)
-        out += [(train.positions[i], int(targets[i]), cls) for i in idx]
+        out += [(train.positions[i], int(targets[i]), cls, sequence_of(train, int(i), ci, f"train:{int(i)}"))
+                for i in idx]
     return out
 
 
@@ -117,19 +122,22 @@ def tune_grasp(
     seqs = _training_sequences(data_dir, episodes)
     base = ControllerConfig()
     grid = []
-    scene = Scene(seqs[0][0])
+    from ladybot.experiments.grasp import make_grasp_env
+
+    canonical = load_bags("tabletop").canonical
+    env = make_grasp_env(base)  # the tuned parameters leave the lift (the env's success check) alone
     try:
         points = itertools.product(enumerate(alphas), enumerate(betas), enumerate(funnels))
         for order, ((ia, a), (ib, b), (jf, (dr, fr))) in enumerate(points):
             cfg = replace(base, alpha=a, beta=b, descend_radius=dr, funnel_radius=fr)
             counts: dict[str, dict[str, int]] = {c: {} for c in TARGET_CLASSES}
             frames = []
-            for j, (pos, target, cls) in enumerate(seqs):
+            for j, (pos, target, cls, seq) in enumerate(seqs):
                 pred = PerturbedGroundTruth(pos, target, noise, np.random.default_rng([seed, j]))
-                r = run_episode(pos, target, pred, cfg, scene=scene)
-                counts[cls][r.outcome] = counts[cls].get(r.outcome, 0) + 1
-                if r.grasp_frame is not None:
-                    frames.append(r.grasp_frame)
+                r = rollout(env, ControllerPolicy(pred, cfg), options={"sequence": seq, "instruction": canonical[cls]})
+                counts[cls][r["outcome"]] = counts[cls].get(r["outcome"], 0) + 1
+                if r["grasp_frame"] is not None:
+                    frames.append(r["grasp_frame"])
             successes = sum(c.get("success", 0) for c in counts.values())
             grid.append({"order": order, "index": [ia, ib, jf], "alpha": a, "beta": b, "descend_radius": dr, "funnel_radius": fr,
                          "successes": successes, "episodes": len(seqs), "counts": counts,
@@ -137,7 +145,7 @@ def tune_grasp(
             if progress:
                 print(f"alpha {a} beta {b} funnel ({dr}, {fr}): {successes}/{len(seqs)}", flush=True)
     finally:
-        scene.close()
+        env.close()
     for r in grid:
         r["neighbour_mean"] = neighbour_mean(grid, r)
     best = choose(grid)
