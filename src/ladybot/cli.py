@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="auto")
 
     g = sub.add_parser("grasp", help="closed-loop grasping of moving boxes in PyBullet (Tables 3 and 5)")
-    g.add_argument("--run", required=True)
+    g.add_argument("--run", help="trained table-top run (model mode; not needed with --mode gt or --policy)")
     g.add_argument("--data", required=True)
     g.add_argument("--sequences", type=int, default=10, help="unseen sequences per instruction (default 10)")
     g.add_argument("--noise", default="none", help="pose-estimate noise: none (default), low, high or sigma in m")
@@ -99,7 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     gi.add_argument("--instruction", help="one instruction (default: the canonical one of each class)")
     gi.add_argument("--instructions", help="TSV class<TAB>text")
     g.add_argument("--class", dest="cls", help="class --instruction names (linear, circular, rest, none), if it is in no bag")
-    g.add_argument("--mode", choices=("model", "gt"), default="model")
+    g.add_argument("--mode", choices=("model", "gt"), help="model (default: LaDyNet from --run) or gt (true poses)")
+    g.add_argument("--policy", help="your own policy instead: package.module:make_policy, make_policy(env) -> "
+                                    "(observation -> action) for ladybot/GraspMovingBox-v0 (README, Gymnasium)")
     g.add_argument("--json", action="store_true", help='print {"rows", "config"} as JSON')
     g.add_argument("--gui", action="store_true", help="watch in the PyBullet GUI")
     g.add_argument("--record", help="write a video of the first sequence to this path (.mp4 or .gif)")
@@ -213,13 +215,19 @@ def cmd_grasp(a: argparse.Namespace) -> int:
         raise LadybotError("--sequences must be at least 1")
     if a.cls is not None and a.instruction is None:
         raise LadybotError("--class goes with --instruction")
+    if a.policy is not None and a.mode is not None:
+        raise LadybotError("--policy replaces --mode (the policy drives the arm)")
+    if a.policy is not None and (a.figure or a.record):
+        raise LadybotError("--figure and --record show the paper's controller; for a video of your policy use "
+                           "ladybot.envs.recording.record_episode")
+    a.mode = a.mode or "model"
     ins = None
     if a.instruction is not None:
         ins = [instruction_for(a.instruction, a.cls)]
     elif a.instructions:
         ins = read_instruction_file(a.instructions, CLASSES)
     res = grasp_experiment(a.run, a.data, mode=a.mode, noise=a.noise, instructions=ins, sequences=a.sequences,
-                           seed=a.seed, device=a.device, progress=True, gui=a.gui)
+                           seed=a.seed, device=a.device, progress=True, gui=a.gui, policy=a.policy)
     first = res["rows"][0]
     if a.figure or a.record:
         _, labels = select_sequences(a.data, first["class"], 1, a.seed)

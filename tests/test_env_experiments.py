@@ -1,0 +1,114 @@
+"""The grasp experiments run through the Gymnasium environment: the same episodes as the bare
+``run_episode`` loop, and ``ladybot grasp --policy package.module:make_policy`` scores a user's
+policy (two tiny ones are defined here) with the suite's rows and table."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ladybot.cli import main
+from ladybot.envs.policy import ground_truth_policy
+from ladybot.experiments.grasp import grasp_experiment, select_sequences
+from ladybot.sim.arm import HOME
+from ladybot.sim.episode import GroundTruthPredictor, run_episode
+
+HERE = __name__
+
+
+# ------------------------------------------------------------------------------------------ user policies
+def make_gt_policy(env):
+    """A user's policy that happens to be the paper's controller with the true poses."""
+    return ground_truth_policy(env)
+
+
+def make_home_policy(env):
+    """A user's policy that never leaves home."""
+    return lambda obs: {"target": np.asarray(HOME, float), "suction": 0}
+
+
+def make_nothing(env):
+    return 42
+
+
+NOT_CALLABLE = 3
+
+
+def _err(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err and err[-1].startswith("ladybot: error: ")
+    assert "Traceback" not in "\n".join(err)
+    return err[-1]
+
+
+# ------------------------------------------------------------------------------------------ tests
+def test_experiment_episodes_equal_the_bare_loop(small_data):
+    """Every gt-mode record (outcome, reason, held box, grasp frame, frames simulated, joint speed,
+    control steps) equals run_episode's on the same sequence and noise draw: a test-split and a
+    fresh sequence per class, high noise."""
+    d, _, _ = small_data
+    res = grasp_experiment(None, d, mode="gt", noise="high", sequences=2, seed=4, progress=False)
+    assert len(res["episodes"]) == 4
+    steps = 0
+    for e in res["episodes"]:
+        eps, labels = select_sequences(d, e["class"], 2, 4)
+        j = labels.index(e["episode"])
+        pos, target = eps.positions[j], e["target_index"]
+        r = run_episode(pos, target, GroundTruthPredictor(pos, target), noise_sigma=0.01,
+                        rng=np.random.default_rng([4, j]))
+        assert (e["outcome"], e["reason"], e["held"], e["grasp_frame"], e["sim_frames"]) == (
+            r.outcome, r.reason, r.held, r.grasp_frame, r.sim_frames)
+        assert e["max_joint_speed"] == r.max_joint_speed
+        steps += r.latency_s.size
+    assert res["config"]["step_latency"]["steps"] == steps
+    assert {e["episode"].split(":")[0] for e in res["episodes"]} == {"test", "fresh"}
+
+
+def test_cli_grasp_runs_a_user_policy(small_data, capsys):
+    """--policy: the user's policy drives every sequence; one that is the GT controller scores
+    exactly as --mode gt, one that stays home fails every sequence at the deadline."""
+    d = str(small_data[0])
+    base = ["grasp", "--data", d, "--sequences", "2", "--json"]
+    capsys.readouterr()
+    assert main([*base, "--mode", "gt"]) == 0
+    gt = json.loads(capsys.readouterr().out)
+    assert main([*base, "--policy", f"{HERE}:make_gt_policy"]) == 0
+    mine = json.loads(capsys.readouterr().out)
+    assert [r["mode"] for r in mine["rows"]] == ["policy", "policy"]
+    assert mine["config"]["policy"] == f"{HERE}:make_gt_policy"
+    keep = ("class", "success", "wrong_pick", "fail_pick", "knocked", "counts", "fresh_episode_seeds")
+    assert [{k: r[k] for k in keep} for r in mine["rows"]] == [{k: r[k] for k in keep} for r in gt["rows"]]
+    assert mine["config"]["step_latency"]["steps"] == gt["config"]["step_latency"]["steps"] > 0
+
+    assert main([*base, "--policy", f"{HERE}:make_home_policy"]) == 0
+    home = json.loads(capsys.readouterr().out)
+    assert [r["counts"]["fail_pick"] for r in home["rows"]] == [2, 2]
+    assert all(r["success"] == 0.0 for r in home["rows"])
+
+    assert main(["grasp", "--data", d, "--sequences", "1", "--policy", f"{HERE}:make_home_policy"]) == 0
+    text = capsys.readouterr().out
+    assert "policy" in text and "fail 1.00" in text  # the same plain-text table as the paper's modes
+
+
+@pytest.mark.parametrize(("spec", "message"), [
+    ("no_such_module_xyz:make_policy", "cannot be imported"),
+    (f"{HERE}:make_nowhere", "has no"),
+    (f"{HERE}:NOT_CALLABLE", "not callable"),
+    (HERE, "package.module:callable"),
+    (f"{HERE}:make_nothing", "must return a callable"),
+])
+def test_cli_grasp_bad_policy_is_one_line_error(small_data, capsys, spec, message):
+    assert main(["grasp", "--data", str(small_data[0]), "--sequences", "1", "--policy", spec]) == 2
+    assert message in _err(capsys)
+
+
+def test_cli_grasp_policy_excludes_mode_and_figure(small_data, capsys):
+    d = str(small_data[0])
+    assert main(["grasp", "--data", d, "--policy", f"{HERE}:make_home_policy", "--mode", "gt"]) == 2
+    assert "replaces --mode" in _err(capsys)
+    assert main(["grasp", "--data", d, "--policy", f"{HERE}:make_home_policy", "--figure", "f.png"]) == 2
+    assert "--figure and --record" in _err(capsys)
+    assert main(["grasp", "--data", d]) == 2
+    assert "needs a run" in _err(capsys)
