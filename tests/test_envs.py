@@ -313,3 +313,25 @@ def test_grasp_record_goes_through_the_env(small_data, tmp_path):
     e = run_episode(test.positions[0], target, GroundTruthPredictor(test.positions[0], target), noise_sigma=0.001,
                     rng=np.random.default_rng([0, 0]))
     assert (out["outcome"], out["reason"]) == (e.outcome, e.reason)
+
+
+# ------------------------------------------------------------------------------------------ flat observations
+def test_flatten_observation_is_one_box_holding_every_entry():
+    e = ladybot.envs.FlattenObservation(gym.make(ENV))
+    try:
+        assert isinstance(e.observation_space, gym.spaces.Box) and e.observation_space.shape == (481,)
+        flat, info = e.reset(seed=2)
+        assert flat.dtype == np.float64 and e.observation_space.contains(flat)
+        raw = e.unwrapped._observation(e.unwrapped._obs)
+        assert np.array_equal(flat[e.slices["poses"]].reshape(3, 51, 3), raw["poses"])
+        assert np.array_equal(flat[e.slices["cup"]], raw["cup"]) and flat[e.slices["frame"]][0] == 50
+        assert info["instruction"] == raw["instruction"]  # the words stay in info
+        policy = ground_truth_policy(e)  # GT reads the env's trajectories, not the observation
+        for _ in range(200):
+            flat, _, terminated, truncated, _ = e.step(policy(e.unwrapped._observation(e.unwrapped._obs)))
+            assert e.observation_space.contains(flat)
+            if terminated or truncated:
+                break
+        assert flat[e.slices["held"]].sum() == 1.0  # the GT controller holds its box within 200 steps
+    finally:
+        e.close()

@@ -172,7 +172,8 @@ class GraspMovingBoxEnv(gym.Env):
         self.sequence: Sequence | None = None
         self.timing: dict[str, float | None] = {"ik_s": None, "observe_s": 0.0}
         """Wall times of the last reset or step [s] (kept out of ``info``, which is deterministic):
-        ``ik_s`` the step's IK (None: no physics step was taken), ``observe_s`` building the observation."""
+        ``ik_s`` the step's IK (None: no physics step was taken), ``observe_s`` building the
+        observation, ``build_s`` (after a reset) building the physics scene (the first reset only)."""
         self._done = True
 
     # ----------------------------------------------------------------- episode
@@ -237,8 +238,11 @@ class GraspMovingBoxEnv(gym.Env):
                 noise[:, t_len:] = rng.normal(0.0, sigma, size=(n, self.max_frames + 1 - t_len, 3))
         self._noise = noise
         self.deadline = min(DEADLINE_FRAME, t_len - 1)
+        build_s = 0.0
         if self.scene is None:
+            tic = time.perf_counter()
             self.scene = Scene(pos, gui=self.gui)  # the constructor resets to frame 0
+            build_s = time.perf_counter() - tic
         else:
             self.scene.reset(pos)
         self._history = np.zeros_like(noise)
@@ -266,14 +270,14 @@ class GraspMovingBoxEnv(gym.Env):
         self._obs = obs
         tic = time.perf_counter()
         observation = self._observation(obs)
-        self.timing = {"ik_s": None, "observe_s": time.perf_counter() - tic}
+        self.timing = {"ik_s": None, "observe_s": time.perf_counter() - tic, "build_s": build_s}
         return observation, self._info(None, "", {})
 
     def step(self, action: dict):
         """Apply ``action`` for one physics step; returns (obs, reward, terminated, truncated, info)."""
         if self._done or self.scene is None:
             raise LadybotError("the episode is over (or never began): call reset()")
-        self.timing = {"ik_s": None, "observe_s": 0.0}
+        timing = self.timing = {"ik_s": None, "observe_s": 0.0}
         if self._pending is not None:
             outcome, reason, trunc = self._pending
             return self._finish(self._obs, outcome, reason, trunc, {})
@@ -288,7 +292,7 @@ class GraspMovingBoxEnv(gym.Env):
             self._history[:, obs.frame] = obs.boxes
         self._obs = obs
         self._knocked = dict(info["knocked"])
-        self.timing["ik_s"] = info["ik_s"]
+        timing["ik_s"] = info["ik_s"]
         extra = {"action_clipped": clipped, "seal_broke": info["seal_broke"], "fault": info["fault"]}
         if terminated:
             return self._finish(obs, *self._classify(obs, fault=info["fault"]), False, extra)
@@ -315,7 +319,7 @@ class GraspMovingBoxEnv(gym.Env):
                 return self._finish(obs, *self._classify(obs, lifted=True), True, extra)
         tic = time.perf_counter()
         observation = self._observation(obs)
-        self.timing["observe_s"] = time.perf_counter() - tic
+        timing["observe_s"] = time.perf_counter() - tic
         return observation, 0.0, False, False, self._info(None, "", extra)
 
     def _classify(self, obs: Observation, fault: str | None = None, lifted: bool = False) -> tuple[str, str]:
@@ -340,7 +344,8 @@ class GraspMovingBoxEnv(gym.Env):
         if obs.held is not None:
             held[obs.held] = 1
         touching = np.zeros(N_BOXES, np.int8)
-        touching[list(obs.touching)] = 1
+        for i in obs.touching:
+            touching[i] = 1
         return {
             "poses": poses, "cup": np.asarray(obs.cup, np.float64), "q": np.asarray(obs.q, np.float64),
             "dq": np.asarray(obs.dq, np.float64), "held": held, "touching": touching,
@@ -388,10 +393,12 @@ def _parse_action(action: Any, key: str, low: np.ndarray, high: np.ndarray,
     """(action[key] clipped to [low, high] (unless not ``clip``), suction, whether it was outside)."""
     try:
         value = np.asarray(action[key], dtype=np.float64).reshape(len(low))
-        suction = bool(int(np.asarray(action["suction"]).reshape(())))
+        s = action["suction"]
+        suction = bool(s) if type(s) is int else bool(int(np.asarray(s).reshape(())))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise LadybotError(f"action must be a dict with {key!r} ({len(low)},) and 'suction' 0/1 ({exc})") from None
-    if not np.all(np.isfinite(value)):
+    if all(lo <= x <= hi for lo, x, hi in zip(low.tolist(), value.tolist(), high.tolist())):  # NaN fails it
+        return value, suction, False  # the usual case: a Python check is cheaper than numpy's for 3 to 6 numbers
+    if not np.isfinite(value).all():
         raise LadybotError(f"action {key} must be finite, got {value}")
-    clipped = np.clip(value, low, high)
-    return (clipped if clip else value), suction, bool(np.any(clipped != value))
+    return (np.clip(value, low, high) if clip else value), suction, True

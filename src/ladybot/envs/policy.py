@@ -75,7 +75,7 @@ class ControllerPolicy:
         """One control step: observation dict -> ``{"target": (3,) [m], "suction": 0/1}``."""
         cfg = self.config
         p_ee = np.asarray(obs["cup"], dtype=float)
-        if self.phase is Phase.APPROACH and np.any(obs["held"]):
+        if self.phase is Phase.APPROACH and any_set(obs["held"]):
             self.phase, self.lift_from = Phase.LIFT, p_ee.copy()
         if self.phase is Phase.LIFT:
             self.scores = self.predicted = None
@@ -90,11 +90,12 @@ class ControllerPolicy:
         if self._reset_pending:
             if hasattr(pred, "reset"):
                 pred.reset()
+            self._frame_aware = isinstance(pred, FrameAware)  # once per episode: a Protocol check is slow
             self._reset_pending = False
         self.predictor = pred
         window = np.asarray(obs["poses"], dtype=float)
         n = window.shape[0]
-        if isinstance(pred, FrameAware):
+        if self._frame_aware:
             pred.set_frame(int(obs["frame"]))
         if self.chosen is None:
             s0, _ = _checked(pred.predict(window, cfg.max_lookahead_frames * cfg.dt), n)
@@ -106,7 +107,7 @@ class ControllerPolicy:
         cmd = grasp_command(Phase.APPROACH, p_ee, future, t_l, False, None, cfg, self.prev_command)
         self.prev_command = cmd.position
         self.scores, self.predicted = scores, future
-        return {"target": cmd.position, "suction": int(np.any(obs["touching"]))}
+        return {"target": cmd.position, "suction": int(any_set(obs["touching"]))}
 
 
 class EnvGroundTruth:
@@ -155,26 +156,29 @@ def rollout(
     """Run one episode of ``policy`` in ``env``; returns the last info plus ``steps``, ``return``,
     ``terminated``, ``truncated``, ``held`` (the box held at the end, None if none),
     ``sim_frames`` (frames simulated since the reset), ``wall_s`` (the whole episode, reset
-    included [s]) and ``latency_s`` (S,): per control step before the grasp (each step whose
-    observation holds no box), the env building that observation + the policy + the step's IK [s]
-    -- what :func:`ladybot.sim.episode.run_episode` times as a step's latency.
+    included, building the physics scene at an env's first reset not [s]) and ``latency_s``
+    (S,): per control step before the grasp (each step whose observation holds no box), the env
+    building that observation + the policy + the step's IK [s] -- what
+    :func:`ladybot.sim.episode.run_episode` times as a step's latency.
     ``policy.reset()`` is called after ``env.reset`` when it exists; ``on_step(env, obs, info)``
     after the reset and after every step."""
     tic0 = time.perf_counter()
+    base = env.unwrapped
     obs, info = env.reset(seed=seed, options=options)
-    timing = getattr(env.unwrapped, "timing", {})  # the ladybot env's step timings (another env: none)
+    timing = getattr(base, "timing", {})  # the ladybot env's step timings (another env: none)
+    build_s = timing.get("build_s") or 0.0
     if hasattr(policy, "reset"):
         policy.reset()
     if on_step is not None:
         on_step(env, obs, info)
     total, steps, latency = 0.0, 0, []
     while True:
-        approaching = not np.any(obs["held"])
+        approaching = not any_set(obs["held"])
         tic = time.perf_counter()
         action = policy(obs)
         spent = time.perf_counter() - tic + (timing.get("observe_s") or 0.0)
         obs, reward, terminated, truncated, info = env.step(action)
-        timing = getattr(env.unwrapped, "timing", {})
+        timing = getattr(base, "timing", {})
         if approaching and timing.get("ik_s") is not None:  # a step the physics took (not an outcome settled at the reset)
             latency.append(spent + timing["ik_s"])
         total += float(reward)
@@ -185,7 +189,7 @@ def rollout(
             held = np.flatnonzero(obs["held"])
             return {**info, "steps": steps, "return": total, "terminated": bool(terminated),
                     "truncated": bool(truncated), "held": int(held[0]) if held.size else None,
-                    "sim_frames": int(env.unwrapped.frame), "wall_s": time.perf_counter() - tic0,
+                    "sim_frames": int(base.frame), "wall_s": time.perf_counter() - tic0 - build_s,
                     "latency_s": np.array(latency, dtype=float)}
 
 
@@ -218,6 +222,12 @@ def make_user_policy(factory: Callable[[Any], Policy], env: Any, spec: str = "po
     if not callable(policy):
         raise LadybotError(f"{spec}: make_policy(env) must return a callable obs -> action, got {type(policy).__name__}")
     return policy
+
+
+def any_set(flags: Any) -> bool:
+    """Whether any entry of a 0/1 vector (the observation's ``held``, ``touching``) is set; for
+    3 entries a Python check is several times cheaper than ``ndarray.any()``."""
+    return any(np.asarray(flags).tolist())
 
 
 def _checked(pred: tuple[np.ndarray, np.ndarray], n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -1,10 +1,13 @@
 """Grasp experiments: LaDyNet in the closed loop, Tables 3 and 5, Figure 3.
 
-The episode loop itself (predictor -> eq. 6/7 controller -> IK -> motors -> physics) lives in
-:mod:`ladybot.sim.episode`; the LaDyNet closed-loop predictor in
-:mod:`ladybot.predictors.ladynet`. This module runs the paper's experiments on top:
+Every sequence is rolled out through the Gymnasium environment ``ladybot/GraspMovingBox-v0``
+(:mod:`ladybot.envs`; :func:`make_grasp_env`) by :func:`ladybot.envs.policy.rollout`, with a
+policy: the paper's eq. 6/7 controller (:class:`ladybot.envs.policy.ControllerPolicy`) driven by
+LaDyNet (:mod:`ladybot.predictors.ladynet`), a filter, the ground truth, or a user's own policy
+(``mode="policy"``). The bare loop :func:`ladybot.sim.episode.run_episode` is the env's
+reference (the same episode step for step, tested). This module runs the paper's experiments:
 
-- :func:`grasp_experiment`: one mode (``model`` or ``gt``), one noise level, a list of
+- :func:`grasp_experiment`: one mode (``model``, ``gt`` or ``policy``), one noise level, a list of
   instructions; ``sequences`` unseen sequences per instruction, rows with success, wrong-pick
   and fail-pick rates and the Wilson 95 % interval of the success rate.
 - :func:`grasp_suite`: the paper's columns for one model (GT poses, LB at noise none/low/high,
@@ -146,7 +149,9 @@ def _check_data(lr: LoadedRun | None, data_dir: str | Path) -> dict:
 def make_grasp_env(config: ControllerConfig, gui: bool = False):
     """The experiments' environment: ``gymnasium.make("ladybot/GraspMovingBox-v0")`` with the
     controller's lift, and the controller's targets passed to the IK unclipped (the paper's loop
-    bounds none; ``info["action_clipped"]`` still says when one was outside the action space)."""
+    bounds none; ``info["action_clipped"]`` still says when one was outside the action space).
+    Unwrapped: ``make``'s checker and order wrappers cost ~3 us a step and check nothing the env
+    does not (it refuses a step before a reset itself)."""
     import gymnasium as gym
 
     from ladybot.envs import ENV_ID
@@ -155,7 +160,7 @@ def make_grasp_env(config: ControllerConfig, gui: bool = False):
         raise LadybotError(f"the controller's dt ({config.dt}) and box half height ({config.box_half_height}) must be "
                            f"the scene's ({DT}, {BOX_HALF_HEIGHT})")
     return gym.make(ENV_ID, lift_height=config.lift_height, lift_frames=config.lift_frames, clip_actions=False,
-                    gui=gui)
+                    gui=gui).unwrapped
 
 
 def sequence_of(eps: Episodes, j: int, target_class: int, label: str) -> EnvSequence:
