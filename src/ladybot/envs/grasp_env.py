@@ -258,7 +258,7 @@ class GraspMovingBoxEnv(gym.Env):
         for _ in range(WINDOW):  # the paper's wait at home for the first full window
             obs, terminated, _, info = self.scene.step(Command())
             self._history[:, obs.frame] = obs.boxes
-            self._knocked = dict(info["knocked"])
+            self._knocked = info["knocked"]  # the scene's own copy, fresh each step
             if terminated:
                 self._pending = (*classify_outcome(None, obs.boxes, obs.cup, self.target_index,
                                                    self.min_height, fault=info["fault"]), False)
@@ -291,7 +291,7 @@ class GraspMovingBoxEnv(gym.Env):
         if obs.frame < self._history.shape[1]:
             self._history[:, obs.frame] = obs.boxes
         self._obs = obs
-        self._knocked = dict(info["knocked"])
+        self._knocked = info["knocked"]  # the scene's own copy, fresh each step
         timing["ik_s"] = info["ik_s"]
         extra = {"action_clipped": clipped, "seal_broke": info["seal_broke"], "fault": info["fault"]}
         if terminated:

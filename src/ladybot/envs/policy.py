@@ -123,6 +123,7 @@ class EnvGroundTruth:
 
     def reset(self) -> None:
         self._gt = GroundTruthPredictor(self.env.positions, self.env.target_index)
+        self.set_frame, self.predict = self._gt.set_frame, self._gt.predict  # no indirection per step
 
     def set_frame(self, frame: int) -> None:
         self._require().set_frame(frame)
