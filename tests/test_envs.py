@@ -333,5 +333,7 @@ def test_flatten_observation_is_one_box_holding_every_entry():
             if terminated or truncated:
                 break
         assert flat[e.slices["held"]].sum() == 1.0  # the GT controller holds its box within 200 steps
+        r = rollout(e, lambda v: {"target": HOME, "suction": 0}, seed=0)  # a policy of flat vectors
+        assert r["outcome"] == "fail_pick" and r["truncated"] and r["held"] is None and r["latency_s"].size == r["steps"]
     finally:
         e.close()

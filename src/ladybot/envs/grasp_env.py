@@ -191,6 +191,11 @@ class GraspMovingBoxEnv(gym.Env):
             raise LadybotError("call reset() first")
         return int(self._obs.frame)
 
+    @property
+    def held(self) -> int | None:
+        """The box the suction holds now (None if none, or before a reset)."""
+        return None if self.scene is None or self.sequence is None else self._obs.held
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """New episode (see the module docstring for ``options``); returns (observation, info)."""
         super().reset(seed=seed)

@@ -174,7 +174,7 @@ def rollout(
         on_step(env, obs, info)
     total, steps, latency = 0.0, 0, []
     while True:
-        approaching = not any_set(obs["held"])
+        approaching = getattr(base, "held", None) is None  # the env's state: any observation wrapper works
         tic = time.perf_counter()
         action = policy(obs)
         spent = time.perf_counter() - tic + (timing.get("observe_s") or 0.0)
@@ -187,10 +187,9 @@ def rollout(
         if on_step is not None:
             on_step(env, obs, info)
         if terminated or truncated:
-            held = np.flatnonzero(obs["held"])
             return {**info, "steps": steps, "return": total, "terminated": bool(terminated),
-                    "truncated": bool(truncated), "held": int(held[0]) if held.size else None,
-                    "sim_frames": int(base.frame), "wall_s": time.perf_counter() - tic0 - build_s,
+                    "truncated": bool(truncated), "held": getattr(base, "held", None),
+                    "sim_frames": int(getattr(base, "frame", steps)), "wall_s": time.perf_counter() - tic0 - build_s,
                     "latency_s": np.array(latency, dtype=float)}
 
 
