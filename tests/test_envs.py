@@ -165,8 +165,10 @@ def test_reset_options(env, small_data, tmp_path):
         env.reset(options={"speed": 0})
     with pytest.raises(LadybotError, match="must be a ladybot.envs.sequences.Sequence"):
         env.reset(options={"sequence": 0})
-    with pytest.raises(LadybotError, match="printable ASCII"):
+    with pytest.raises(LadybotError, match="printable Latin"):
         env.reset(seed=0, options={"instruction": "pick the box \u2192 now"})
+    _, info = env.reset(seed=0, options={"instruction": "Pick the caf\u00e9\u2019s box \u2014 the one going straight"})
+    assert info["instruction"] == "Pick the caf\u00e9\u2019s box \u2014 the one going straight"
     e = gym.make(ENV, data_dir=d)
     try:
         obs, info = e.reset(options={"episode": 1, "target_class": "circular", "instruction": "grab  the spinning one"})

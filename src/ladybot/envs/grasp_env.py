@@ -22,7 +22,8 @@ Observation (``Dict``):
   boxes the cup touches now;
 - ``frame``: frames simulated since the reset (k);
 - ``instruction``: the instruction as raw text (a :class:`gymnasium.spaces.Text` of printable
-  ASCII, at most 256 characters; no embedding: a policy embeds it with the encoder it wants).
+  Latin characters and punctuation (:data:`INSTRUCTION_CHARSET`), at most 256 characters; no
+  embedding: a policy embeds it with the encoder it wants).
 
 Action (``Dict``), by ``action_mode``:
 
@@ -60,7 +61,6 @@ episode's), ``instruction`` (text; default the target class's canonical instruct
 
 from __future__ import annotations
 
-import string
 import time
 from pathlib import Path
 from typing import Any
@@ -84,7 +84,12 @@ N_BOXES = 3
 TARGET_LOW = np.array([WORKSPACE_X[0] - 0.15, WORKSPACE_Y[0] - 0.15, -0.05])
 TARGET_HIGH = np.array([WORKSPACE_X[1] + 0.15, WORKSPACE_Y[1] + 0.15, 0.6])
 """Bounds of the action's cup-tip target [m]."""
-INSTRUCTION_CHARSET = "".join(c for c in string.printable if c not in "\t\n\r\x0b\x0c")
+INSTRUCTION_CHARSET = "".join(
+    c for c in map(chr, (*range(0x20, 0x250), *range(0x2010, 0x2070))) if c.isprintable() or c == " "
+)
+"""Characters an instruction may hold: printable Latin (ASCII, accents, Latin-1 and Extended-A/B)
+and general punctuation (curly quotes, dashes), so a typed or pasted sentence is accepted; the
+gymnasium ``Text`` space needs a finite character set."""
 MAX_INSTRUCTION = 256
 """Longest instruction text (characters)."""
 CAMERA = {"eye": (0.5, -1.0, 0.75), "target": (0.42, 0.0, 0.05), "fov": 45.0}
@@ -389,7 +394,7 @@ def _check_instruction(text: Any) -> str:
         raise LadybotError(f"instruction must be text, got {type(text).__name__}")
     text = " ".join(text.split())
     if not text or len(text) > MAX_INSTRUCTION or any(c not in INSTRUCTION_CHARSET for c in text):
-        raise LadybotError(f"instruction must be 1..{MAX_INSTRUCTION} printable ASCII characters, got {text!r}")
+        raise LadybotError(f"instruction must be 1..{MAX_INSTRUCTION} printable Latin characters or punctuation, got {text!r}")
     return text
 
 
