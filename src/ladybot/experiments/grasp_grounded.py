@@ -4,7 +4,7 @@
 canonical instruction of each box (Table 1's for linear and circular, ours for rest), one
 negation and one sentence that names no box, at noise none (the paper's LB condition) and high
 (sigma = 1 cm, the training noise), on the same unseen sequences as the paper's grasp suites
-(:func:`ladybot.experiments.grasp.select_sequences`). A refused instruction builds no scene and
+(:func:`ladybot.experiments.grasp.select_sequences`). A refused instruction makes no environment and
 takes no physics step: the arm stays at home, and the table counts the refused sequences in
 which a joint was commanded (``arm_moved``, 0 by construction, checked).
 """
@@ -54,15 +54,15 @@ def grounded_grasp_suite(
     ccfg = config or ControllerConfig()
     lr, meta, _, _ = suite_setup(run_dir, data_dir, device)
     ins = list(instructions) if instructions is not None else grounded_instructions()
-    scene = None
+    env = None  # one environment serves every episode (refused ones never make it)
     rows, episodes, lat = [], [], []
     try:
         for noise in noises:
-            r, e, scene, la = _run_rows(lr, data_dir, "model", noise, ins, sequences, seed, ccfg, scene, progress)
+            r, e, env, la = _run_rows(lr, data_dir, "model", noise, ins, sequences, seed, ccfg, env, progress)
             rows, episodes, lat = rows + r, episodes + e, lat + la
     finally:
-        if scene is not None:
-            scene.close()
+        if env is not None:
+            env.close()
     for r in rows:
         mine = [e for e in episodes if e["instruction_id"] == r["instruction_id"] and e["class"] == r["class"]
                 and e["noise"] == r["noise"]]
