@@ -13,7 +13,10 @@ the poses, the look-ahead and the instruction) then outputs
 
 The trunk also sees, per slot, how well each motion model explains the window: the log mean
 squared residual of "at rest" (the window mean), the line and the best circle (``3 N``
-features, normalised on training windows). The words and the motion decide the selection and
+features, normalised on training windows, and floored at their 1st percentile on training
+windows: a window cleaner than any the network was trained on, e.g. noise-free observations of a
+model trained at sigma = 1 cm, reads as the cleanest training windows, not as an out-of-range
+input far below them). The words and the motion decide the selection and
 the gate (straight-line or round), the fits do the extrapolation. Training uses the named
 slot's fits (the label); prediction uses the top-scoring slot's. Only the table-top
 (``frame_dim = 3``, several slots, 240 Hz) is supported.
@@ -31,6 +34,8 @@ from ladybot.model.ladynet import LaDyNetMLP, ModelSpec
 FPS = 240.0  # table-top frame rate (ladybot.data.episodes.TabletopDataConfig.fps)
 OMEGA_RANGE = (10.0, 11.0)  # rad/s, as the class-aware reference fit
 N_OMEGA = 41
+FIT_FLOOR_QUANTILE = 0.01
+"""Fit-quality features are floored at this quantile of their training values."""
 
 
 def _circle_bases(frames: int, fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -63,6 +68,7 @@ class FitResidual(LaDyNetMLP):
         self.trunk[0] = nn.Linear(n_in, spec.hidden[0])
         self.register_buffer("fit_mean", torch.zeros(3 * spec.n_select))
         self.register_buffer("fit_std", torch.ones(3 * spec.n_select))
+        self.register_buffer("fit_floor", torch.full((3 * spec.n_select,), -torch.inf))
         width = spec.hidden[-1]
         self.pose_head = nn.Linear(width, 1 + spec.out_dim)  # gate logit, residual
         nn.init.zeros_(self.pose_head.weight)
@@ -76,6 +82,11 @@ class FitResidual(LaDyNetMLP):
         t = torch.arange(-frames + 1, 1, dtype=torch.float32)
         self.register_buffer("t_frames", t, persistent=False)
 
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # runs saved before the floor existed load with no floor (-inf): their behaviour, unchanged
+        state_dict.setdefault(prefix + "fit_floor", torch.full_like(self.fit_floor, -torch.inf))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
     def positions(self, pose: torch.Tensor) -> torch.Tensor:
         """``(B, N*W*3)`` increments -> ``(B, N, W+1, 3)`` positions relative to the current frame."""
         b = pose.shape[0]
@@ -85,9 +96,13 @@ class FitResidual(LaDyNetMLP):
 
     @torch.no_grad()
     def fit_normaliser(self, pose: torch.Tensor, lookahead_s: torch.Tensor, target: torch.Tensor) -> None:
-        """LaDyNet's normaliser, and the mean/std of the fit-quality features."""
+        """LaDyNet's normaliser, and the floor (1st percentile) and mean/std of the fit-quality
+        features (the floored ones)."""
         super().fit_normaliser(pose, lookahead_s, target)
         q = self.fits(pose, lookahead_s)[2].reshape(pose.shape[0], -1).double()
+        floor = torch.quantile(q, FIT_FLOOR_QUANTILE, dim=0)
+        q = torch.maximum(q, floor)
+        self.fit_floor.copy_(floor.float())
         self.fit_mean.copy_(q.mean(0).float())
         self.fit_std.copy_(q.std(0).clamp(min=1e-6).float())
 
@@ -128,7 +143,8 @@ class FitResidual(LaDyNetMLP):
         line, circle, quality = self.fits(pose, lookahead_s)
         feats = torch.cat([self.transform(pose), lookahead_s[:, None]], dim=1)
         feats = (feats - self.in_mean) / self.in_std
-        feats = torch.cat([feats, (quality.reshape(pose.shape[0], -1) - self.fit_mean) / self.fit_std], dim=1)
+        quality = torch.maximum(quality.reshape(pose.shape[0], -1), self.fit_floor)
+        feats = torch.cat([feats, (quality - self.fit_mean) / self.fit_std], dim=1)
         if self.spec.embed_dim:
             if embedding is None:
                 raise ValueError("this model was trained with language: an embedding is required")

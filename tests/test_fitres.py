@@ -1,0 +1,46 @@
+"""The fitres predictor's fit-quality features: floored at their training range."""
+
+import numpy as np
+import torch
+
+from ladybot.data.episodes import TabletopDataConfig, generate_episodes
+from ladybot.model.fitres import FitResidual
+from ladybot.model.ladynet import ModelSpec
+from ladybot.windows.base import TABLETOP_WINDOW
+from ladybot.windows.tabletop import tabletop_windows
+
+
+def _model_and_windows():
+    eps = generate_episodes(TabletopDataConfig(episodes=3, seed=5))
+    noisy = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(0), TABLETOP_WINDOW)
+    clean = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(1), TABLETOP_WINDOW, noise_sigma=0.0)
+    spec = ModelSpec(arch="fitres", pose_features=3 * 50 * 3, n_select=3, out_dim=3, window=50, frame_dim=3,
+                     embed_dim=0)
+    torch.manual_seed(0)
+    m = FitResidual(spec)
+    pose = torch.from_numpy(noisy.x.reshape(len(noisy), -1))
+    look = torch.from_numpy(noisy.lookahead_s)
+    m.fit_normaliser(pose, look, torch.from_numpy(noisy.target[:, 0]))
+    return m, pose, look, torch.from_numpy(clean.x.reshape(len(clean), -1)), torch.from_numpy(clean.lookahead_s)
+
+
+def _features(m, pose, look):
+    q = m.fits(pose, look)[2].reshape(len(pose), -1)
+    return (torch.maximum(q, m.fit_floor) - m.fit_mean) / m.fit_std
+
+
+def test_noise_free_windows_stay_inside_the_training_range_of_the_fit_features():
+    m, pose, look, clean_pose, clean_look = _model_and_windows()
+    train = _features(m, pose, look)
+    clean = _features(m, clean_pose, clean_look)
+    raw = (m.fits(clean_pose, clean_look)[2].reshape(len(clean_pose), -1) - m.fit_mean) / m.fit_std
+    assert raw.min() < train.min() - 5  # unfloored, a clean window is far below anything trained on
+    assert torch.all(clean >= train.min(0).values - 1e-5)
+
+
+def test_a_run_saved_before_the_floor_loads_without_one():
+    m, *_ = _model_and_windows()
+    state = {k: v for k, v in m.state_dict().items() if k != "fit_floor"}
+    fresh = FitResidual(m.spec)
+    fresh.load_state_dict(state)
+    assert torch.all(torch.isneginf(fresh.fit_floor))
