@@ -123,3 +123,22 @@ def test_observed_to_input_checks():
     bad[0, 3, 1] = np.nan
     with pytest.raises(LadybotError):
         observed_to_input(bad)
+
+
+def test_training_noise_levels_draw_one_sigma_per_window_and_leave_the_paper_protocol_alone():
+    eps = _eps(2)
+    mixed = replace(TABLETOP_WINDOW, train_noise_levels=(0.0, 0.01))
+    w = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(2), mixed, keep_observed=True)
+    box = eps.box_of_class(0)[w.episode]
+    frames = w.frame[:, None] + np.arange(-50, 1)
+    err = w.observed[np.arange(len(w)), w.label[:, 0]] - eps.positions[w.episode[:, None], box[:, None], frames]
+    per_window = err.reshape(len(w), -1).std(axis=1)
+    clean = per_window == 0
+    assert 0.4 < clean.mean() < 0.6  # about half the windows are noise-free, the others at 1 cm
+    assert np.all(np.abs(per_window[~clean] - 0.01) < 0.004)
+    # an explicit sigma (evaluation) ignores the levels; without levels the draws are the paper's
+    fixed = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(2), mixed, noise_sigma=0.01)
+    paper = tabletop_windows(eps.positions, eps.classes, np.random.default_rng(2), TABLETOP_WINDOW)
+    assert np.array_equal(fixed.x, paper.x) and np.array_equal(fixed.label, paper.label)
+    assert "train_noise_levels" not in TABLETOP_WINDOW.to_dict()
+    assert type(mixed)(**mixed.to_dict()) == mixed

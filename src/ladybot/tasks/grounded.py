@@ -18,7 +18,7 @@ instruction means; for the paper's variants it only embeds the text and never re
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -40,10 +40,14 @@ from ladybot.language.grounding import (
 )
 from ladybot.language.instructions import Instruction, InstructionBags, load_bags, read_instruction_file
 from ladybot.tasks.tabletop import TabletopTask
-from ladybot.windows.base import Windows
+from ladybot.windows.base import NOISE_LEVELS, TABLETOP_WINDOW, Windows
 
 VARIANT = "grounded"
 GROUNDER_FILE = "grounder.json"
+TRAIN_NOISE_LEVELS = tuple(NOISE_LEVELS.values())
+"""The grounded variant trains on windows at every noise condition of the paper (none, low,
+high: 0, 1 mm, 1 cm, one drawn per window), so the recommended model is not tied to the 1 cm it
+would otherwise see only; the paper's variants train at 1 cm as the paper does."""
 GROUNDING_METHOD = "negation-rule"
 GROUNDING_L2 = 1e-5
 """Method and L2 weight chosen on the validation sentences (``benchmarks/bench_grounding.py``,
@@ -207,6 +211,7 @@ class GroundedTabletopTask(TabletopTask):
 
     classes = BOX_CLASSES
     instruction_classes = (*BOX_CLASSES, NONE)
+    window = replace(TABLETOP_WINDOW, train_noise_levels=TRAIN_NOISE_LEVELS)
 
     def bags(self, bag_file: str | Path | None = None) -> InstructionBags:
         if bag_file is not None:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -146,7 +145,7 @@ def train(
         "data_dir": str(data),
         "data_hash": task.data_hash(dataset),
         "classes": list(task.classes),
-        "window": asdict(spec),
+        "window": spec.to_dict(),
         "train": cfg.to_dict(),
         "data_summary": task.data_summary(dataset),
         "folds": [],

@@ -9,7 +9,7 @@ How a task cuts its windows lives beside it: :mod:`ladybot.windows.tabletop`,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -63,7 +63,10 @@ class WindowSpec:
     train_stride: training windows at every ``train_stride``-th current frame (random phase);
     lookahead_sampling: how the table-top draws ``(k, L)`` (:func:`ladybot.windows.tabletop.sample_frames`):
     ``uniform`` (default, ``L`` uniform for every window) or ``capped`` (the older protocol,
-    ``L`` capped by the frames left after ``k``); the hand windows do not read it.
+    ``L`` capped by the frames left after ``k``); the hand windows do not read it;
+    train_noise_levels: when given, each training window's noise sigma [m] is drawn uniformly from
+    these levels instead of ``noise_sigma`` (evaluation keeps ``noise_sigma`` as its default), so
+    a model meets clean and noisy observations alike; empty (the paper's protocol) by default.
     """
 
     window: int
@@ -73,8 +76,12 @@ class WindowSpec:
     noise_sigma: float = 0.0
     train_stride: int = 1
     lookahead_sampling: str = "uniform"
+    train_noise_levels: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "train_noise_levels", tuple(float(x) for x in self.train_noise_levels))
+        if not all(np.isfinite(x) and x >= 0 for x in self.train_noise_levels):
+            raise LadybotError(f"training noise levels must be finite sigmas >= 0, got {self.train_noise_levels}")
         if self.window < 1 or self.lookahead_min < 1 or self.lookahead_max < self.lookahead_min:
             raise LadybotError(f"bad window geometry: {self}")
         if self.train_stride < 1 or not self.fps > 0 or not self.noise_sigma >= 0:
@@ -82,6 +89,15 @@ class WindowSpec:
         if self.lookahead_sampling not in LOOKAHEAD_SAMPLING:
             raise LadybotError(f"look-ahead sampling must be one of {', '.join(LOOKAHEAD_SAMPLING)}, "
                                f"got {self.lookahead_sampling!r}")
+
+    def to_dict(self) -> dict:
+        """The spec as JSON values; ``train_noise_levels`` only when set, so the runs of the
+        paper's protocol record (and resume from) the same window as before it existed."""
+        d = asdict(self)
+        d["train_noise_levels"] = list(self.train_noise_levels)
+        if not self.train_noise_levels:
+            del d["train_noise_levels"]
+        return d
 
     @property
     def max_lookahead_s(self) -> float:

@@ -65,16 +65,21 @@ def tabletop_windows(
 
     ``positions: (E, N, T, 3)`` true positions; ``box_classes: (E, N)`` motion class of each
     box (classes ``0..n_classes-1`` can be named; others, e.g. "at rest", are distractors).
+    Without ``noise_sigma``, windows take ``cfg.noise_sigma``, or with ``cfg.train_noise_levels``
+    one of those levels each (drawn uniformly, after every other draw of the paper's protocol).
     """
-    sigma = cfg.noise_sigma if noise_sigma is None else noise_sigma
     e_count, n, t, d = positions.shape
     ep, k, lookahead = sample_frames(rng, e_count, t, cfg)
     b, w = k.size, cfg.window
+    sigma: float | np.ndarray = cfg.noise_sigma if noise_sigma is None else noise_sigma
     pos_t = np.transpose(positions, (0, 2, 1, 3))  # (E, T, N, 3)
     frames = k[:, None] + np.arange(-w, 1)[None, :]  # (B, W+1)
-    obs = pos_t[ep[:, None], frames] + sigma * rng.standard_normal((b, w + 1, n, d))  # (B, W+1, N, 3)
+    noise = rng.standard_normal((b, w + 1, n, d))  # (B, W+1, N, 3), scaled by sigma below
     fut = pos_t[ep, k + lookahead]  # (B, N, 3)
     perm = np.argsort(rng.random((b, n)), axis=1)  # input slot j shows box perm[:, j]
+    if noise_sigma is None and cfg.train_noise_levels:
+        sigma = np.asarray(cfg.train_noise_levels)[rng.integers(len(cfg.train_noise_levels), size=b)][:, None, None, None]
+    obs = pos_t[ep[:, None], frames] + sigma * noise  # (B, W+1, N, 3)
     rows = np.arange(b)[:, None]
     obs = np.take_along_axis(obs, perm[:, None, :, None], axis=2)
     fut = np.take_along_axis(fut, perm[:, :, None], axis=1)
