@@ -54,6 +54,22 @@ def test_the_three_sets_are_disjoint_and_the_paper_ni_sentences_are_test_only():
     assert len(ni) == 8
 
 
+def _test_v2_texts() -> set[str]:
+    """The rows of the retired test v2 (set val since lang2), read from under their comment."""
+    from importlib import resources
+
+    raw = resources.files("ladybot").joinpath("language/grounding.tsv").read_text("utf-8").splitlines()
+    start = next(i for i, line in enumerate(raw) if line.startswith("# test v2"))
+    out = set()
+    for line in raw[start + 1:]:
+        if line.startswith("# test v3"):
+            break
+        if line.strip() and not line.startswith("#"):
+            out.add(" ".join(line.split("\t")[3].split()))
+    assert len(out) >= 120
+    return out
+
+
 def test_the_vocabulary_review_keeps_test_v2_words_and_ni_trigrams_out_of_training():
     """grounding_vocab.tsv (benchmarks/grounding_vocab.py) is training-only and honours its guards."""
     base = load_sentences(with_vocab=False)
@@ -69,8 +85,11 @@ def test_the_vocabulary_review_keeps_test_v2_words_and_ni_trigrams_out_of_traini
 
     paper = load_bags("tabletop")
     ni = set().union(*(trigrams(t) for c in paper.classes for t in paper.test[c]))
-    seen = set().union(*(set(words(s.text)) for s in base if s.set != "test"))
-    test_only = set().union(*(set(words(s.text)) for s in base if s.set == "test")) - seen
+    # the guard was written while test v2 was the test set (it is now retired into val, under its
+    # own comment); its words that no earlier sentence has stay out of the vocabulary rows
+    v2 = _test_v2_texts()
+    seen = set().union(*(set(words(s.text)) for s in base if s.set != "test" and s.text not in v2))
+    test_only = set().union(*(set(words(t)) for t in v2)) - seen
     assert "inert" in test_only and "straightforward" not in test_only
     assert not [s.text for s in vocab if trigrams(s.text) & ni or set(words(s.text)) & test_only]
     assert any("straightforward" in words(s.text) for s in vocab)  # the NI 4 review, as the README says
