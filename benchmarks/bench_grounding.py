@@ -16,40 +16,76 @@ import time
 
 import torch
 
-from ladybot.language import grounding
+from ladybot.language import grounding, typos
 from ladybot.language.encoders import make_encoder
 from ladybot.language.grounding import calibrate_threshold, fit_grounder, grounding_metrics, load_sentences
 
-OPTIONS = [(v, "prototype", 0.0, None) for v in (False, True)] + [
-    (v, m, l2, None) for v in (False, True) for m in ("classifier", "negation-rule") for l2 in (1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
-] + [(True, "phrase", l2, pm) for l2 in (1e-6, 1e-5, 1e-4, 1e-3) for pm in (0.3, 0.5, 0.7, 0.9)]
-"""(with the vocabulary review's training rows, method, L2, PHRASE_MIN for method phrase)."""
+OPTIONS = [(True, "prototype", 0.0, None), (True, "classifier", 1e-5, None)] + [
+    (True, m, l2, None) for m in ("negation-rule", "phrase") for l2 in (1e-6, 1e-5, 1e-4, 1e-3)
+] + [(True, "phrase", 1e-5, pm) for pm in (0.3, 0.7)]
+"""(with the vocabulary review's training rows, method, L2, PHRASE_MIN for method phrase); the
+earlier session's wider grid (without the review, L2 1e-2, PHRASE_MIN 0.9) lost on val to these
+and is in git history (commit 82efddb's results_grounding.json)."""
+ENCODER_NAMES = ("minilm", "mpnet")
+TYPO_LIMITS = (None, (4, 8), (5, 8), (4, 99))
+"""Typo tolerance compared (grid ``improvements``): off, or (MIN_LEN_1, MIN_LEN_2) of
+:mod:`ladybot.language.typos` (99: never two edits)."""
+
+
+def bare_verb_texts() -> set[str]:
+    """The training rows of grounding.tsv's bare-verb block (lang2), to fit without them."""
+    from importlib import resources
+
+    raw = resources.files("ladybot").joinpath("language/grounding.tsv").read_text("utf-8").splitlines()
+    start = next(i for i, line in enumerate(raw) if line.startswith("# bare verbs"))
+    out = set()
+    for line in raw[start + 1:]:
+        if line.startswith("#") and out:
+            break
+        if line.strip() and not line.startswith("#"):
+            out.add(line.split("\t")[3].strip())
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="benchmarks/results_grounding.json")
+    ap.add_argument("--encoders", nargs="+", default=list(ENCODER_NAMES))
+    ap.add_argument("--grid", choices=("encoders", "improvements"), default="encoders",
+                    help="encoders: encoder x method x L2 on the earlier training set (no bare verbs, no "
+                         "typo tolerance); improvements: method phrase, encoder x bare verbs x typo limits x L2")
     a = ap.parse_args()
     torch.set_num_threads(1)
-    enc = make_encoder("minilm")
-    sets = {v: load_sentences(with_vocab=v) for v in (False, True)}
-    val = [s for s in sets[True] if s.set == "val"]
+    sents = load_sentences()
+    val = [s for s in sents if s.set == "val"]
+    bare = bare_verb_texts()
     rows = []
     default_min = grounding.PHRASE_MIN
-    for vocab, method, l2, phrase_min in OPTIONS:
+    encoders = {n: make_encoder(n) for n in a.encoders}
+    if a.grid == "encoders":
+        options = [(n, False, None, *o) for n in a.encoders for o in OPTIONS]
+    else:
+        options = [(n, verbs, typo, True, "phrase", l2, None) for n in a.encoders for l2 in (1e-5, 1e-4)
+                   for verbs in (False, True) for typo in TYPO_LIMITS if l2 == 1e-5 or (verbs and typo == (4, 8))]
+    for name, verbs, typo, vocab, method, l2, phrase_min in options:
+        enc = encoders[name]
         grounding.PHRASE_MIN = default_min if phrase_min is None else phrase_min  # read at grounding time
-        train = [s for s in sets[vocab] if s.set == "train"]
+        if typo is not None:
+            typos.MIN_LEN_1, typos.MIN_LEN_2 = typo  # read at grounding time
+        train = [s for s in sents if s.set == "train" and (verbs or s.text not in bare)]
         t0 = time.perf_counter()
-        g = fit_grounder(train, enc.encode, method, l2)
+        g = fit_grounder(train, enc.encode, method, l2, typos=typo is not None)
         g.threshold = calibrate_threshold(g, val, enc.encode)
         m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
-        rows.append({"vocab": vocab, "n_train": len(train), "method": method, "l2": l2, "phrase_min": phrase_min,
+        rows.append({"encoder": name, "bare_verbs": verbs, "typo_limits": typo, "vocab": vocab,
+                     "n_train": len(train), "method": method, "l2": l2, "phrase_min": phrase_min,
                      "threshold": g.threshold, **m,
                      "fit_s": time.perf_counter() - t0})
-        print(f"vocab={vocab!s:5s} {method:14s} l2={l2:<7g} min={phrase_min!s:4s} thr={g.threshold:6.3f} " + " ".join(
+        print(f"{name:6s} verbs={verbs!s:5s} typo={typo!s:8s} {method:14s} l2={l2:<7g} min={phrase_min!s:4s} "
+              f"thr={g.threshold:6.3f} " + " ".join(
             f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")))
     with open(a.out, "w") as f:
-        json.dump({"set": "val", "n_val": len(val), "rows": rows}, f, indent=2)
+        json.dump({"set": "val", "grid": a.grid, "n_val": len(val), "rows": rows}, f, indent=2)
 
 
 if __name__ == "__main__":

@@ -32,8 +32,11 @@ def trained(tmp_path_factory):
 @pytest.fixture(scope="module")
 def grounded_run(trained):
     """The default variant (grounded), 1 epoch, on the same data."""
+    # the grounder's default encoder is MPNet (slow to embed ~1,800 sentences on a cold cache); this
+    # test is about the CLI's logic, so it grounds with MiniLM (the MPNet grounder: test_grounding's slow test)
     assert main(["train", "tabletop", "--data", str(trained / "data"), "--out", str(trained / "grounded"),
-                 "--profile", "quick", "--epochs", "1", "--device", "cpu", "--threads", "1"]) == 0
+                 "--profile", "quick", "--epochs", "1", "--device", "cpu", "--threads", "1",
+                 "--grounding-encoder", "minilm"]) == 0
     return trained / "grounded"
 
 
@@ -43,6 +46,8 @@ def test_the_default_variant_is_grounded_and_refuses_what_it_does_not_understand
     assert conf["model"]["arch"] == "fitres"  # the recommended predictor; the paper's variants keep the MLP
     assert json.loads((trained / "run" / "config.json").read_text())["model"]["arch"] == "mlp"
     assert "text_noise" not in conf["train"]["language"] and (grounded_run / "grounder.json").exists()
+    assert conf["train"]["language"]["grounding_encoder"] == "minilm"
+    assert conf["task"]["grounding"]["encoder"].startswith("minilm-") and conf["task"]["grounding"]["typos"]
     base = ["predict", "--run", str(grounded_run), "--data", str(trained / "data"), "--episode", "0",
             "--frame", "120", "--lookahead", "0.25", "--device", "cpu", "--instruction"]
     assert main([*base, "What is the weather like today"]) == 0

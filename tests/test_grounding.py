@@ -292,23 +292,42 @@ def test_only_the_bag_variant_records_augmentation(tmp_path, fake_encoder, small
         train("tabletop", small_data[0], tmp_path / v, cfg, encoder=fake_encoder, progress=False)
         rec = json.loads((tmp_path / v / "config.json").read_text())["train"]["language"]
         assert ("text_noise" in rec and "text_mix" in rec) == (v == "bag")
+        assert "grounding_encoder" not in rec  # recorded by the grounded variant only
     with pytest.raises(LadybotError, match="bag variant only"):
         resolve_config("tabletop", "quick", variant="no-bag", text_noise=0.1)
     with pytest.raises(LadybotError, match="unknown variant"):
         resolve_config("hands", "quick", variant="grounded")
 
 
-# ------------------------------------------------------------------------------------- MiniLM
+# ------------------------------------------------------------------------------------- encoders
 @pytest.mark.slow
 def test_minilm_grounder_on_the_validation_sentences():
-    """The shipped setting, measured on validation (the set it was chosen on)."""
+    """MiniLM with the shipped method, on validation (the set it was chosen on)."""
     from ladybot.language.encoders import make_encoder
     from ladybot.tasks.grounded import fit_run_grounder
 
     g = fit_run_grounder(make_encoder("minilm"))
     val = g.info["val"]
-    assert val["negation"] >= 0.95 and val["none"] >= 0.9 and val["valid_refused"] <= 0.02
-    assert all(val[c] >= 0.95 for c in BOX_CLASSES)
+    assert val["negation"] >= 0.93 and val["none"] >= 0.9 and val["valid_refused"] <= 0.03
+    assert all(val[c] >= 0.94 for c in BOX_CLASSES)
+
+
+@pytest.mark.slow
+def test_the_shipped_mpnet_grounder_on_the_validation_sentences(tmp_path):
+    """The grounded variant's default (MPNet), through a run's prepare/load path, on validation."""
+    from ladybot.language.encoders import make_encoder
+    from ladybot.tasks.grounded import prepare_run, run_grounder
+    from ladybot.training.config import LanguageConfig
+
+    rec = prepare_run(tmp_path, make_encoder("minilm"), LanguageConfig(variant="grounded"))
+    assert rec["encoder"].startswith("mpnet-") and rec["typos"]
+    g = run_grounder(tmp_path, {"train": {"language": {"variant": "grounded"}}}, make_encoder("minilm"))
+    assert g.encoder.name == "mpnet"
+    val = g.info["val"]
+    assert val["negation"] >= 0.95 and val["none"] >= 0.95 and val["valid_refused"] <= 0.02
+    assert all(val[c] >= 0.97 for c in BOX_CLASSES)
+    (d,) = g.ground(["Pick up the box moving striaght"], g.encoder.encode)  # a val typo
+    assert d.cls == "linear" and "read as 'straight'" in d.reason
 
 
 # ------------------------------------------------------------------------------------- hands

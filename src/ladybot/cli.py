@@ -27,8 +27,10 @@ def _add_train_args(p: argparse.ArgumentParser, task) -> None:
     p.add_argument("--arch", "--predictor", dest="arch",
                    help="network: mlp (the paper's 2 x 256) or fitres (gated line/circle fits + residual); "
                         f"default {rec + ', else ' if rec else ''}mlp")
-    p.add_argument("--encoder", default="minilm", help="minilm (default, offline) or roberta")
+    p.add_argument("--encoder", default="minilm", help="minilm (default, offline), mpnet (offline) or roberta")
     p.add_argument("--encoder-path", help="local folder of the roberta weights")
+    p.add_argument("--grounding-encoder", choices=("minilm", "mpnet", "roberta"),
+                   help="the grounded variant's text-side grounder's encoder (default mpnet, chosen on val)")
     p.add_argument("--epochs", type=int)
     p.add_argument("--lr", type=float)
     p.add_argument("--batch-size", type=int)

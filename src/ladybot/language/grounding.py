@@ -24,6 +24,10 @@ Methods compared on the validation set (``benchmarks/bench_grounding.py``): ``pr
 ``negation-rule`` (steps 1 and 2) and ``phrase`` (steps 1 and 2, and a sentence without negation
 that step 1 refuses is read again by its motion phrase alone, the words after "that", "which",
 "with", ...: :data:`PHRASE_MIN`).
+
+Typo tolerance (``typos=True`` in :func:`fit_grounder`, :mod:`ladybot.language.typos`): before
+anything else, a word the training sentences never use is replaced by the training word one
+edit away (two for long words); the grounder keeps its training vocabulary for that.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
@@ -40,6 +44,7 @@ import torch
 
 from ladybot.errors import LadybotError
 from ladybot.language.instructions import load_bags
+from ladybot.language.typos import correct_text, vocabulary
 
 BOX_CLASSES = ("linear", "circular", "rest")
 """The boxes an instruction can name, in the data's class order (0 linear, 1 circular, 2 rest)."""
@@ -217,6 +222,8 @@ class Grounder:
     threshold: float = 0.0
     l2: float = 0.0
     info: dict = field(default_factory=dict)
+    vocab: dict = field(default_factory=dict)  # training word counts; empty: no typo correction
+    encoder: object = field(default=None, repr=False, compare=False)  # set when loaded for a run; not saved
 
     def probs(self, emb: np.ndarray) -> np.ndarray:
         """``(N, E)`` -> ``(N, L)`` label probabilities (``prototype``: cosine similarities)."""
@@ -228,8 +235,19 @@ class Grounder:
         return e / e.sum(axis=1, keepdims=True)
 
     def ground(self, texts: Sequence[str], embed: Embed) -> list[Grounding]:
-        """Ground each text; ``embed`` is the (cached) encoder's ``encode``."""
+        """Ground each text; ``embed`` is the (cached) encoder's ``encode``. With a vocabulary,
+        unknown words are corrected first (the reason says so; ``text`` stays the user's)."""
         texts = [" ".join(t.split()) for t in texts]
+        if not self.vocab:
+            return self._ground(texts, embed)
+        fixed = [correct_text(t, self.vocab) for t in texts]
+        out = []
+        for t, (_, made), g in zip(texts, fixed, self._ground([c for c, _ in fixed], embed)):
+            note = ", ".join(f"{a!r} read as {b!r}" for a, b in made)
+            out.append(replace(g, text=t, reason=f"{g.reason} ({note})" if note else g.reason))
+        return out
+
+    def _ground(self, texts: list[str], embed: Embed) -> list[Grounding]:
         if self.method == "prototype":
             sims = self.probs(embed(list(texts)))
             out = []
@@ -289,20 +307,33 @@ class Grounder:
         return Grounding(text, label, conf, how)
 
     def to_dict(self) -> dict:
-        return {"method": self.method, "weight": self.weight.tolist(), "bias": self.bias.tolist(),
-                "threshold": self.threshold, "l2": self.l2, "info": self.info}
+        d = {"method": self.method, "weight": self.weight.tolist(), "bias": self.bias.tolist(),
+             "threshold": self.threshold, "l2": self.l2, "info": self.info}
+        if self.vocab:
+            d["vocab"] = dict(sorted(self.vocab.items()))
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> Grounder:
         try:
             return cls(d["method"], np.asarray(d["weight"], np.float64), np.asarray(d["bias"], np.float64),
-                       float(d["threshold"]), float(d.get("l2", 0.0)), dict(d.get("info", {})))
+                       float(d["threshold"]), float(d.get("l2", 0.0)), dict(d.get("info", {})),
+                       {str(k): int(v) for k, v in d.get("vocab", {}).items()})
         except (KeyError, TypeError, ValueError) as e:
             raise LadybotError(f"malformed grounder ({e})") from None
 
 
-def fit_grounder(train: Sequence[Sentence], embed: Embed, method: str = "negation-rule", l2: float = 1e-3) -> Grounder:
-    """Fit a grounder (threshold 0) on training sentences; see the module docstring."""
+def fit_grounder(train: Sequence[Sentence], embed: Embed, method: str = "negation-rule", l2: float = 1e-3,
+                 typos: bool = False) -> Grounder:
+    """Fit a grounder (threshold 0) on training sentences; see the module docstring. ``typos``:
+    keep the training vocabulary and correct unknown words before grounding."""
+    g = _fit(train, embed, method, l2)
+    if typos:
+        g.vocab = vocabulary(s.text for s in train)
+    return g
+
+
+def _fit(train: Sequence[Sentence], embed: Embed, method: str, l2: float) -> Grounder:
     if method not in METHODS:
         raise LadybotError(f"unknown grounding method {method!r} (choose from {', '.join(METHODS)})")
     if method == "prototype":
@@ -348,7 +379,7 @@ def calibrate_threshold(grounder: Grounder, val: Sequence[Sentence], embed: Embe
         return np.stack([memo[t] for t in texts])
 
     def at(t: float) -> list[Grounding]:
-        return Grounder(grounder.method, grounder.weight, grounder.bias, t, grounder.l2).ground(texts, cached)
+        return replace(grounder, threshold=t).ground(texts, cached)
 
     texts = [s.text for s in val]
     gs = at(-np.inf)

@@ -97,9 +97,10 @@ class TaskBase:
         """The task as a variant sees it (default: the same for every variant)."""
         return self
 
-    def prepare_run(self, run_dir: Path, encoder) -> dict:
+    def prepare_run(self, run_dir: Path, encoder, language=None) -> dict:
         """Anything a variant fits beside the network before training (saved in the run folder);
-        returns what the run's ``config.json`` records of it under ``task``."""
+        returns what the run's ``config.json`` records of it under ``task``. ``language``: the
+        run's ``LanguageConfig`` (None: its defaults)."""
         return {}
 
     # ------------------------------------------------------------------ data and folds

@@ -50,8 +50,10 @@ high: 0, 1 mm, 1 cm, one drawn per window), so the recommended model is not tied
 would otherwise see only; the paper's variants train at 1 cm as the paper does."""
 GROUNDING_METHOD = "phrase"
 GROUNDING_L2 = 1e-5
-"""Method and L2 weight chosen on the validation sentences (``benchmarks/bench_grounding.py``,
-``benchmarks/results_grounding.json``)."""
+GROUNDING_TYPOS = True
+"""Method, L2 weight and typo tolerance chosen on the validation sentences
+(``benchmarks/bench_grounding.py``, ``benchmarks/results_grounding*.json``); the encoder is
+``LanguageConfig.grounding_encoder``."""
 
 
 def grounded_bags() -> InstructionBags:
@@ -70,22 +72,35 @@ def fit_run_grounder(encoder, sentences: Sequence[Sentence] | None = None) -> Gr
     sents = load_sentences() if sentences is None else list(sentences)
     train = [s for s in sents if s.set == "train"]
     val = [s for s in sents if s.set == "val"]
-    g = fit_grounder(train, encoder.encode, GROUNDING_METHOD, GROUNDING_L2)
+    g = fit_grounder(train, encoder.encode, GROUNDING_METHOD, GROUNDING_L2, typos=GROUNDING_TYPOS)
     g.threshold = calibrate_threshold(g, val, encoder.encode)
-    g.info = {"encoder": encoder.key, "train_sentences": len(train), "val_sentences": len(val),
-              "val": grounding_metrics(g.ground([s.text for s in val], encoder.encode), val)}
+    g.info = {"encoder": encoder.key, "encoder_name": encoder.name, "train_sentences": len(train),
+              "val_sentences": len(val), "val": grounding_metrics(g.ground([s.text for s in val], encoder.encode), val)}
+    g.encoder = encoder
     return g
 
 
-def prepare_run(run_dir: str | Path, encoder) -> dict:
+def grounding_encoder(name: str, encoder):
+    """The grounder's encoder: the network's ``encoder`` when it is the one named, else a new
+    cached one (the grounder embeds text; the network only sees canonical embeddings)."""
+    from ladybot.language.encoders import make_encoder
+
+    return encoder if encoder is not None and encoder.name == name else make_encoder(name)
+
+
+def prepare_run(run_dir: str | Path, encoder, language=None) -> dict:
     """Fit and save the run's grounder (``grounder.json``: weights, threshold, validation
-    figures); returns what ``config.json`` records. The network does not depend on the grounder,
-    so re-running ``train`` on a finished run refits only the grounder."""
-    g = fit_run_grounder(encoder)
+    figures, its encoder's key) with ``language.grounding_encoder``; returns what
+    ``config.json`` records. The network does not depend on the grounder, so re-running
+    ``train`` on a finished run refits only the grounder."""
+    from ladybot.training.config import LanguageConfig
+
+    name = (language or LanguageConfig()).grounding_encoder
+    g = fit_run_grounder(grounding_encoder(name, encoder))
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     save_grounder(run_dir / GROUNDER_FILE, g)
-    return {"method": g.method, "l2": g.l2, "file": GROUNDER_FILE}
+    return {"method": g.method, "l2": g.l2, "typos": bool(g.vocab), "encoder": g.info["encoder"], "file": GROUNDER_FILE}
 
 
 def run_grounder(run_dir: str | Path, config: dict, encoder=None):
@@ -98,7 +113,13 @@ def run_grounder(run_dir: str | Path, config: dict, encoder=None):
         return fit_action_refuser(encoder)
     if variant != VARIANT:
         return None
-    return load_grounder(Path(run_dir) / GROUNDER_FILE)
+    g = load_grounder(Path(run_dir) / GROUNDER_FILE)
+    name = g.info.get("encoder_name", encoder.name if encoder is not None else "minilm")  # older runs: the network's
+    g.encoder = grounding_encoder(name, encoder)
+    if g.info.get("encoder") and g.encoder.key != g.info["encoder"]:
+        raise LadybotError(f"{run_dir}: its grounder was fitted with encoder {g.info['encoder']}, "
+                           f"but {g.encoder.key} is installed; retrain the run (ladybot train)")
+    return g
 
 
 @dataclass(frozen=True)
@@ -131,7 +152,7 @@ def decide(lr, texts: Sequence[str]) -> list[Decision]:
     canon = lr.run.config["canonical"]
     protos = dict(zip(lr.classes, lr.embed([canon[c] for c in lr.classes])))
     out = []
-    for g in grounder.ground(texts, lr.encoder.encode):
+    for g in grounder.ground(texts, (getattr(grounder, "encoder", None) or lr.encoder).encode):
         if g.refused:
             out.append(Decision(g.text, None, True, g.reason, None, g.confidence))
         else:
@@ -223,8 +244,8 @@ class GroundedTabletopTask(TabletopTask):
             return read_instruction_file(instructions, self.instruction_classes)
         return super().eval_instructions(instructions, **options)
 
-    def prepare_run(self, run_dir: Path, encoder) -> dict:
-        return {"grounding": prepare_run(run_dir, encoder)}
+    def prepare_run(self, run_dir: Path, encoder, language=None) -> dict:
+        return {"grounding": prepare_run(run_dir, encoder, language)}
 
     def for_variant(self, variant: str):
         return self

@@ -69,6 +69,9 @@ class LanguageConfig:
     encoder_path: str | None = None
     text_mix: float = 0.5
     text_noise: float = 0.05
+    grounding_encoder: str = "mpnet"
+    """The grounded variant's text-side grounder's encoder (chosen on val, README); the network
+    keeps ``encoder``'s canonical embeddings. Recorded for the grounded variant only."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +112,8 @@ class TrainConfig:
         if self.language.variant != "bag":
             for k in AUGMENTATION:
                 d["language"].pop(k)
+        if self.language.variant != "grounded":
+            d["language"].pop("grounding_encoder")
         return d
 
     @classmethod

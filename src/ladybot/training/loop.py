@@ -174,7 +174,7 @@ def _train_folds(task: Task, data, run_dir: Path, cfg: TrainConfig, dataset, cho
                        "window": index["window"], **fold.record}
         if bag_file is not None:
             task_config["bag_file"] = str(bag_file)
-        task_config.update(task.prepare_run(task.fold_dir(run_dir, fold), encoder))
+        task_config.update(task.prepare_run(task.fold_dir(run_dir, fold), encoder, cfg.language))
 
         def make_windows(rng: np.random.Generator, fold: Fold = fold) -> Windows:
             return task.train_windows(dataset, fold, rng, spec)

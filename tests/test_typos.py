@@ -1,0 +1,37 @@
+from hypothesis import given
+from hypothesis import strategies as st
+
+from ladybot.language.typos import correct_text, correct_word, osa_distance, vocabulary
+
+VOCAB = vocabulary(["Pick the box moving in a straight line", "Take the circling box", "Grab the still box",
+                    "The stationary block", "The box moving straight", "That circles"])
+
+
+def test_osa_counts_a_swap_as_one_edit_and_stops_early():
+    assert osa_distance("striaght", "straight") == 1
+    assert osa_distance("cirlce", "circle") == 1
+    assert osa_distance("kitten", "sitting", limit=3) == 3
+    assert osa_distance("a", "abcdef", limit=2) == 3  # beyond the limit: limit + 1
+
+
+@given(st.text("abcde", max_size=7), st.text("abcde", max_size=7))
+def test_osa_is_symmetric_and_zero_only_for_equal_words(a, b):
+    d = osa_distance(a, b, limit=20)
+    assert d == osa_distance(b, a, limit=20) and (d == 0) == (a == b)
+
+
+def test_unknown_words_are_read_as_the_nearest_training_word():
+    assert correct_word("striaght", VOCAB) == "straight"
+    assert correct_word("stationery", VOCAB) == "stationary"
+    assert correct_word("stil", VOCAB, min_len_1=4) == "still" and correct_word("stil", VOCAB) is None  # 4 letters
+    assert correct_word("straight", VOCAB) is None  # a training word stays
+    assert correct_word("teh", VOCAB) is None  # short words are never changed
+    assert correct_word("teleporting", VOCAB) is None  # nothing close: kept as it is
+    text, made = correct_text("Pick up the box moving striaght", VOCAB)
+    assert text == "Pick up the box moving straight" and made == [("striaght", "straight")]
+    assert correct_text("Striaght box", VOCAB)[0] == "Straight box"  # the first letter's case is kept
+    assert correct_word("cirlces", VOCAB) == "circles" and correct_word("cirlce", VOCAB) is None  # 6 letters: 1 edit
+
+
+def test_without_a_vocabulary_nothing_changes():
+    assert correct_text("Pick the box movng", {}) == ("Pick the box movng", [])
