@@ -6,7 +6,7 @@ one that is not circling" names the linear box; "the one that is not moving" nam
 rest), or it names nothing the system knows (unrelated, an unknown motion or property, or more
 than one box, e.g. "a moving box"), and is then refused.
 
-The grounder works on sentence embeddings (MiniLM by default) only, once per instruction:
+The grounder works on sentence embeddings only (the grounded variant: MPNet), once per instruction:
 
 1. a softmax classifier over the embedding with five internal labels: ``linear``, ``circular``,
    ``rest``, ``moving`` (names the moving boxes in general: ambiguous) and ``none``, trained on
