@@ -1,12 +1,16 @@
 """LaDyNet as a closed-loop predictor: one trained table-top run and one instruction.
 
 The instruction is embedded once, at construction, and the cached embedding is reused at every
-control step. For the paper's MLP (``arch = "mlp"``) the instruction's contribution to the first
-layer is folded in once too and each step is the numpy path of :mod:`ladybot.predictors.fast`;
-any other architecture runs one batch-of-1 forward pass under ``torch.inference_mode``.
+control step. For the paper's MLP (``arch = "mlp"``) and for ``fitres`` the instruction's
+contribution to the first layer is folded in once too and each step is a numpy path
+(:mod:`ladybot.predictors.fast`, :mod:`ladybot.predictors.fast_fitres`); ``fast=False``, or any
+other architecture, runs one batch-of-1 forward pass of the torch module under
+``torch.inference_mode``.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import torch
@@ -16,12 +20,15 @@ from ladybot.errors import LadybotError
 from ladybot.language.instructions import Instruction
 from ladybot.predictors.base import register_predictor
 from ladybot.predictors.fast import FastMLP
+from ladybot.predictors.fast_fitres import FastFitRes
 from ladybot.predictors.network import LoadedRun, check_finite_output
 from ladybot.sim.episode import WINDOW
 from ladybot.windows.tabletop import observed_to_input
 
 N_BOXES = 3
 """Boxes in the scene (one linear, one circular, one at rest)."""
+FOLDED = {"mlp": FastMLP, "fitres": FastFitRes}
+"""Architectures with a folded numpy batch-1 path."""
 
 
 class LaDyNetPredictor:
@@ -32,10 +39,13 @@ class LaDyNetPredictor:
     counts the encoder calls: 1, or 0 for a run without language); n_boxes: boxes in the scene.
     Refuses a run trained for another number of boxes or another window. A grounded run grounds
     the instruction here, once: ``refused`` is then True with ``refusal_reason``, and the loop
-    must not run the episode (asking to predict is an error).
+    must not run the episode (asking to predict is an error). ``fast``: use the architecture's
+    folded numpy path where there is one (``self.fast``; False: always the torch module).
     """
 
-    def __init__(self, loaded_run: LoadedRun, instruction: str | Instruction, n_boxes: int = N_BOXES) -> None:
+    def __init__(
+        self, loaded_run: LoadedRun, instruction: str | Instruction, n_boxes: int = N_BOXES, fast: bool = True,
+    ) -> None:
         text = instruction.text if isinstance(instruction, Instruction) else instruction
         if not isinstance(text, str) or not text.strip():
             raise LadybotError("empty instruction")
@@ -66,10 +76,12 @@ class LaDyNetPredictor:
                 )
             self.embedding = torch.from_numpy(emb).to(self.device)
         self.model.eval()
-        self.fast: FastMLP | None = None
-        if loaded_run.run.spec.arch == "mlp" and not self.refused:
-            self.fast = FastMLP(self.model)
+        self.fast: FastMLP | FastFitRes | None = None
+        folded = FOLDED.get(loaded_run.run.spec.arch)
+        if fast and folded is not None and not self.refused:
+            self.fast = folded(self.model)
             self.fast.prime(None if self.embedding is None else self.embedding[0].cpu().numpy())
+        self._shape = (n_boxes, self.window + 1, 3)
 
     def reset(self) -> None:
         """Nothing carries over between episodes: each step is one window."""
@@ -81,16 +93,18 @@ class LaDyNetPredictor:
         if self.refused:
             raise LadybotError(f"the instruction was refused ({self.refusal_reason}); nothing to predict")
         observed = np.asarray(observed, dtype=np.float64)
-        if observed.shape != (self.n_boxes, self.window + 1, 3):
+        if observed.shape != self._shape:
             raise LadybotError(
                 f"observed window must be ({self.n_boxes}, {self.window + 1}, 3), got {observed.shape}"
             )
-        look = float(np.clip(lookahead_s, self.min_s, self.max_s))
+        look = min(max(float(lookahead_s), self.min_s), self.max_s)  # np.clip's value, without its overhead
         if self.fast is not None:
             if not np.isfinite(observed).all():
                 raise LadybotError("observed positions contain NaN or infinite values")
             scores, position = self.fast.predict(observed, look)
-            check_finite_output(scores, position)  # never drive the arm towards NaN
+            # never drive the arm towards NaN (a sum of 6 numbers is finite only if each is)
+            if not math.isfinite(float(scores.sum()) + float(position.sum())):
+                check_finite_output(scores, position)
             return scores, position
         x = observed_to_input(observed).reshape(1, -1)  # (1, N*W*3)
         with torch.inference_mode():

@@ -1,0 +1,179 @@
+"""Fast batch-1 inference of ``fitres`` (:class:`ladybot.model.fitres.FitResidual`) in numpy.
+
+The same folding as :mod:`ladybot.predictors.fast` for the trunk's first layer (increments,
+``integrate``, normaliser and the instruction's part, once per instruction), and the fit-quality
+normaliser folded in too. One step, for observed positions ``o (N, W+1, 3)``:
+
+1. ``p = o - o[:, W]`` (float64 difference, then float32, as the network sees positions
+   relative to each slot's current frame), written in place into the input vector
+   ``x = [p, l, quality]``;
+2. per slot the fits of :meth:`FitResidual.fits` on ``p``, in float32 as torch computes them:
+   mean, line slope, the projection of ``x, y`` on the 82 circle bases, the best one, the three
+   residual sums -> ``quality (N, 3)``, written into ``x``;
+3. the trunk (``A x + c``, ReLU, the hidden layers) and both heads in one product;
+4. only for the top-scoring slot ``s``: its line and circle extrapolations (plain floats) and
+   ``offset = g line + (1 - g) circle + residual``.
+
+On windows with observation noise (the network is trained at sigma = 1 cm) this path matches the
+torch module to float32 rounding (``tests/test_fast_fitres.py`` holds the tolerances). On a
+noise-free circle, step 2's circle residual is a difference of two large sums: float32 rounding
+noise in either path (a log residual of -23 against the -27.6 clamp, tens of training standard
+deviations from anything the network saw), so there the two paths can differ by centimetres;
+``LaDyNetPredictor(..., fast=False)`` runs the torch module.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from ladybot.errors import LadybotError
+from ladybot.model.fitres import FPS
+from ladybot.predictors.fast import DTYPE, fold_first_layer, softmax_argmax
+
+
+class FastFitRes:
+    """A trained ``fitres`` network folded for batch-1 numpy inference (the :class:`FastMLP`
+    interface: :meth:`prime` once per instruction, then :meth:`predict` per step; one input
+    buffer per instance, not for concurrent use)."""
+
+    def __init__(self, model: torch.nn.Module) -> None:
+        spec = model.spec
+        if spec.arch != "fitres":
+            raise LadybotError(f"this folds the 'fitres' architecture, this run is {spec.arch!r}")
+        self.spec = spec
+        n, w = spec.n_select, spec.window
+        f = w + 1
+        self.n_slots, self.frames, self.dim = n, f, 3
+        linears = [m for m in model.trunk if isinstance(m, torch.nn.Linear)]
+        w1 = linears[0].weight.detach().double().numpy()  # (H, P + 1 + 3N + E)
+        b1 = linears[0].bias.detach().double().numpy()
+        p = spec.pose_features
+        a_in, shift = fold_first_layer(
+            w1[:, : p + 1], model.in_mean.detach().double().numpy(), model.in_std.detach().double().numpy(),
+            w, 3, spec.input_transform,
+        )
+        hid = w1.shape[0]
+        # columns on the full relative window (N, F, 3): the current frame's are zero (p = 0 there)
+        a_pos = np.zeros((hid, n, f, 3))
+        a_pos[:, :, :w] = a_in[:, :p].reshape(hid, n, w, 3)
+        fit_mean = model.fit_mean.detach().double().numpy()
+        fit_std = model.fit_std.detach().double().numpy()
+        w_q = w1[:, p + 1 : p + 1 + 3 * n] / fit_std  # (H, 3N) on the raw quality
+        self.a_in = np.ascontiguousarray(
+            np.concatenate([a_pos.reshape(hid, -1), a_in[:, p:], w_q], axis=1), DTYPE)
+        self.w_emb = w1[:, p + 1 + 3 * n :]  # (H, E) float64, once per instruction
+        self.c0 = b1 + shift - w_q @ fit_mean
+        self.hidden = [(np.ascontiguousarray(m.weight.detach().numpy(), DTYPE),
+                        np.ascontiguousarray(m.bias.detach().numpy(), DTYPE)) for m in linears[1:]]
+        w_heads = np.concatenate([model.select_head.weight.detach().numpy(), model.pose_head.weight.detach().numpy()])
+        b_heads = np.concatenate([model.select_head.bias.detach().numpy(), model.pose_head.bias.detach().numpy()])
+        self.w_heads, self.b_heads = np.ascontiguousarray(w_heads, DTYPE), b_heads.astype(DTYPE)
+        self.resid_scale = (model.out_scale.detach().double().numpy() * 0.1).tolist()
+        # the fits' constants, as FitResidual holds them (float32)
+        self.basis = np.ascontiguousarray(model.basis.detach().numpy(), DTYPE)  # (2F, K*4)
+        self.rinv = model.rinv.detach().double().numpy()  # (K, 4, 4)
+        self.omegas = model.omegas.detach().double().numpy()  # (K,)
+        t = model.t_frames.detach().numpy().astype(DTYPE)
+        self.t_mean = float(t.mean())
+        self.tc = t - t.mean()  # (F,) float32
+        ones = np.full(f, 1.0 / f)
+        tc64 = self.tc.astype(np.float64)
+        self.m_fit = np.stack([ones, tc64 / (tc64 @ tc64)]).astype(DTYPE)  # (2, F): mean, slope
+        centre = np.eye(f) - 1.0 / f
+        self.cr = np.concatenate([centre, centre - np.outer(tc64, tc64) / (tc64 @ tc64)]).astype(DTYPE)  # (2F, F)
+        self._x = np.zeros(n * f * 3 + 1 + 3 * n, DTYPE)  # [p, l, quality], filled in place
+        self._p = self._x[: n * f * 3].reshape(n, f, 3)
+        self._r = self._p[:, :w]  # the current frame stays 0
+        self._q = self._x[n * f * 3 + 1 :].reshape(n, 3)
+        self._rows = np.arange(n)
+        self.c: np.ndarray | None = None if spec.embed_dim else self.c0.astype(DTYPE)
+        self.primes = 0
+
+    def prime(self, embedding: np.ndarray | None) -> None:
+        """Fold one instruction embedding ``(E,)`` into the first layer's bias (once per instruction)."""
+        if self.spec.embed_dim:
+            if embedding is None:
+                raise LadybotError("this model was trained with language: an embedding is required")
+            e = np.asarray(embedding, np.float64).reshape(-1)
+            if e.size != self.spec.embed_dim:
+                raise LadybotError(f"embedding has {e.size} values, the run takes {self.spec.embed_dim}")
+            self.c = (self.w_emb @ e + self.c0).astype(DTYPE)
+        self.primes += 1
+
+    def _fits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """On the relative window in the buffer: per slot mean and line slope ``(N, 2, 3)`` [m,
+        m/frame], best circle index ``(N,)`` and its projection ``(N, 4)``; writes the quality
+        into the buffer. Three products do the per-frame work: ``[1/F; tc/tc.tc] p`` (mean,
+        slope), ``[C; R] p`` (the residuals of "at rest" and of the line: ``C = I - 1 1^T / F``,
+        ``R = C - tc tc^T / tc.tc``, each frame's residual from the window directly, so a
+        noise-free line's residual is rounding-small as in torch) and ``xy B`` (the circles)."""
+        p = self._p
+        n, f = self.n_slots, self.frames
+        mean_slope = self.m_fit @ p  # (N, 2, 3)
+        res = (self.cr @ p).reshape(n, 2, f, 3)[..., :2]  # (N, 2, F, 2) residuals rest, line
+        xy = p[:, :, :2].reshape(n, 2 * f)  # interleaved x0, y0, x1, ...
+        proj = (xy @ self.basis).reshape(n, -1, 4)  # (N, K, 4)
+        energy = np.einsum("nkc,nkc->nk", proj, proj)
+        best = energy.argmax(1)
+        q = self._q
+        q[:, :2] = np.einsum("nhfc,nhfc->nh", res, res)
+        q[:, 2] = np.einsum("nc,nc->n", xy, xy) - energy[self._rows, best]
+        q *= 1.0 / (2 * f)
+        np.maximum(q, 1e-12, out=q)
+        np.log(q, out=q)
+        return mean_slope, best, proj[self._rows, best]
+
+    def logits_offset(self, observed: np.ndarray, lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """``observed: (N, W+1, 3)`` m, ``lookahead_s`` s -> selection logits ``(N,)``, the top
+        slot's offset ``(3,)`` m (float64)."""
+        if self.c is None:
+            raise LadybotError("call prime(embedding) before predict")
+        np.subtract(observed[:, :-1], observed[:, -1:], out=self._r)  # float64 difference, then cast
+        self._x[self.n_slots * self.frames * 3] = lookahead_s
+        mean_slope, best, pb = self._fits()
+        h = self.a_in @ self._x
+        h += self.c
+        np.maximum(h, 0.0, out=h)
+        for w, b in self.hidden:
+            h = w @ h
+            h += b
+            np.maximum(h, 0.0, out=h)
+        out = self.w_heads @ h
+        out += self.b_heads
+        vals = out.tolist()
+        n = self.n_slots
+        logits = vals[:n]
+        s = logits.index(max(logits))
+        return np.array(logits), np.array(self._offset(s, vals[n:], mean_slope, best, pb, lookahead_s))
+
+    def _offset(self, s, pose_out, mean_slope, best, pb, lookahead_s) -> list[float]:
+        """Slot ``s``'s ``g line + (1 - g) circle + residual`` (3,) [m] on plain floats."""
+        look = lookahead_s * FPS  # frames
+        (mx, my, mz), (sx, sy, _) = mean_slope[s].tolist()
+        dt = look - self.t_mean
+        lx, ly = mx + sx * dt, my + sy * dt
+        k = int(best[s])
+        cx0, cy0, a, b = (self.rinv[k] @ pb[s].astype(np.float64)).tolist()
+        wl = self.omegas[k] * lookahead_s
+        cw, sw = math.cos(wl), math.sin(wl)
+        cx, cy = cx0 + a * cw - b * sw, cy0 + b * cw + a * sw
+        g = _sigmoid(pose_out[0])
+        rx, ry, rz = (v * sc for v, sc in zip(pose_out[1:], self.resid_scale, strict=True))
+        return [g * lx + (1 - g) * cx + rx, g * ly + (1 - g) * cy + ry, g * mz + (1 - g) * mz + rz]
+
+    def predict(self, observed: np.ndarray, lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Softmax scores ``(N,)`` and the top box's absolute position ``(3,)`` at ``k + lookahead``."""
+        logits, offset = self.logits_offset(observed, lookahead_s)
+        scores, choice = softmax_argmax(logits)
+        return scores, observed[choice, -1] + offset
+
+
+def _sigmoid(v: float) -> float:
+    """The logistic function on a float, without overflow for large ``|v|``."""
+    if v >= 0:
+        return 1.0 / (1.0 + math.exp(-v))
+    e = math.exp(v)
+    return e / (1.0 + e)
