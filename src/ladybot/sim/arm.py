@@ -26,7 +26,7 @@ import pybullet as pb
 
 from ladybot.errors import LadybotError
 from ladybot.sim.checks import SceneFault
-from ladybot.sim.controller import joint_reference_step
+from ladybot.sim.controller import joint_reference_step_floats
 from ladybot.sim.gripper import CUP_LINK, cup_urdf
 from ladybot.sim.ur5_ik import UR5Kinematics
 from ladybot.sim.world import DT
@@ -172,8 +172,8 @@ class UR5Arm:
         for j, qj in zip(self.joints, q, strict=True):
             pb.resetJointState(self.robot, j, qj, 0.0, physicsClientId=self.client)
         self._seen = None
-        self._q_ref = np.array(q, dtype=float)
-        self._v_ref = np.zeros(6)
+        self._q_ref = np.array(q, dtype=float).tolist()  # the reference as floats (see drive)
+        self._v_ref = [0.0] * 6
         self.command_joints(q)
 
     # ----------------------------------------------------------------- IK
@@ -209,7 +209,7 @@ class UR5Arm:
         """Set the joint goal (6,) [rad], clipped to the joint limits. Each :meth:`drive`
         moves a speed/acceleration-limited reference towards it and the position motors
         (URDF efforts, velocity cap pi rad/s) track that reference."""
-        self._q_goal = np.clip(np.asarray(q, dtype=float), self.lower, self.upper)
+        self._q_goal = np.clip(np.asarray(q, dtype=float), self.lower, self.upper).tolist()
 
     def command_position(self, target: np.ndarray) -> np.ndarray:
         """IK for the cup tip at ``target`` (3,), the branch nearest the measured joints (those
@@ -217,19 +217,19 @@ class UR5Arm:
         Raises SceneFault (see :meth:`solve_ik`)."""
         q_now = self._seen if self._seen is not None else self.joint_state()[0]
         q = self.solve_ik(target, q_now)
-        self._q_goal = q  # within the limits already (the IK only returns in-limit solutions)
+        self._q_goal = q.tolist()  # within the limits already (the IK only returns in-limit solutions)
         return q
 
     def drive(self) -> None:
         """Advance the joint reference one step and hand it to the position motors (one
         ``setJointMotorControlArray`` call; the motors' speed cap, which that call cannot set,
         was set per joint when the arm loaded and stays)."""
-        self._q_ref, self._v_ref = joint_reference_step(
+        self._q_ref, self._v_ref = joint_reference_step_floats(
             self._q_ref, self._v_ref, self._q_goal, REFERENCE_SPEED, JOINT_ACCEL_LIMIT, DT
         )
         pb.setJointMotorControlArray(
-            self.robot, self.joints, pb.POSITION_CONTROL, targetPositions=self._q_ref.tolist(),
-            targetVelocities=self._v_ref.tolist(), forces=self._forces, positionGains=self._kp,
+            self.robot, self.joints, pb.POSITION_CONTROL, targetPositions=self._q_ref,
+            targetVelocities=self._v_ref, forces=self._forces, positionGains=self._kp,
             velocityGains=self._kd, physicsClientId=self.client,
         )
 

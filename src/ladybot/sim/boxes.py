@@ -55,6 +55,8 @@ MOVING_TOL = 1e-9
 """Path length [m] under which a box is at rest."""
 
 REST, BELT, DRIVE = "rest", "belt", "drive"
+_PLATE_DROP = BOX_SIZE[2] / 2 + PLATE_THICKNESS / 2
+"""Box centre to belt-plate centre, vertically [m]."""
 
 
 def check_trajectories(positions: np.ndarray, n_boxes: int | None = None) -> np.ndarray:
@@ -179,7 +181,7 @@ class Boxes:
 
     @staticmethod
     def _plate_at(box_centre: np.ndarray) -> np.ndarray:
-        return np.asarray(box_centre, dtype=float) - [0.0, 0.0, BOX_SIZE[2] / 2 + PLATE_THICKNESS / 2]
+        return np.asarray(box_centre, dtype=float) - [0.0, 0.0, _PLATE_DROP]
 
     def _target(self, i: int, frame: int) -> np.ndarray:
         return self.positions[i, min(frame, self.positions.shape[1] - 1)]
@@ -203,7 +205,8 @@ class Boxes:
                 if off > KNOCK_DISTANCE or off_path > KNOCK_DISTANCE:
                     self._knock(i, frame, now[i], target)
                     continue
-                gx, gy, gz = self._plate_at(self._target(i, frame + 1)).tolist()
+                gx, gy, gz = self._target(i, frame + 1).tolist()
+                gz -= _PLATE_DROP  # _plate_at on floats: the same bits
                 point = [gx + gain * (gx - px), gy + gain * (gy - py), gz + gain * (gz - pz)]
                 pb.changeConstraint(self._drives[i], point, maxForce=BELT_FORCE, physicsClientId=c)
             else:

@@ -20,11 +20,14 @@ def check_state(
 
     q, dq: (6,) joint positions [rad] and velocities [rad/s]; boxes: (N, 3) box centres [m].
     """
-    # a sum is finite only if every term is (NaN and +-inf propagate): one test, not three
-    if not math.isfinite(float(np.asarray(q).sum() + np.asarray(dq).sum() + np.asarray(boxes).sum())):
+    centres = np.asarray(boxes, dtype=float).tolist()
+    # a sum is finite only if every term is (NaN and +-inf propagate): one test, on plain floats
+    # (numpy's per-call overhead on 21 numbers is most of this check's cost)
+    if not math.isfinite(sum(np.asarray(q, dtype=float).tolist()) + sum(np.asarray(dq, dtype=float).tolist())
+                         + sum(sum(c) for c in centres)):
         raise SceneFault(f"physics: NaN state at frame {frame}")
     lo_x, hi_x = WORKSPACE_X[0] - margin, WORKSPACE_X[1] + margin
     lo_y, hi_y = WORKSPACE_Y[0] - margin, WORKSPACE_Y[1] + margin
-    for i, (x, y, z) in enumerate(np.asarray(boxes, dtype=float).tolist()):
+    for i, (x, y, z) in enumerate(centres):
         if not (lo_x <= x <= hi_x and lo_y <= y <= hi_y) or z < -0.05:
             raise SceneFault(f"box {i} left the workspace at frame {frame}: ({x:.3f}, {y:.3f}, {z:.3f})")

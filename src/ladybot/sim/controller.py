@@ -143,8 +143,11 @@ def lookahead_time(
 
     p_ee, p_target_now: (3,) positions [m]; alpha [s/m].
     """
-    d = float(np.linalg.norm(np.asarray(p_ee, dtype=float) - np.asarray(p_target_now, dtype=float)))
-    return float(np.clip(alpha * d, min_frames * dt, max_frames * dt))
+    diff = np.asarray(p_ee, dtype=float) - np.asarray(p_target_now, dtype=float)
+    # np.linalg.norm's own computation (sqrt of the dot product) and np.clip's value, without
+    # their per-call overhead (this runs at every control step)
+    d = math.sqrt(float(diff.dot(diff))) if diff.ndim == 1 else float(np.linalg.norm(diff))
+    return min(max(alpha * d, min_frames * dt), max_frames * dt)
 
 
 def lookahead_frames(t_l: float, dt: float = DT) -> int:
@@ -183,7 +186,8 @@ def joint_reference_step(
     v_ref = np.asarray(v_ref, dtype=float)
     q_goal = np.asarray(q_goal, dtype=float)
     if q_ref.ndim == 1 and q_ref.size <= 16:  # a handful of joints: plain floats, same IEEE ops
-        return _joint_reference_step_floats(q_ref.tolist(), v_ref.tolist(), q_goal.tolist(), v_max, a_max, dt)
+        q_new, v_new = joint_reference_step_floats(q_ref.tolist(), v_ref.tolist(), q_goal.tolist(), v_max, a_max, dt)
+        return np.array(q_new), np.array(v_new)
     err = q_goal - q_ref
     a_dt = a_max * dt
     # largest speed n * a_dt from which n braking steps of a_dt stop within |err|:
@@ -197,11 +201,12 @@ def joint_reference_step(
     return q_ref + v_new * dt, v_new
 
 
-def _joint_reference_step_floats(
+def joint_reference_step_floats(
     q_ref: list[float], v_ref: list[float], q_goal: list[float], v_max: float, a_max: float, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`joint_reference_step` joint by joint on floats (the same operations in the same
-    order, so the same bits), without numpy's per-call overhead on 6 numbers."""
+) -> tuple[list[float], list[float]]:
+    """:func:`joint_reference_step` joint by joint on lists of floats (the same operations in the
+    same order, so the same bits), without numpy's per-call overhead on 6 numbers: the arm's
+    per-step path, which keeps its reference as lists."""
     a_dt = a_max * dt
     a_dt_dt = a_dt * dt
     q_out, v_out = [], []
@@ -216,7 +221,7 @@ def _joint_reference_step_floats(
             v_new = err / dt
         q_out.append(q + v_new * dt)
         v_out.append(v_new)
-    return np.array(q_out), np.array(v_out)
+    return q_out, v_out
 
 
 def approach_aim(
@@ -231,10 +236,8 @@ def approach_aim(
     p_ee = np.asarray(p_ee, dtype=float)
     p_box = np.asarray(p_box_future, dtype=float)
     d_xy = float(np.hypot(p_ee[0] - p_box[0], p_ee[1] - p_box[1]))
-    s = np.clip(
-        (d_xy - config.descend_radius) / (config.funnel_radius - config.descend_radius), 0.0, 1.0
-    )
-    top = p_box[2] + config.box_half_height
+    s = min(max((d_xy - config.descend_radius) / (config.funnel_radius - config.descend_radius), 0.0), 1.0)
+    top = float(p_box[2]) + config.box_half_height
     z = top - config.press_depth + s * (config.approach_height + config.press_depth)
     return np.array([p_box[0], p_box[1], z])
 

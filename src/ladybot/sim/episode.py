@@ -273,6 +273,7 @@ def _simulate(
     phase = Phase.APPROACH
     chosen: int | None = None
     lift_from: np.ndarray | None = None
+    lift_command: SceneCommand | None = None
     lift_steps = 0
     prev_cmd: np.ndarray | None = None
     grasp_frame: int | None = None
@@ -327,8 +328,9 @@ def _simulate(
         elif phase is Phase.LIFT:
             if held_for >= hold_frames or lift_steps >= config.lift_frames + hold_frames:
                 break
-            cmd = grasp_command(phase, obs.cup, lift_from, 1.0, True, lift_from, config)
-            command = SceneCommand(cmd.position, True)
+            if lift_command is None:  # straight up from where the seal formed: the same every step
+                lift_command = SceneCommand(grasp_command(phase, obs.cup, lift_from, 1.0, True, lift_from, config).position, True)
+            command = lift_command
             lift_steps += 1
         obs, terminated, _, info = scene.step(command)
         if scores is not None:  # this step's latency includes the IK the scene solved for it
@@ -338,7 +340,7 @@ def _simulate(
         if terminated:
             fault = info["fault"]
             break
-        max_speed = max(max_speed, float(np.abs(obs.dq).max()))
+        max_speed = max(max_speed, max(map(abs, obs.dq.tolist())))  # finite here (check_state)
         if on_step is not None:
             on_step(scene, StepInfo(k, phase, scores, future))
         if phase is Phase.APPROACH:
@@ -352,7 +354,8 @@ def _simulate(
                 broke = info["seal_broke"] or "the seal broke"
                 break
             p = obs.boxes[obs.held]
-            up = p[2] >= min_height and float(np.linalg.norm(p - obs.cup)) <= HELD_DISTANCE
+            d = p - obs.cup
+            up = p[2] >= min_height and math.sqrt(float(d.dot(d))) <= HELD_DISTANCE  # np.linalg.norm's value
             held_for = held_for + 1 if up else 0
     held = obs.held
     outcome, reason = classify_outcome(

@@ -191,7 +191,7 @@ class SuctionGripper:
         force = float(np.asarray(state[:3]) @ rot[:, 2])
         _, box_orn = pb.getBasePositionAndOrientation(self.targets[self.held], physicsClientId=c)
         box_rot = np.array(pb.getMatrixFromQuaternion(box_orn)).reshape(3, 3)
-        tilt = math.acos(float(np.clip((box_rot @ self._face_normal) @ -rot[:, 2], -1.0, 1.0)))
+        tilt = math.acos(min(max(float((box_rot @ self._face_normal) @ -rot[:, 2]), -1.0), 1.0))  # np.clip's value
         why = None
         if force > SEAL_FORCE:
             why = f"seal on box {self.held} broke at frame {frame}: pull {force:.0f} N > {SEAL_FORCE:.0f} N"
