@@ -3,14 +3,20 @@
     python benchmarks/bench_grasp.py --out bench_grasp.json [--episodes 6]
     python benchmarks/bench_grasp.py --tune --out tune.json     # the alpha/beta grid
 
-    python benchmarks/bench_grasp.py --run runs/bag --out benchmarks/results_grasp.json  # + model mode
+    # + model mode for each run (bag = the paper's mlp, grounded = the recommended fitres),
+    # each also through the torch module (--torch) as the baseline of the folded numpy path
+    python benchmarks/bench_grasp.py --run runs/bag --run runs/grounded --torch --repeat 3 \
+        --out benchmarks/results_grasp.json
 
 Latency is one control step of the loop (window build + prediction + eq. 6/7 controller + IK),
 measured inside ``run_episode`` with the ground-truth predictor and, with ``--run``, LaDyNet
-(so the predictor's share is the difference); the parts are also timed on their own. The whole
-measurement runs ``--repeat`` times (the machine is shared: the load average is recorded).
+(mode ``model:<variant>/<arch>``, the adapter's folded numpy path; ``...:torch`` the same
+network through the torch module), so the predictor's share is the difference; the parts are
+also timed on their own. Every mode runs the same episodes, one after the other, in each of
+``--repeat`` rounds (the machine is shared: the load average is recorded beside each round).
 The real-time factor is simulated time over wall time for whole episodes, each with its scene
-reset, control and physics, headless (DIRECT).
+reset, control and physics, headless (DIRECT); ``real_time_factor_cpu`` divides by this
+process's CPU time instead (less sensitive to other processes on a shared machine).
 ``--tune`` runs the old alpha/beta grid with the ground-truth predictor on the generator's seeds
 1000.. (superseded by ``ladybot tune grasp``, which uses a data folder's training split).
 """
@@ -21,6 +27,7 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -74,11 +81,12 @@ def _stats(x: np.ndarray) -> dict[str, float]:
             "mean_ms": float(np.mean(x) * 1e3), "n": int(x.size)}
 
 
-def _predictors(run: str | None) -> dict:
-    """mode -> (positions, target) -> predictor: always ``gt``; ``model`` (LaDyNet from ``run``,
-    canonical instructions: box 0 here is the linear box, box 1 the circular one) with a run."""
+def _predictors(runs: list[str], with_torch: bool = False) -> dict:
+    """mode -> (positions, target) -> predictor: always ``gt``; per run ``model:<variant>/<arch>``
+    (LaDyNet, canonical instructions: box 0 here is the linear box, box 1 the circular one) and,
+    with ``with_torch``, ``model:<variant>/<arch>:torch`` (the torch module, no folded path)."""
     out = {"gt": lambda pos, target: GroundTruthPredictor(pos, target)}
-    if run is None:
+    if not runs:
         return out
     import torch
 
@@ -87,10 +95,16 @@ def _predictors(run: str | None) -> dict:
     from ladybot.predictors.network import open_run
 
     torch.set_num_threads(1)
-    lr = open_run(run, "tabletop", "cpu")
     ins = default_instructions()
-    models = [LaDyNetPredictor(lr, ins[0]), LaDyNetPredictor(lr, ins[1])]
-    out["model"] = lambda pos, target: models[target]
+    for run in runs:
+        lr = open_run(run, "tabletop", "cpu")
+        variant = lr.config["train"].get("language", {}).get("variant", "?")
+        name = f"model:{variant}/{lr.run.spec.arch}"
+        for fast in (True, False) if with_torch else (True,):
+            models = [LaDyNetPredictor(lr, ins[0], fast=fast), LaDyNetPredictor(lr, ins[1], fast=fast)]
+            if fast and models[0].fast is None:
+                continue  # no folded path for this architecture: the torch row only
+            out[name if fast else f"{name}:torch"] = lambda pos, target, m=models: m[target]
     return out
 
 
@@ -98,18 +112,21 @@ def _closed_loop(scene: Scene, make, episodes: int, cfg: ControllerConfig) -> di
     """``episodes`` x 2 targets through ``run_episode`` on one reused scene: control-step latency
     (window + predictor + controller + IK, as the loop times it) and the real-time factor
     (simulated time / wall time, each episode's scene reset included)."""
-    lat, sim_s, wall_s, outcomes = [], 0.0, 0.0, []
+    lat, sim_s, wall_s, cpu_s, outcomes = [], 0.0, 0.0, 0.0, []
     for seed in range(episodes):
         pos = _episode(500 + seed)
         for target in (0, 1):
-            tic = time.perf_counter()
-            r = run_episode(pos, target, make(pos, target), cfg, scene=scene)
+            pred = make(pos, target)
+            tic, cpu = time.perf_counter(), time.process_time()
+            r = run_episode(pos, target, pred, cfg, scene=scene)
             wall_s += time.perf_counter() - tic  # reset + episode
+            cpu_s += time.process_time() - cpu
             lat.append(r.latency_s)
             sim_s += r.sim_frames * DT
             outcomes.append(r.outcome)
     return {"control_step": _stats(np.concatenate(lat)), "real_time_factor": sim_s / wall_s,
-            "sim_s": sim_s, "wall_s": wall_s, "episodes": len(outcomes),
+            "real_time_factor_cpu": sim_s / cpu_s, "us_per_frame": wall_s / (sim_s / DT) * 1e6,
+            "sim_s": sim_s, "wall_s": wall_s, "cpu_s": cpu_s, "episodes": len(outcomes),
             "success": outcomes.count("success") / len(outcomes)}
 
 
@@ -178,14 +195,15 @@ def _parts(scene: Scene, makers: dict, cfg: ControllerConfig) -> dict:
     return out
 
 
-def bench(episodes: int, run: str | None = None) -> dict:
-    """Closed-loop latency and real-time factor in GT mode and, with ``run`` (a table-top run
-    directory), model mode (LaDyNet), over ``episodes`` episodes x 2 targets each, plus the
-    parts on their own. The load average (1 min) is recorded before and after."""
+def bench(episodes: int, runs: list[str] | None = None, with_torch: bool = False) -> dict:
+    """Closed-loop latency and real-time factor in GT mode and, for each of ``runs`` (table-top
+    run directories), model mode (LaDyNet; with ``with_torch`` also through the torch module),
+    over ``episodes`` episodes x 2 targets each, plus the parts on their own. The load average
+    (1 min) is recorded before and after."""
     load_before = os.getloadavg()[0]
     scene = Scene(_episode(0))
     cfg = ControllerConfig()
-    makers = _predictors(run)
+    makers = _predictors(runs or [], with_torch)
     res = {mode: _closed_loop(scene, make, episodes, cfg) for mode, make in makers.items()}
     res["parts"] = _parts(scene, makers, cfg)
     scene.close()
@@ -234,7 +252,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="JSON file to write")
     ap.add_argument("--episodes", type=int, default=6, help="episodes (x2 targets) to time")
-    ap.add_argument("--run", help="a table-top run: time model mode (LaDyNet) instead of GT")
+    ap.add_argument("--run", action="append", default=[],
+                    help="a table-top run: also time model mode (LaDyNet); repeat for several runs")
+    ap.add_argument("--torch", action="store_true", help="also time each run through the torch module")
     ap.add_argument("--tune", action="store_true", help="run the alpha/beta grid instead")
     ap.add_argument("--repeat", type=int, default=2, help="times to repeat the whole measurement")
     ap.add_argument("--tune-seeds", type=int, default=30, help="training seeds for --tune")
@@ -245,19 +265,25 @@ def main() -> None:
     else:
         runs = []
         for i in range(args.repeat):
-            res = bench(args.episodes, args.run)
+            res = bench(args.episodes, args.run, args.torch)
             runs.append(res)
             print(f"run {i + 1}: load average {res['load_average_1min'][0]:.2f} -> {res['load_average_1min'][1]:.2f}")
-            for mode in ("gt", "model"):
-                if mode in res:
-                    m = res[mode]
-                    print(f"  {mode:<5} control step median {m['control_step']['median_ms']:.3f} ms, p99 "
-                          f"{m['control_step']['p99_ms']:.3f} ms; real-time factor {m['real_time_factor']:.1f}x; "
-                          f"success {m['success']:.2f} over {m['episodes']} episodes")
+            for mode, m in res.items():
+                if isinstance(m, dict) and "control_step" in m:
+                    print(f"  {mode:<28} control step median {m['control_step']['median_ms']:.3f} ms, p99 "
+                          f"{m['control_step']['p99_ms']:.3f} ms; real-time factor {m['real_time_factor']:.1f}x "
+                          f"(CPU time {m['real_time_factor_cpu']:.1f}x); success {m['success']:.2f} over "
+                          f"{m['episodes']} episodes")
             for key, v in res["parts"].items():
                 print(f"  {key:<16}{v['median_ms']:>10.4f} ms median{v['p99_ms']:>10.4f} ms p99")
         best = min(runs, key=lambda r: r["load_average_1min"][0])
-        res = {"headline_from": "the run of lowest starting load average", **best, "runs": runs}
+        modes = [m for m, v in best.items() if isinstance(v, dict) and "control_step" in v]
+        summary = {m: {"control_step_median_ms": [r[m]["control_step"]["median_ms"] for r in runs],
+                       "real_time_factor": [r[m]["real_time_factor"] for r in runs],
+                       "real_time_factor_cpu": [r[m]["real_time_factor_cpu"] for r in runs]} for m in modes}
+        res = {"command": "python benchmarks/bench_grasp.py " + " ".join(sys.argv[1:]),
+               "headline_from": "the run of lowest starting load average", **best,
+               "per_round": {"load_average_1min": [r["load_average_1min"] for r in runs], **summary}, "runs": runs}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=2))
 
