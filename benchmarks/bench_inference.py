@@ -11,6 +11,8 @@ Paths, each timed on the same observed window (3 boxes x 51 frames) and look-ahe
   per-step call (input checks + the fast path);
 - ``onnxruntime``: the exported graph (when the ``onnx`` extra is installed);
 - ``fitres_inference_mode``: the fitres predictor's forward (fits included);
+- ``fitres_fast_numpy``: :class:`ladybot.predictors.fast_fitres.FastFitRes` on the same network
+  (fits in numpy, first layer folded as for the MLP);
 - ``imm_window`` / ``imm_step``: the language-primed IMM over a whole 51-frame window, and one
   recursive step of it (as in the grasp loop).
 
@@ -35,6 +37,7 @@ import torch
 import ladybot
 from ladybot.model.ladynet import ModelSpec, build_model
 from ladybot.predictors.fast import FastMLP
+from ladybot.predictors.fast_fitres import FastFitRes
 from ladybot.predictors.filters import IMM, MODES, FilterParams, language_prior
 
 
@@ -138,6 +141,9 @@ def main() -> None:
     with torch.inference_mode():
         x1 = torch.from_numpy(np.diff(observed, axis=1).astype(np.float32).reshape(1, -1))
         paths["fitres_inference_mode"] = latency(lambda: fitres.predict(x1, torch.tensor([look]), emb), n=1000)
+    fast_fitres = FastFitRes(fitres)
+    fast_fitres.prime(emb_np)
+    paths["fitres_fast_numpy"] = latency(lambda: fast_fitres.predict(observed, look))
 
     params = FilterParams(p_stay=1.0)
     prior = language_prior("circular", params.eps)
