@@ -65,7 +65,7 @@ class FastFitRes:
         self.a_in = np.ascontiguousarray(
             np.concatenate([a_pos.reshape(hid, -1), a_in[:, p:], w_q], axis=1), DTYPE)
         self.w_emb = w1[:, p + 1 + 3 * n :]  # (H, E) float64, once per instruction
-        self.c0 = b1 + shift - w_q @ fit_mean
+        self.c0 = b1 + shift - w_q @ (fit_mean + np.log(2 * f))  # see _fits: log(2F) left out there
         self.hidden = [(np.ascontiguousarray(m.weight.detach().numpy(), DTYPE),
                         np.ascontiguousarray(m.bias.detach().numpy(), DTYPE)) for m in linears[1:]]
         w_heads = np.concatenate([model.select_head.weight.detach().numpy(), model.pose_head.weight.detach().numpy()])
@@ -81,9 +81,10 @@ class FastFitRes:
         self.tc = t - t.mean()  # (F,) float32
         ones = np.full(f, 1.0 / f)
         tc64 = self.tc.astype(np.float64)
-        self.m_fit = np.stack([ones, tc64 / (tc64 @ tc64)]).astype(DTYPE)  # (2, F): mean, slope
         centre = np.eye(f) - 1.0 / f
-        self.cr = np.concatenate([centre, centre - np.outer(tc64, tc64) / (tc64 @ tc64)]).astype(DTYPE)  # (2F, F)
+        # (2 + 2F, F): mean, slope, the residual of "at rest", the residual of the line
+        self.m_fit_cr = np.concatenate([ones[None], (tc64 / (tc64 @ tc64))[None], centre,
+                                        centre - np.outer(tc64, tc64) / (tc64 @ tc64)]).astype(DTYPE)
         self._x = np.zeros(n * f * 3 + 1 + 3 * n, DTYPE)  # [p, l, quality], filled in place
         self._p = self._x[: n * f * 3].reshape(n, f, 3)
         self._r = self._p[:, :w]  # the current frame stays 0
@@ -106,14 +107,16 @@ class FastFitRes:
     def _fits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """On the relative window in the buffer: per slot mean and line slope ``(N, 2, 3)`` [m,
         m/frame], best circle index ``(N,)`` and its projection ``(N, 4)``; writes the quality
-        into the buffer. Three products do the per-frame work: ``[1/F; tc/tc.tc] p`` (mean,
-        slope), ``[C; R] p`` (the residuals of "at rest" and of the line: ``C = I - 1 1^T / F``,
-        ``R = C - tc tc^T / tc.tc``, each frame's residual from the window directly, so a
-        noise-free line's residual is rounding-small as in torch) and ``xy B`` (the circles)."""
+        into the buffer (less ``log 2F``, which is folded into the bias). Two products do the
+        per-frame work: ``[1/F; tc/tc.tc; C; R] p`` (mean, slope, and the residuals of "at rest"
+        and of the line, ``C = I - 1 1^T / F``, ``R = C - tc tc^T / tc.tc``: each frame's
+        residual from the window directly, so a noise-free line's residual is rounding-small as
+        in torch) and ``xy B`` (the circles)."""
         p = self._p
         n, f = self.n_slots, self.frames
-        mean_slope = self.m_fit @ p  # (N, 2, 3)
-        res = (self.cr @ p).reshape(n, 2, f, 3)[..., :2]  # (N, 2, F, 2) residuals rest, line
+        g = self.m_fit_cr @ p  # (N, 2 + 2F, 3)
+        mean_slope = g[:, :2]  # (N, 2, 3)
+        res = g[:, 2:].reshape(n, 2, f, 3)[..., :2]  # (N, 2, F, 2) residuals rest, line
         xy = p[:, :, :2].reshape(n, 2 * f)  # interleaved x0, y0, x1, ...
         proj = (xy @ self.basis).reshape(n, -1, 4)  # (N, K, 4)
         energy = np.einsum("nkc,nkc->nk", proj, proj)
@@ -121,8 +124,8 @@ class FastFitRes:
         q = self._q
         q[:, :2] = np.einsum("nhfc,nhfc->nh", res, res)
         q[:, 2] = np.einsum("nc,nc->n", xy, xy) - energy[self._rows, best]
-        q *= 1.0 / (2 * f)
-        np.maximum(q, 1e-12, out=q)
+        # log(max(rss / 2F, 1e-12)) = log(max(rss, 2F 1e-12)) - log(2F): the constant is in the bias
+        np.maximum(q, 2 * f * 1e-12, out=q)
         np.log(q, out=q)
         return mean_slope, best, proj[self._rows, best]
 
