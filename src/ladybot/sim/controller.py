@@ -207,16 +207,26 @@ def joint_reference_step_floats(
     """:func:`joint_reference_step` joint by joint on lists of floats (the same operations in the
     same order, so the same bits), without numpy's per-call overhead on 6 numbers: the arm's
     per-step path, which keeps its reference as lists."""
+    if not len(q_ref) == len(v_ref) == len(q_goal):
+        raise ValueError("q_ref, v_ref and q_goal must have the same length")
     a_dt = a_max * dt
     a_dt_dt = a_dt * dt
+    floor, sqrt = math.floor, math.sqrt
     q_out, v_out = [], []
-    for q, v, g in zip(q_ref, v_ref, q_goal, strict=True):
+    # min/max written out as conditionals with Python's own rule (max(a, b) is b only if b > a),
+    # so the results, NaN included, are those of the min/max form
+    for q, v, g in zip(q_ref, v_ref, q_goal):
         err = g - q
-        n = max(math.floor(0.5 * (math.sqrt(1.0 + 8.0 * abs(err) / a_dt_dt) - 1.0)), 1.0)
+        n = floor(0.5 * (sqrt(1.0 + 8.0 * abs(err) / a_dt_dt) - 1.0))
+        n = 1.0 if 1.0 > n else n
         sign = 1.0 if err > 0 else (-1.0 if err < 0 else (0.0 if err == 0 else err))
-        v_new = sign * min(n * a_dt, v_max)
-        v_new = min(max(v_new, v - a_dt), v + a_dt)
-        v_new = min(max(v_new, -v_max), v_max)
+        cap = n * a_dt
+        v_new = sign * (v_max if v_max < cap else cap)
+        lo, hi = v - a_dt, v + a_dt
+        v_new = lo if lo > v_new else v_new
+        v_new = hi if hi < v_new else v_new
+        v_new = -v_max if -v_max > v_new else v_new
+        v_new = v_max if v_max < v_new else v_new
         if abs(err) <= abs(v_new) * dt:
             v_new = err / dt
         q_out.append(q + v_new * dt)
