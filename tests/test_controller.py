@@ -17,6 +17,7 @@ from ladybot.sim.controller import (
     descent_floor,
     grasp_command,
     joint_reference_step,
+    joint_reference_step_floats,
     lookahead_frames,
     lookahead_time,
 )
@@ -140,3 +141,20 @@ def test_joint_reference_respects_speed_and_acceleration() -> None:
 def test_bad_config_is_rejected(kwargs: dict) -> None:
     with pytest.raises(LadybotError):
         ControllerConfig(**kwargs)
+
+
+def test_float_paths_give_the_numpy_bits() -> None:
+    """The per-step float rewrites (joint reference, look-ahead) are the numpy forms, bit for bit."""
+    rng = np.random.default_rng(0)
+    for _ in range(3000):
+        q = rng.normal(size=6) * rng.choice([1e-9, 1e-3, 1.0, 3.0], size=6)
+        v = rng.normal(size=6) * rng.choice([0.0, 1e-3, 1.0, 3.0], size=6)
+        g = q + rng.normal(size=6) * rng.choice([0.0, 1e-9, 1e-4, 1e-2, 1.0, 3.0], size=6)
+        q_new, v_new = joint_reference_step_floats(q.tolist(), v.tolist(), g.tolist(), 0.95 * math.pi, 40.0, DT)
+        # 17 joints take the vectorised numpy path; the first 6 are the same problem
+        pad = np.zeros(11)
+        q_np, v_np = joint_reference_step(*(np.r_[x, pad] for x in (q, v, g)), 0.95 * math.pi, 40.0)
+        assert np.array_equal(q_new, q_np[:6]) and np.array_equal(v_new, v_np[:6])
+        a, b = rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 3)
+        want = float(np.clip(0.5 * np.linalg.norm(a - b), DT, 150 * DT))
+        assert lookahead_time(a, b, 0.5) == want
