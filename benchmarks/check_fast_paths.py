@@ -9,7 +9,7 @@ For each run (canonical linear and circular instructions):
   ``model.predict`` in torch on windows of the benchmark generator (``bench_grasp._episode``)
   at observation noise 0, 1 mm and 1 cm: largest and 99th-percentile differences, and how often
   the top box differs;
-- ``closed_loop``: the same unseen sequences grasped through each path at noise none and low:
+- ``closed_loop``: the same unseen sequences grasped through each path at noise none, low and high:
   success per class and how many episodes end with the same outcome.
 """
 
@@ -66,9 +66,9 @@ def windows(lr, instructions, episodes: int = 20) -> dict:
 
 
 def closed_loop(lr, data: str, instructions, sequences: int) -> dict:
-    """Outcomes of the same sequences through each path, at noise none and low."""
+    """Outcomes of the same sequences through each path, at noise none, low and high."""
     out = {}
-    for noise in ("none", "low"):
+    for noise in ("none", "low", "high"):
         got = {}
         for fast in (True, False):
             tic = time.perf_counter()
