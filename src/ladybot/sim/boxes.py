@@ -177,6 +177,7 @@ class Boxes:
                     )
                     pb.changeConstraint(self._drives[i], maxForce=DRIVE_FORCE, physicsClientId=c)
         self._parked = [pb.getBasePositionAndOrientation(p, physicsClientId=c)[0] for p in self.plates]
+        self._paths = {i: self.positions[i].tolist() for i in self._drives}  # per-step reads as floats
         self._seen = None
 
     @staticmethod
@@ -194,26 +195,27 @@ class Boxes:
         if held is not None and held in self._drives:
             self._let_go(held)
         gain = 1.0 / ERP - 1.0  # drive_set_point on plain floats (this runs every step)
+        last = self.positions.shape[1] - 1
         for i in list(self._drives):
-            target = self._target(i, frame)
-            tx, ty, tz = target.tolist()
+            path = self._paths[i]  # the trajectory as floats (see reset)
+            tx, ty, tz = path[min(frame, last)]
             nx, ny, nz = now[i].tolist()
             off_path = math.sqrt((nx - tx) ** 2 + (ny - ty) ** 2 + (nz - tz) ** 2)
             if self.kinds[i] == BELT:
                 px, py, pz = pb.getBasePositionAndOrientation(self.plates[i], physicsClientId=c)[0]
                 off = math.hypot(nx - px, ny - py)
                 if off > KNOCK_DISTANCE or off_path > KNOCK_DISTANCE:
-                    self._knock(i, frame, now[i], target)
+                    self._knock(i, frame, now[i], self._target(i, frame))
                     continue
-                gx, gy, gz = self._target(i, frame + 1).tolist()
+                gx, gy, gz = path[min(frame + 1, last)]
                 gz -= _PLATE_DROP  # _plate_at on floats: the same bits
                 point = [gx + gain * (gx - px), gy + gain * (gy - py), gz + gain * (gz - pz)]
                 pb.changeConstraint(self._drives[i], point, maxForce=BELT_FORCE, physicsClientId=c)
             else:
                 if off_path > KNOCK_DISTANCE:
-                    self._knock(i, frame, now[i], target)
+                    self._knock(i, frame, now[i], self._target(i, frame))
                     continue
-                gx, gy, gz = self._target(i, frame + 1).tolist()
+                gx, gy, gz = path[min(frame + 1, last)]
                 point = [gx + gain * (gx - nx), gy + gain * (gy - ny), gz + gain * (gz - nz)]
                 pb.changeConstraint(self._drives[i], point, (0, 0, 0, 1), maxForce=DRIVE_FORCE,
                                     physicsClientId=c)
