@@ -5,8 +5,8 @@
 
     # + model mode for each run (bag = the paper's mlp, grounded = the recommended fitres),
     # each also through the torch module (--torch) as the baseline of the folded numpy path
-    python benchmarks/bench_grasp.py --run runs/bag --run runs/grounded --torch --repeat 3 \
-        --out benchmarks/results_grasp.json
+    python benchmarks/bench_grasp.py --run runs/bag --run runs/grounded --torch --noise 0 --noise 0.01 \
+        --repeat 3 --out benchmarks/results_grasp.json
 
 Latency is one control step of the loop (window build + prediction + eq. 6/7 controller + IK),
 measured inside ``run_episode`` with the ground-truth predictor and, with ``--run``, LaDyNet
@@ -14,6 +14,9 @@ measured inside ``run_episode`` with the ground-truth predictor and, with ``--ru
 network through the torch module), so the predictor's share is the difference; the parts are
 also timed on their own. Every mode runs the same episodes, one after the other, in each of
 ``--repeat`` rounds (the machine is shared: the load average is recorded beside each round).
+``--noise`` sets the observation noise of the episodes (one draw per episode, seeded): the
+paper's "none" and the training noise 1 cm, at which the grounded fitres run also grasps (at
+noise none it fails and each of its episodes runs to the deadline, all frames approaching).
 The real-time factor is simulated time over wall time for whole episodes, each with its scene
 reset, control and physics, headless (DIRECT); ``real_time_factor_cpu`` divides by this
 process's CPU time instead (less sensitive to other processes on a shared machine).
@@ -108,23 +111,26 @@ def _predictors(runs: list[str], with_torch: bool = False) -> dict:
     return out
 
 
-def _closed_loop(scene: Scene, make, episodes: int, cfg: ControllerConfig) -> dict:
+def _closed_loop(scene: Scene, make, episodes: int, cfg: ControllerConfig, noise_sigma: float = 0.0) -> dict:
     """``episodes`` x 2 targets through ``run_episode`` on one reused scene: control-step latency
     (window + predictor + controller + IK, as the loop times it) and the real-time factor
     (simulated time / wall time, each episode's scene reset included)."""
-    lat, sim_s, wall_s, cpu_s, outcomes = [], 0.0, 0.0, 0.0, []
+    lat, sim_s, wall_s, cpu_s, outcomes, steps = [], 0.0, 0.0, 0.0, [], 0
     for seed in range(episodes):
         pos = _episode(500 + seed)
         for target in (0, 1):
             pred = make(pos, target)
             tic, cpu = time.perf_counter(), time.process_time()
-            r = run_episode(pos, target, pred, cfg, scene=scene)
+            r = run_episode(pos, target, pred, cfg, noise_sigma=noise_sigma, rng=np.random.default_rng(seed),
+                            scene=scene)
             wall_s += time.perf_counter() - tic  # reset + episode
             cpu_s += time.process_time() - cpu
             lat.append(r.latency_s)
             sim_s += r.sim_frames * DT
             outcomes.append(r.outcome)
-    return {"control_step": _stats(np.concatenate(lat)), "real_time_factor": sim_s / wall_s,
+            steps += len(r.frames)
+    return {"noise_sigma_m": noise_sigma, "control_steps_per_episode": steps / len(outcomes),
+            "control_step": _stats(np.concatenate(lat)), "real_time_factor": sim_s / wall_s,
             "real_time_factor_cpu": sim_s / cpu_s, "us_per_frame": wall_s / (sim_s / DT) * 1e6,
             "sim_s": sim_s, "wall_s": wall_s, "cpu_s": cpu_s, "episodes": len(outcomes),
             "success": outcomes.count("success") / len(outcomes)}
@@ -195,16 +201,22 @@ def _parts(scene: Scene, makers: dict, cfg: ControllerConfig) -> dict:
     return out
 
 
-def bench(episodes: int, runs: list[str] | None = None, with_torch: bool = False) -> dict:
+def bench(episodes: int, runs: list[str] | None = None, with_torch: bool = False,
+          noises: tuple[float, ...] = (0.0,)) -> dict:
     """Closed-loop latency and real-time factor in GT mode and, for each of ``runs`` (table-top
     run directories), model mode (LaDyNet; with ``with_torch`` also through the torch module),
-    over ``episodes`` episodes x 2 targets each, plus the parts on their own. The load average
-    (1 min) is recorded before and after."""
+    over ``episodes`` episodes x 2 targets each at each observation noise of ``noises`` [m]
+    (modes at a noise > 0 are keyed ``mode@sigma``), plus the parts on their own. The load
+    average (1 min) is recorded before and after."""
     load_before = os.getloadavg()[0]
     scene = Scene(_episode(0))
     cfg = ControllerConfig()
     makers = _predictors(runs or [], with_torch)
-    res = {mode: _closed_loop(scene, make, episodes, cfg) for mode, make in makers.items()}
+    warm = _episode(499)  # one untimed episode per mode first: the first timed mode is not the cold one
+    for make in makers.values():
+        run_episode(warm, 0, make(warm, 0), cfg, scene=scene)
+    res = {mode + (f"@{sigma:g}" if sigma else ""): _closed_loop(scene, make, episodes, cfg, sigma)
+           for sigma in noises for mode, make in makers.items()}
     res["parts"] = _parts(scene, makers, cfg)
     scene.close()
     res.update({
@@ -255,6 +267,8 @@ def main() -> None:
     ap.add_argument("--run", action="append", default=[],
                     help="a table-top run: also time model mode (LaDyNet); repeat for several runs")
     ap.add_argument("--torch", action="store_true", help="also time each run through the torch module")
+    ap.add_argument("--noise", action="append", type=float, default=None,
+                    help="observation noise sigma [m] of the closed-loop episodes (repeat for several; default 0)")
     ap.add_argument("--tune", action="store_true", help="run the alpha/beta grid instead")
     ap.add_argument("--repeat", type=int, default=2, help="times to repeat the whole measurement")
     ap.add_argument("--tune-seeds", type=int, default=30, help="training seeds for --tune")
@@ -265,12 +279,12 @@ def main() -> None:
     else:
         runs = []
         for i in range(args.repeat):
-            res = bench(args.episodes, args.run, args.torch)
+            res = bench(args.episodes, args.run, args.torch, tuple(args.noise or [0.0]))
             runs.append(res)
             print(f"run {i + 1}: load average {res['load_average_1min'][0]:.2f} -> {res['load_average_1min'][1]:.2f}")
             for mode, m in res.items():
                 if isinstance(m, dict) and "control_step" in m:
-                    print(f"  {mode:<28} control step median {m['control_step']['median_ms']:.3f} ms, p99 "
+                    print(f"  {mode:<33} control step median {m['control_step']['median_ms']:.3f} ms, p99 "
                           f"{m['control_step']['p99_ms']:.3f} ms; real-time factor {m['real_time_factor']:.1f}x "
                           f"(CPU time {m['real_time_factor_cpu']:.1f}x); success {m['success']:.2f} over "
                           f"{m['episodes']} episodes")
