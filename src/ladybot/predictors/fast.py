@@ -34,6 +34,11 @@ DTYPE = np.float32
 """Precision of the folded weights and of the products."""
 
 
+def f64(t: torch.Tensor) -> np.ndarray:
+    """A tensor's values as a float64 array (exact for float32), converted by numpy, not torch."""
+    return t.detach().cpu().numpy().astype(np.float64)
+
+
 def fold_first_layer(
     w1: np.ndarray, mean: np.ndarray, std: np.ndarray, window: int, frame_dim: int, transform: str,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -52,10 +57,17 @@ def fold_first_layer(
     diff[np.arange(w), np.arange(w)], diff[np.arange(w), np.arange(1, w + 1)] = -1.0, 1.0
     integ = -np.triu(np.ones((w, w))) if transform == "integrate" else np.eye(w)
     per_slot = integ @ diff  # (W, W+1) frames -> features, per axis; rows sum to 0
-    big = np.kron(np.eye(n), np.kron(per_slot, np.eye(d)))  # (P, N*(W+1)*D)
-    a_full = (wx[:, :p] @ big).reshape(-1, n, w + 1, d)
-    # A o = A[:, :, :W] (o[:, :W] - o[:, W]): each slot's columns sum to 0 along the frames
-    a_rel = a_full[:, :, :w].reshape(-1, p)
+    # A o = A[:, :, :W] (o[:, :W] - o[:, W]): each slot's columns sum to 0 along the frames, so
+    # only the map from the first W frames is needed; per slot and axis, features j -> frames t
+    # a_rel[h, n, t, d] = sum_j wx[h, n, j, d] M[j, t] with M = per_slot[:, :W], which has at most two
+    # nonzeros (+-1) per row: summed over them (the dense product's value, without a BLAS call
+    # that would start threads on a shared machine)
+    m = per_slot[:, :w]
+    rows = wx[:, :p].reshape(-1, n, w, d).transpose(2, 0, 1, 3).reshape(w, -1)  # (W features, H*N*D)
+    out = np.zeros_like(rows)  # (W frames, H*N*D)
+    for j, t in zip(*np.nonzero(m), strict=True):
+        out[t] += rows[j] * m[j, t]
+    a_rel = out.reshape(w, -1, n, d).transpose(1, 2, 0, 3).reshape(-1, p)  # (H, P) over frames t
     return np.concatenate([a_rel, wx[:, p : p + 1]], axis=1), -(wx @ mean)
 
 
@@ -74,11 +86,11 @@ class FastMLP:
             raise LadybotError(f"fast inference folds the 'mlp' architecture, this run is {spec.arch!r}")
         self.spec = spec
         linears = [m for m in model.trunk if isinstance(m, torch.nn.Linear)]
-        w1 = linears[0].weight.detach().double().numpy()  # (H, P + 1 + E)
-        b1 = linears[0].bias.detach().double().numpy()
+        w1 = f64(linears[0].weight)  # (H, P + 1 + E)
+        b1 = f64(linears[0].bias)
         p = spec.pose_features
         a_in, shift = fold_first_layer(
-            w1[:, : p + 1], model.in_mean.detach().double().numpy(), model.in_std.detach().double().numpy(),
+            w1[:, : p + 1], f64(model.in_mean), f64(model.in_std),
             spec.window, spec.frame_dim, spec.input_transform,
         )
         self.a_in = np.ascontiguousarray(a_in, DTYPE)  # (H, P + 1) on [r, l]
@@ -86,12 +98,12 @@ class FastMLP:
         self.c0 = b1 + shift  # (H,) float64
         self.hidden = [(np.ascontiguousarray(m.weight.detach().numpy(), DTYPE),
                         np.ascontiguousarray(m.bias.detach().numpy(), DTYPE)) for m in linears[1:]]
-        scale = model.out_scale.detach().double().numpy()
+        scale = f64(model.out_scale)
         # both heads in one product: rows 0..N-1 select, N.. the offset (scaled to metres)
-        w_heads = np.concatenate([model.select_head.weight.detach().double().numpy(),
-                                  model.pose_head.weight.detach().double().numpy() * scale[:, None]])
-        b_heads = np.concatenate([model.select_head.bias.detach().double().numpy(),
-                                  model.pose_head.bias.detach().double().numpy() * scale])
+        w_heads = np.concatenate([f64(model.select_head.weight),
+                                  f64(model.pose_head.weight) * scale[:, None]])
+        b_heads = np.concatenate([f64(model.select_head.bias),
+                                  f64(model.pose_head.bias) * scale])
         self.w_heads, self.b_heads = np.ascontiguousarray(w_heads, DTYPE), b_heads.astype(DTYPE)
         self.n_slots = p // (spec.window * spec.frame_dim)
         self.frames, self.dim = spec.window + 1, spec.frame_dim

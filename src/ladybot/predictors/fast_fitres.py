@@ -31,7 +31,7 @@ import torch
 
 from ladybot.errors import LadybotError
 from ladybot.model.fitres import FPS
-from ladybot.predictors.fast import DTYPE, fold_first_layer, softmax_argmax
+from ladybot.predictors.fast import DTYPE, f64, fold_first_layer, softmax_argmax
 
 
 class FastFitRes:
@@ -48,19 +48,19 @@ class FastFitRes:
         f = w + 1
         self.n_slots, self.frames, self.dim = n, f, 3
         linears = [m for m in model.trunk if isinstance(m, torch.nn.Linear)]
-        w1 = linears[0].weight.detach().double().numpy()  # (H, P + 1 + 3N + E)
-        b1 = linears[0].bias.detach().double().numpy()
+        w1 = f64(linears[0].weight)  # (H, P + 1 + 3N + E)
+        b1 = f64(linears[0].bias)
         p = spec.pose_features
         a_in, shift = fold_first_layer(
-            w1[:, : p + 1], model.in_mean.detach().double().numpy(), model.in_std.detach().double().numpy(),
+            w1[:, : p + 1], f64(model.in_mean), f64(model.in_std),
             w, 3, spec.input_transform,
         )
         hid = w1.shape[0]
         # columns on the full relative window (N, F, 3): the current frame's are zero (p = 0 there)
         a_pos = np.zeros((hid, n, f, 3))
         a_pos[:, :, :w] = a_in[:, :p].reshape(hid, n, w, 3)
-        fit_mean = model.fit_mean.detach().double().numpy()
-        fit_std = model.fit_std.detach().double().numpy()
+        fit_mean = f64(model.fit_mean)
+        fit_std = f64(model.fit_std)
         w_q = w1[:, p + 1 : p + 1 + 3 * n] / fit_std  # (H, 3N) on the raw quality
         self.a_in = np.ascontiguousarray(
             np.concatenate([a_pos.reshape(hid, -1), a_in[:, p:], w_q], axis=1), DTYPE)
@@ -71,11 +71,11 @@ class FastFitRes:
         w_heads = np.concatenate([model.select_head.weight.detach().numpy(), model.pose_head.weight.detach().numpy()])
         b_heads = np.concatenate([model.select_head.bias.detach().numpy(), model.pose_head.bias.detach().numpy()])
         self.w_heads, self.b_heads = np.ascontiguousarray(w_heads, DTYPE), b_heads.astype(DTYPE)
-        self.resid_scale = (model.out_scale.detach().double().numpy() * 0.1).tolist()
+        self.resid_scale = (f64(model.out_scale) * 0.1).tolist()
         # the fits' constants, as FitResidual holds them (float32)
         self.basis = np.ascontiguousarray(model.basis.detach().numpy(), DTYPE)  # (2F, K*4)
-        self.rinv = model.rinv.detach().double().numpy()  # (K, 4, 4)
-        self.omegas = model.omegas.detach().double().numpy()  # (K,)
+        self.rinv = f64(model.rinv)  # (K, 4, 4)
+        self.omegas = f64(model.omegas)  # (K,)
         t = model.t_frames.detach().numpy().astype(DTYPE)
         self.t_mean = float(t.mean())
         self.tc = t - t.mean()  # (F,) float32
