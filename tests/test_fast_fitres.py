@@ -23,8 +23,9 @@ from ladybot.training.runs import Run
 from ladybot.windows.base import TABLETOP_WINDOW
 
 
-def _model(embed: int = 8) -> torch.nn.Module:
-    """A fitres network with a fitted-looking normaliser and a non-zero pose head (its init is 0)."""
+def _model(embed: int = 8, floor: float | None = None) -> torch.nn.Module:
+    """A fitres network with a fitted-looking normaliser and a non-zero pose head (its init is 0);
+    ``floor``: the fit-quality floor (None: none, as a run saved before the floor existed)."""
     spec = ModelSpec(pose_features=3 * 50 * 3, embed_dim=embed, n_select=3, out_dim=3, window=50,
                      input_transform="integrate", arch="fitres")
     torch.manual_seed(0)
@@ -38,6 +39,8 @@ def _model(embed: int = 8) -> torch.nn.Module:
         model.out_scale.copy_(torch.tensor([0.05, 0.1, 0.01]))
         model.pose_head.weight.copy_(0.05 * torch.randn(model.pose_head.weight.shape, generator=g))
         model.pose_head.bias.copy_(torch.tensor([0.3, 0.1, -0.1, 0.0]))
+        if floor is not None:
+            model.fit_floor.fill_(floor)
     return model
 
 
@@ -83,6 +86,29 @@ def test_fast_fitres_matches_torch_on_noisy_windows(sigma):
     assert np.percentile(do, 99) < 1e-6
     scores, pos = fast.predict(*_windows(1, sigma, seed=9)[0])
     assert scores.sum() == pytest.approx(1.0) and pos.shape == (3,)
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.001])
+def test_fast_fitres_applies_the_quality_floor(sigma):
+    """With the network's floor on the fit quality, noise-free windows (whose residuals are
+    rounding noise, below the floor) match too: both paths read them as the floor. The offset
+    differs where the chosen box's best circle speeds tie (a straight line fits +w and -w alike)
+    and rounding picks one: a few per cent of the windows here, an untrained gate mixing in that
+    circle."""
+    model = _model(floor=-11.0)
+    emb = np.random.default_rng(3).standard_normal(8).astype(np.float32)
+    fast = FastFitRes(model)
+    fast.prime(emb)
+    dl, do = [], []
+    for obs, look in _windows(100, sigma, seed=5):
+        want_l, want_o = _torch(model, obs, look, emb)
+        got_l, got_o = fast.logits_offset(obs, look)
+        assert int(np.argmax(got_l)) == int(np.argmax(want_l))
+        dl.append(np.abs(got_l - want_l).max())
+        do.append(np.abs(got_o - want_o).max())
+    assert max(dl) < 1e-4
+    assert np.median(do) < 1e-7 and np.mean(np.array(do) < 1e-6) >= 0.9
+    assert np.all(fast._q >= np.log(2 * 51 * np.exp(-11.0)) - 1e-5)  # the floor binds (in _fits' units)
 
 
 def test_fast_fitres_without_language_and_refusals():

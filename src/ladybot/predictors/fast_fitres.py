@@ -14,11 +14,13 @@ normaliser folded in too. One step, for observed positions ``o (N, W+1, 3)``:
 4. only for the top-scoring slot ``s``: its line and circle extrapolations (plain floats) and
    ``offset = g line + (1 - g) circle + residual``.
 
+The quality is floored as the network floors it (``fit_floor``, its 1st training percentile).
 On windows with observation noise (the network is trained at sigma = 1 cm) this path matches the
 torch module to float32 rounding (``tests/test_fast_fitres.py`` holds the tolerances). On a
 noise-free circle, step 2's circle residual is a difference of two large sums: float32 rounding
-noise in either path (a log residual of -23 against the -27.6 clamp, tens of training standard
-deviations from anything the network saw), so there the two paths can differ by centimetres;
+noise in either path. A run with the floor reads it as the floor in both paths; a run saved
+before the floor existed sees it as it is (a log residual of -23 against the -27.6 clamp, tens
+of training standard deviations off), and there the two paths can differ by centimetres.
 ``LaDyNetPredictor(..., fast=False)`` runs the torch module.
 """
 
@@ -61,6 +63,10 @@ class FastFitRes:
         a_pos[:, :, :w] = a_in[:, :p].reshape(hid, n, w, 3)
         fit_mean = f64(model.fit_mean)
         fit_std = f64(model.fit_std)
+        floor = f64(model.fit_floor) if hasattr(model, "fit_floor") else np.full(3 * n, -np.inf)
+        # the network's floor on the quality (its 1st training percentile; -inf: none) and the
+        # 1e-12 clamp of rss / 2F, as one floor on the residual sum itself (see _fits)
+        self.rss_floor = (2 * f * np.maximum(np.exp(floor), 1e-12)).reshape(n, 3).astype(DTYPE)
         w_q = w1[:, p + 1 : p + 1 + 3 * n] / fit_std  # (H, 3N) on the raw quality
         self.a_in = np.ascontiguousarray(
             np.concatenate([a_pos.reshape(hid, -1), a_in[:, p:], w_q], axis=1), DTYPE)
@@ -107,7 +113,8 @@ class FastFitRes:
     def _fits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """On the relative window in the buffer: per slot mean and line slope ``(N, 2, 3)`` [m,
         m/frame], best circle index ``(N,)`` and its projection ``(N, 4)``; writes the quality
-        into the buffer (less ``log 2F``, which is folded into the bias). Two products do the
+        into the buffer (floored as the network floors it, less ``log 2F``, which is folded into
+        the bias). Two products do the
         per-frame work: ``[1/F; tc/tc.tc; C; R] p`` (mean, slope, and the residuals of "at rest"
         and of the line, ``C = I - 1 1^T / F``, ``R = C - tc tc^T / tc.tc``: each frame's
         residual from the window directly, so a noise-free line's residual is rounding-small as
@@ -124,8 +131,9 @@ class FastFitRes:
         q = self._q
         q[:, :2] = np.einsum("nhfc,nhfc->nh", res, res)
         q[:, 2] = np.einsum("nc,nc->n", xy, xy) - energy[self._rows, best]
-        # log(max(rss / 2F, 1e-12)) = log(max(rss, 2F 1e-12)) - log(2F): the constant is in the bias
-        np.maximum(q, 2 * f * 1e-12, out=q)
+        # max(log(max(rss / 2F, 1e-12)), floor) = log(max(rss, 2F max(1e-12, e^floor))) - log 2F:
+        # the constant is in the bias
+        np.maximum(q, self.rss_floor, out=q)
         np.log(q, out=q)
         return mean_slope, best, proj[self._rows, best]
 
