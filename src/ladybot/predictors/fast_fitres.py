@@ -18,9 +18,10 @@ The quality is floored as the network floors it (``fit_floor``, its 1st training
 On windows with observation noise (the network is trained at sigma = 1 cm) this path matches the
 torch module to float32 rounding (``tests/test_fast_fitres.py`` holds the tolerances). On a
 noise-free circle, step 2's circle residual is a difference of two large sums: float32 rounding
-noise in either path. A run with the floor reads it as the floor in both paths; a run saved
-before the floor existed sees it as it is (a log residual of -23 against the -27.6 clamp, tens
-of training standard deviations off), and there the two paths can differ by centimetres.
+noise in either path (a log residual of -23 in one, the -27.6 clamp in the other). Where the
+floor lies above that noise both paths read the floor; otherwise the outputs differ by what the
+network makes of that difference (up to ~1 mm for a quick grounded run trained on the current
+windows, centimetres for one that never saw such windows in training).
 ``LaDyNetPredictor(..., fast=False)`` runs the torch module.
 """
 
