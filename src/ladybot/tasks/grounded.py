@@ -48,7 +48,7 @@ TRAIN_NOISE_LEVELS = tuple(NOISE_LEVELS.values())
 """The grounded variant trains on windows at every noise condition of the paper (none, low,
 high: 0, 1 mm, 1 cm, one drawn per window), so the recommended model is not tied to the 1 cm it
 would otherwise see only; the paper's variants train at 1 cm as the paper does."""
-GROUNDING_METHOD = "negation-rule"
+GROUNDING_METHOD = "phrase"
 GROUNDING_L2 = 1e-5
 """Method and L2 weight chosen on the validation sentences (``benchmarks/bench_grounding.py``,
 ``benchmarks/results_grounding.json``)."""
