@@ -1,6 +1,7 @@
 """The fitres predictor's fit-quality features: floored at their training range."""
 
 import numpy as np
+import pytest
 import torch
 
 from ladybot.data.episodes import TabletopDataConfig, generate_episodes
@@ -44,3 +45,20 @@ def test_a_run_saved_before_the_floor_loads_without_one():
     fresh = FitResidual(m.spec)
     fresh.load_state_dict(state)
     assert torch.all(torch.isneginf(fresh.fit_floor))
+
+
+def test_load_weights_takes_a_fitres_checkpoint_saved_before_the_floor(monkeypatch, tmp_path):
+    from ladybot.errors import LadybotError
+    from ladybot.training import runs
+
+    m, *_ = _model_and_windows()
+    old = {k: v for k, v in m.state_dict().items() if k != "fit_floor"}
+    monkeypatch.setattr(runs, "weights_path", lambda run_dir: tmp_path / "weights.safetensors")
+    monkeypatch.setattr(runs, "load_tensors", lambda path: dict(old))
+    monkeypatch.setattr(runs, "check_normaliser", lambda tensors, run_dir: None)
+    fresh = FitResidual(m.spec)
+    runs.load_weights(tmp_path, fresh)
+    assert torch.all(torch.isneginf(fresh.fit_floor)) and torch.equal(fresh.fit_mean, m.fit_mean)
+    del old["fit_mean"]  # a tensor that is not optional is still refused
+    with pytest.raises(LadybotError, match="different tensors"):
+        runs.load_weights(tmp_path, FitResidual(m.spec))

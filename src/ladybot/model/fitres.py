@@ -34,6 +34,9 @@ from ladybot.model.ladynet import LaDyNetMLP, ModelSpec
 FPS = 240.0  # table-top frame rate (ladybot.data.episodes.TabletopDataConfig.fps)
 OMEGA_RANGE = (10.0, 11.0)  # rad/s, as the class-aware reference fit
 N_OMEGA = 41
+RSS_FLOOR = 1e-8
+"""Smallest mean squared fit residual [m^2] a quality feature reads, (0.1 mm)^2: below it a
+noise-free window's residual is float round-off, which would make the feature arbitrary."""
 FIT_FLOOR_QUANTILE = 0.01
 """Fit-quality features are floored at this quantile of their training values."""
 
@@ -81,6 +84,8 @@ class FitResidual(LaDyNetMLP):
         self.register_buffer("rinv", torch.tensor(rinv, dtype=torch.float32), persistent=False)  # (K, 4, 4)
         t = torch.arange(-frames + 1, 1, dtype=torch.float32)
         self.register_buffer("t_frames", t, persistent=False)
+
+    OPTIONAL_STATE = ("fit_floor",)
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # runs saved before the floor existed load with no floor (-inf): their behaviour, unchanged
@@ -136,7 +141,7 @@ class FitResidual(LaDyNetMLP):
             rss_line = resid_line.pow(2).sum((2, 3))
             rss_circle = (xy.pow(2).sum(1) - proj[rows, best].pow(2).sum(1)).view(b, n)
             rss = torch.stack([rss_rest, rss_line, rss_circle], -1) / (2 * f)
-            quality = torch.log(rss.clamp(min=1e-12))
+            quality = torch.log(rss.clamp(min=RSS_FLOOR))
         return line, circle, quality
 
     def _heads(self, pose, lookahead_s, embedding):

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from ladybot.errors import LadybotError
-from ladybot.model.fitres import FPS
+from ladybot.model.fitres import FPS, RSS_FLOOR
 from ladybot.predictors.fast import DTYPE, f64, fold_first_layer, softmax_argmax
 
 
@@ -66,8 +66,8 @@ class FastFitRes:
         fit_std = f64(model.fit_std)
         floor = f64(model.fit_floor) if hasattr(model, "fit_floor") else np.full(3 * n, -np.inf)
         # the network's floor on the quality (its 1st training percentile; -inf: none) and the
-        # 1e-12 clamp of rss / 2F, as one floor on the residual sum itself (see _fits)
-        self.rss_floor = (2 * f * np.maximum(np.exp(floor), 1e-12)).reshape(n, 3).astype(DTYPE)
+        # RSS_FLOOR clamp of rss / 2F, as one floor on the residual sum itself (see _fits)
+        self.rss_floor = (2 * f * np.maximum(np.exp(floor), RSS_FLOOR)).reshape(n, 3).astype(DTYPE)
         w_q = w1[:, p + 1 : p + 1 + 3 * n] / fit_std  # (H, 3N) on the raw quality
         self.a_in = np.ascontiguousarray(
             np.concatenate([a_pos.reshape(hid, -1), a_in[:, p:], w_q], axis=1), DTYPE)
@@ -132,7 +132,7 @@ class FastFitRes:
         q = self._q
         q[:, :2] = np.einsum("nhfc,nhfc->nh", res, res)
         q[:, 2] = np.einsum("nc,nc->n", xy, xy) - energy[self._rows, best]
-        # max(log(max(rss / 2F, 1e-12)), floor) = log(max(rss, 2F max(1e-12, e^floor))) - log 2F:
+        # max(log(max(rss / 2F, RSS_FLOOR)), floor) = log(max(rss, 2F max(RSS_FLOOR, e^floor))) - log 2F:
         # the constant is in the bias
         np.maximum(q, self.rss_floor, out=q)
         np.log(q, out=q)
