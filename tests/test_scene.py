@@ -294,3 +294,37 @@ def test_the_arm_base_does_not_collide_with_its_pedestal_but_the_cup_meets_the_b
     pts = pb.getContactPoints(scene.arm.robot, scene.static.belt, physicsClientId=scene.client)
     assert pts and {p[3] for p in pts} == {scene.arm.cup_link} and obs.cup[2] > -0.003
     scene.reset()
+
+
+
+def _cup_tilt_deg(scene: Scene) -> float:
+    """Angle [deg] between the cup axis and world -z."""
+    arm = scene.arm
+    orn = pb.getLinkState(arm.robot, arm.cup_link, computeForwardKinematics=True, physicsClientId=scene.client)[5]
+    return math.degrees(math.acos(min(1.0, max(-1.0, -pb.getMatrixFromQuaternion(orn)[8]))))
+
+
+def test_the_synchronised_joint_reference_keeps_the_cup_pointing_down() -> None:
+    """The closed loop (GT mode) chasing a box on the belt: with the joints in step the cup stays
+    level until it touches; with each joint at its own limit (the earlier reference) wrist 1,
+    which must undo the shoulder's and elbow's pitch, lags and the cup tilts by ~14 deg on the
+    way down here (up to 18 deg in issue 10's knocked sequences; the seal breaks above 15)."""
+    from ladybot.sim.episode import GroundTruthPredictor, run_episode
+
+    t = np.arange(400)[:, None] / 240.0
+    line = np.array([0.4, -0.2, Z]) + t * [0.0, 0.35, 0.0]
+    pos = np.stack([line, _resting([(0.35, 0.3)])[0], _resting([(0.65, -0.3)])[0]])
+    tilts = {}
+    with Scene(pos) as s:
+        for sync in (True, False):
+            s.arm.synchronised = sync
+            worst = [0.0]
+
+            def watch(scene, info, worst=worst):
+                if info.phase.value == "approach" and not scene.observe().touching:
+                    worst[0] = max(worst[0], _cup_tilt_deg(scene))
+
+            r = run_episode(pos, 0, GroundTruthPredictor(pos, 0), scene=s, on_step=watch)
+            tilts[sync] = (worst[0], r.outcome)
+    assert tilts[True][0] < 1.0 and tilts[True][1] == "success"
+    assert tilts[False][0] > 10.0

@@ -42,6 +42,12 @@ overshoots its cap by ~1e-4 rad/s."""
 REFERENCE_SPEED = 0.95 * JOINT_SPEED_LIMIT
 """Speed cap of the joint reference [rad/s], under the motors' cap so tracking lag can be
 made up without saturating."""
+SYNCHRONISED_REFERENCE = True
+"""The joint reference moves the joints in step (``joint_reference_step(synchronised=True)``),
+as a UR5's joint move does, so the cup keeps pointing down while the arm moves. With each
+joint at its own limit, wrist 1 (which must undo the shoulder's and elbow's pitch) saturated
+at 180 deg/s while they descended: the cup met the box tilted by 14-18 deg, and the seal
+breaks above 15 deg (measured in issue 10's failures; see the README's closed-loop section)."""
 POSITION_GAIN = 0.3
 VELOCITY_GAIN = 1.0
 """PyBullet position-motor gains (dimensionless)."""
@@ -101,6 +107,7 @@ class UR5Arm:
         text = ur5_with_cup_urdf(self._share)
         self.robot = load_ur5(client, self._share)
         self._seen: np.ndarray | None = None
+        self.synchronised = SYNCHRONISED_REFERENCE
         self._read_joints()
         try:
             kin = UR5Kinematics.from_urdf_string(text, CUP_LINK)
@@ -225,7 +232,8 @@ class UR5Arm:
         ``setJointMotorControlArray`` call; the motors' speed cap, which that call cannot set,
         was set per joint when the arm loaded and stays)."""
         self._q_ref, self._v_ref = joint_reference_step(
-            self._q_ref, self._v_ref, self._q_goal, REFERENCE_SPEED, JOINT_ACCEL_LIMIT, DT
+            self._q_ref, self._v_ref, self._q_goal, REFERENCE_SPEED, JOINT_ACCEL_LIMIT, DT,
+            self.synchronised,
         )
         pb.setJointMotorControlArray(
             self.robot, self.joints, pb.POSITION_CONTROL, targetPositions=self._q_ref.tolist(),

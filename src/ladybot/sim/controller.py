@@ -170,6 +170,7 @@ def joint_reference_step(
     v_max: float,
     a_max: float,
     dt: float = DT,
+    synchronised: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Advance a speed- and acceleration-limited joint reference one step towards ``q_goal``.
 
@@ -178,18 +179,30 @@ def joint_reference_step(
     remaining distance (at most ``v_max``), changing speed by at most ``a_max * dt`` per
     step; a goal closer than one step at the new speed is reached exactly. Returns the new
     (q_ref, v_ref); ``|v_ref| <= v_max`` always.
+
+    ``synchronised``: the joints move in step, as a robot's joint move does (all start and
+    stop together): every joint's wanted speed is its remaining distance over the slowest
+    joint's time to go (``|err_j| / |v_j|``), so the wanted velocity points along
+    ``q_goal - q_ref``; the speed change is then scaled as one vector so that no joint changes
+    by more than ``a_max * dt``. A combination of joints the goal keeps constant (for the UR5
+    with the cup pointing down, the cup's pitch ``q2 + q3 + q4``) then stays constant while
+    the reference moves. Without it each joint runs at its own limit, and the one with the
+    farthest to go (wrist 1, which must undo the shoulder's and elbow's pitch) lags behind.
     """
     q_ref = np.asarray(q_ref, dtype=float)
     v_ref = np.asarray(v_ref, dtype=float)
     q_goal = np.asarray(q_goal, dtype=float)
     if q_ref.ndim == 1 and q_ref.size <= 16:  # a handful of joints: plain floats, same IEEE ops
-        return _joint_reference_step_floats(q_ref.tolist(), v_ref.tolist(), q_goal.tolist(), v_max, a_max, dt)
+        step = _joint_reference_step_sync if synchronised else _joint_reference_step_floats
+        return step(q_ref.tolist(), v_ref.tolist(), q_goal.tolist(), v_max, a_max, dt)
     err = q_goal - q_ref
     a_dt = a_max * dt
     # largest speed n * a_dt from which n braking steps of a_dt stop within |err|:
     # |err| = a_dt * dt * n (n + 1) / 2
     n = np.maximum(np.floor(0.5 * (np.sqrt(1.0 + 8.0 * np.abs(err) / (a_dt * dt)) - 1.0)), 1.0)
     v_want = np.sign(err) * np.minimum(n * a_dt, v_max)
+    if synchronised:
+        return _synchronise(q_ref, v_ref, err, v_want, v_max, a_dt, dt)
     v_new = np.clip(v_want, v_ref - a_dt, v_ref + a_dt)
     v_new = np.clip(v_new, -v_max, v_max)
     snap = np.abs(err) <= np.abs(v_new) * dt
@@ -214,6 +227,49 @@ def _joint_reference_step_floats(
         v_new = min(max(v_new, -v_max), v_max)
         if abs(err) <= abs(v_new) * dt:
             v_new = err / dt
+        q_out.append(q + v_new * dt)
+        v_out.append(v_new)
+    return np.array(q_out), np.array(v_out)
+
+
+def _synchronise(
+    q_ref: np.ndarray, v_ref: np.ndarray, err: np.ndarray, v_opt: np.ndarray, v_max: float, a_dt: float, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The synchronised step of :func:`joint_reference_step` from each joint's time-optimal
+    speed ``v_opt`` (J,) [rad/s] towards its remaining distance ``err`` (J,) [rad]."""
+    moving = err != 0
+    tau = float(np.max(np.abs(err[moving]) / np.abs(v_opt[moving]))) if moving.any() else 0.0
+    v_want = err / tau if tau > 0 else np.zeros_like(err)
+    dv = v_want - v_ref
+    big = float(np.max(np.abs(dv))) if dv.size else 0.0
+    v_new = v_ref + (dv if big <= a_dt else dv * (a_dt / big))
+    v_new = np.clip(v_new, -v_max, v_max)
+    snap = np.abs(err) <= np.abs(v_new) * dt
+    v_new = np.where(snap, err / dt, v_new)
+    return q_ref + v_new * dt, v_new
+
+
+def _joint_reference_step_sync(
+    q_ref: list[float], v_ref: list[float], q_goal: list[float], v_max: float, a_max: float, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_synchronise` on floats (the same operations in the same order)."""
+    a_dt = a_max * dt
+    a_dt_dt = a_dt * dt
+    errs, tau = [], 0.0
+    for q, g in zip(q_ref, q_goal, strict=True):
+        err = g - q
+        errs.append(err)
+        if err != 0:
+            n = max(math.floor(0.5 * (math.sqrt(1.0 + 8.0 * abs(err) / a_dt_dt) - 1.0)), 1.0)
+            tau = max(tau, abs(err) / min(n * a_dt, v_max))
+    dvs = [(e / tau if tau > 0 else 0.0) - v for e, v in zip(errs, v_ref, strict=True)]
+    big = max((abs(d) for d in dvs), default=0.0)
+    scale = 1.0 if big <= a_dt else a_dt / big
+    q_out, v_out = [], []
+    for q, v, e, d in zip(q_ref, v_ref, errs, dvs, strict=True):
+        v_new = min(max(v + (d if scale == 1.0 else d * scale), -v_max), v_max)
+        if abs(e) <= abs(v_new) * dt:
+            v_new = e / dt
         q_out.append(q + v_new * dt)
         v_out.append(v_new)
     return np.array(q_out), np.array(v_out)
