@@ -19,6 +19,7 @@ from ladybot.sim.controller import (
     joint_reference_step,
     lookahead_frames,
     lookahead_time,
+    smooth_aim,
 )
 
 
@@ -132,9 +133,70 @@ def test_joint_reference_respects_speed_and_acceleration() -> None:
     assert np.max(np.abs(np.array(vs))) == pytest.approx(vmax)
 
 
+def test_synchronised_joint_reference_moves_the_joints_in_step() -> None:
+    """All joints start and stop together, within the speed and acceleration limits, and a sum
+    the goal keeps constant (the UR5 cup's pitch q2 + q3 + q4) stays constant on the way."""
+    q = np.array([0.0, -1.9, 1.9, -1.57, -1.57, 0.0])
+    v = np.zeros(6)
+    goal = q + np.array([-0.5, 0.4, 0.3, -0.7, 0.0, -0.5])  # pitch change 0.4 + 0.3 - 0.7 = 0
+    vmax, amax = math.pi, 40.0
+    vs, arrived = [], []
+    for _ in range(400):
+        q_new, v_new = joint_reference_step(q, v, goal, vmax, amax, synchronised=True)
+        assert np.all(np.abs(v_new) <= vmax + 1e-12)
+        assert abs(q_new[1:4].sum() - q[1:4].sum()) < 1e-12
+        vs.append(v_new)
+        arrived.append(np.abs(goal - q_new) < 1e-9)
+        q, v = q_new, v_new
+    np.testing.assert_allclose(q, goal, atol=1e-12)
+    acc = np.abs(np.diff(np.array(vs)[:-1], axis=0)) / DT  # the last step may snap onto the goal
+    assert acc.max() <= amax + 1e-6
+    first = [int(np.argmax(np.array(arrived)[:, j])) for j in (0, 1, 2, 3, 5)]
+    assert max(first) - min(first) <= 1  # every moving joint arrives within one step of the others
+    # the same move joint by joint: joints arrive at different steps and the pitch drifts
+    q, v, drift = goal - [-0.5, 0.4, 0.3, -0.7, 0.0, -0.5], np.zeros(6), 0.0
+    for _ in range(40):
+        q, v = joint_reference_step(q, v, goal, vmax, amax)
+        drift = max(drift, abs(q[1:4].sum() - goal[1:4].sum()))
+    assert drift > 0.1
+
+
+def test_synchronised_float_and_array_paths_agree() -> None:
+    from ladybot.sim.controller import _joint_reference_step_sync, _synchronise
+
+    rng = np.random.default_rng(1)
+    a_dt = 40.0 * DT
+    for _ in range(50):
+        q, v, g = rng.normal(size=6), rng.uniform(-3, 3, 6), rng.normal(size=6)
+        g[rng.integers(6)] = q[0]
+        q[0] = g[0] if rng.random() < 0.3 else q[0]
+        err = g - q
+        n = np.maximum(np.floor(0.5 * (np.sqrt(1.0 + 8.0 * np.abs(err) / (a_dt * DT)) - 1.0)), 1.0)
+        v_opt = np.sign(err) * np.minimum(n * a_dt, math.pi)
+        qa, va = _synchronise(q, v, err, v_opt, math.pi, a_dt, DT)
+        qf, vf = _joint_reference_step_sync(q.tolist(), v.tolist(), g.tolist(), math.pi, 40.0, DT)
+        np.testing.assert_array_equal(qa, qf)
+        np.testing.assert_array_equal(va, vf)
+
+
+def test_smooth_aim_filters_prediction_noise() -> None:
+    rng = np.random.default_rng(0)
+    p = np.array([0.5, 0.1, 0.0175])
+    np.testing.assert_array_equal(smooth_aim(None, p, 0.8), p)
+    np.testing.assert_array_equal(smooth_aim(p + 1.0, p, 0.0), p)
+    np.testing.assert_allclose(smooth_aim(np.zeros(3), p, 0.8), 0.2 * p)
+    aim, aims = None, []
+    for _ in range(4000):
+        aim = smooth_aim(aim, p + rng.normal(0.0, 0.01, 3), 0.8)
+        aims.append(aim)
+    std = np.array(aims[100:]).std(axis=0)
+    np.testing.assert_allclose(std, 0.01 * math.sqrt(0.2 / 1.8), rtol=0.15)
+
+
 @pytest.mark.parametrize(
     "kwargs",
-    [dict(alpha=0.0), dict(beta=-1.0), dict(alpha=float("nan")), dict(min_lookahead_frames=0),
+    [dict(aim_smoothing=1.0), dict(aim_smoothing=-0.1), dict(aim_smoothing=float("nan")),
+     dict(alpha=0.0), dict(beta=-1.0), dict(alpha=float("nan")), dict(min_lookahead_frames=0),
      dict(descend_radius=0.1, funnel_radius=0.05), dict(lift_frames=0)],
 )
 def test_bad_config_is_rejected(kwargs: dict) -> None:

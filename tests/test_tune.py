@@ -32,7 +32,8 @@ def test_choice_rule_prefers_successes_then_a_plateau_then_early_grasps() -> Non
 def test_tune_runs_on_the_training_split_and_writes_grid_and_choice(small_data, tmp_path) -> None:
     d, _, _ = small_data
     out = tmp_path / "tune.json"
-    res = tune_grasp(d, out, episodes=1, alphas=(0.5,), betas=(0.05,), funnels=((0.012, 0.06), (0.025, 0.08)))
+    res = tune_grasp(d, out, episodes=1, alphas=(0.5,), betas=(0.05,), funnels=((0.012, 0.06), (0.025, 0.08)),
+                     smoothings=(0.0,))
     saved = json.loads(out.read_text())
     assert saved["choice"] == res["choice"] and len(saved["grid"]) == 2
     assert saved["config"]["split"] == "train" and saved["config"]["episodes_per_class"] == 1

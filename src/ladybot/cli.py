@@ -107,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--device", default="cpu")
 
-    tu = sub.add_parser("tune", help="choose controller gains on the training split (grasp: alpha, beta, funnel)")
+    tu = sub.add_parser("tune", help="choose controller gains on the training split (grasp: alpha, beta, funnel, aim smoothing)")
     tu.add_argument("what", choices=("grasp",))
     tu.add_argument("--data", required=True)
     tu.add_argument("--out", required=True, help="JSON with the grid and the choice")

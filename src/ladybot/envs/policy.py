@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from ladybot.errors import LadybotError
-from ladybot.sim.controller import ControllerConfig, Phase, grasp_command, lookahead_time
+from ladybot.sim.controller import ControllerConfig, Phase, grasp_command, lookahead_time, smooth_aim
 from ladybot.sim.episode import FrameAware, GroundTruthPredictor, Predictor
 
 Policy = Callable[[dict], dict]
@@ -56,6 +56,7 @@ class ControllerPolicy:
         self.phase = Phase.APPROACH
         self.chosen: int | None = None
         self.prev_command: np.ndarray | None = None
+        self.aim: np.ndarray | None = None  # the filtered prediction (config.aim_smoothing)
         self.lift_from: np.ndarray | None = None
         self.scores: np.ndarray | None = None
         self.predicted: np.ndarray | None = None
@@ -100,8 +101,11 @@ class ControllerPolicy:
         t_l = lookahead_time(p_ee, window[self.chosen, -1], cfg.alpha, cfg.min_lookahead_frames,
                              cfg.max_lookahead_frames, cfg.dt)
         scores, future = _checked(pred.predict(window, t_l), n)
+        if int(np.argmax(scores)) != self.chosen:
+            self.aim = None  # another box: its filter starts afresh
         self.chosen = int(np.argmax(scores))
-        cmd = grasp_command(Phase.APPROACH, p_ee, future, t_l, False, None, cfg, self.prev_command)
+        self.aim = smooth_aim(self.aim, future, cfg.aim_smoothing)
+        cmd = grasp_command(Phase.APPROACH, p_ee, self.aim, t_l, False, None, cfg, self.prev_command)
         self.prev_command = cmd.position
         self.scores, self.predicted = scores, future
         return {"target": cmd.position, "suction": int(np.any(obs["touching"]))}

@@ -1,4 +1,4 @@
-"""``ladybot tune grasp``: the controller's alpha, beta and descent funnel, chosen on training data.
+"""``ladybot tune grasp``: the controller's alpha, beta, descent funnel and aim smoothing, chosen on training data.
 
 The grid runs the closed loop on episodes of the data folder's **training split only** (the
 first ``episodes`` per target class, in file order), so no test sequence ever informs a choice,
@@ -16,8 +16,8 @@ smallest median grasp frame, then by the grid order. (This tie-break was set aft
 8-episode grid tied three points at 16/16, one of them on the grid's corner.)
 
 The committed defaults of :class:`~ladybot.sim.controller.ControllerConfig` equal the output of
-``ladybot tune grasp --data <the default 120-episode data set>``
-(``benchmarks/results_tune_grasp.json``).
+``ladybot tune grasp --data <the default 120-episode data set> --episodes 48`` (every training
+episode; ``benchmarks/results_tune_grasp.json``).
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ import numpy as np
 
 from ladybot.data.episodes import TARGET_CLASSES, load_split, read_meta
 from ladybot.errors import LadybotError
+from ladybot.sim.arm import SYNCHRONISED_REFERENCE
 from ladybot.sim.controller import ControllerConfig
 from ladybot.sim.episode import GroundTruthPredictor, run_episode
 from ladybot.sim.scene import Scene
@@ -41,6 +42,10 @@ BETAS = (0.02, 0.05, 0.1)
 """eq. 7 gains tried [s]."""
 FUNNELS = ((0.012, 0.06), (0.025, 0.08))
 """(descend_radius, funnel_radius) pairs tried [m]."""
+SMOOTHINGS = (0.0, 0.5, 0.8, 0.9)
+"""aim_smoothing values tried (the exponential filter of the prediction over control steps)."""
+TUNED = ("alpha", "beta", "descend_radius", "funnel_radius", "aim_smoothing")
+"""The ControllerConfig fields the grid chooses."""
 
 
 class PerturbedGroundTruth:
@@ -103,6 +108,7 @@ def tune_grasp(
     alphas: tuple[float, ...] = ALPHAS,
     betas: tuple[float, ...] = BETAS,
     funnels: tuple[tuple[float, float], ...] = FUNNELS,
+    smoothings: tuple[float, ...] = SMOOTHINGS,
     noise: float = 0.01,
     seed: int = 0,
     progress: bool = False,
@@ -119,9 +125,9 @@ def tune_grasp(
     grid = []
     scene = Scene(seqs[0][0])
     try:
-        points = itertools.product(enumerate(alphas), enumerate(betas), enumerate(funnels))
-        for order, ((ia, a), (ib, b), (jf, (dr, fr))) in enumerate(points):
-            cfg = replace(base, alpha=a, beta=b, descend_radius=dr, funnel_radius=fr)
+        points = itertools.product(enumerate(alphas), enumerate(betas), enumerate(funnels), enumerate(smoothings))
+        for order, ((ia, a), (ib, b), (jf, (dr, fr)), (js, sm)) in enumerate(points):
+            cfg = replace(base, alpha=a, beta=b, descend_radius=dr, funnel_radius=fr, aim_smoothing=sm)
             counts: dict[str, dict[str, int]] = {c: {} for c in TARGET_CLASSES}
             frames = []
             for j, (pos, target, cls) in enumerate(seqs):
@@ -131,11 +137,12 @@ def tune_grasp(
                 if r.grasp_frame is not None:
                     frames.append(r.grasp_frame)
             successes = sum(c.get("success", 0) for c in counts.values())
-            grid.append({"order": order, "index": [ia, ib, jf], "alpha": a, "beta": b, "descend_radius": dr, "funnel_radius": fr,
+            grid.append({"order": order, "index": [ia, ib, jf, js], "alpha": a, "beta": b, "descend_radius": dr,
+                         "funnel_radius": fr, "aim_smoothing": sm,
                          "successes": successes, "episodes": len(seqs), "counts": counts,
                          "grasp_frame_median": float(np.median(frames)) if frames else None})
             if progress:
-                print(f"alpha {a} beta {b} funnel ({dr}, {fr}): {successes}/{len(seqs)}", flush=True)
+                print(f"alpha {a} beta {b} funnel ({dr}, {fr}) smoothing {sm}: {successes}/{len(seqs)}", flush=True)
     finally:
         scene.close()
     for r in grid:
@@ -143,10 +150,11 @@ def tune_grasp(
     best = choose(grid)
     res = {
         "grid": grid,
-        "choice": {k: best[k] for k in ("alpha", "beta", "descend_radius", "funnel_radius")},
+        "choice": {k: best[k] for k in TUNED},
         "config": {"data": str(data_dir), "data_hash": meta["hash"], "split": "train",
                    "episodes_per_class": episodes, "mode": "gt+prediction noise", "prediction_noise_m": noise,
                    "seed": seed, "base_controller": asdict(base),
+                   "arm_reference": "synchronised" if SYNCHRONISED_REFERENCE else "per joint",
                    "rule": "most successes, then mean successes of the grid neighbours, then smallest "
                            "median grasp frame, then grid order"},
     }

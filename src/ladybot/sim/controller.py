@@ -24,25 +24,32 @@ acceleration-limited joint reference the motors track, see ``ladybot.sim.arm``),
 decides how hard the arm is driven: a lead under the joints' braking distance
 (about 0.1 m at 180 deg/s and 40 rad/s^2) slows the arm down.
 
-``p_aim`` is the predicted future position ``p_d,k+L`` lifted to a hover height while the cup is
+``p_aim`` is the predicted future position ``p_d,k+L``, filtered over control steps
+(:func:`smooth_aim`, ``aim_smoothing``: a learned predictor's output jitters by about a
+centimetre from step to step at the high noise, and an aim that jumps keeps the cup out of the
+descent zone), lifted to a hover height while the cup is
 not yet above it (:func:`approach_aim`): the cup approaches from above and only descends to the
 box top once it is close horizontally, so it never sweeps into a box's side. The last
 ``slow_zone`` metres above the box are descended at ``descent_speed`` at most
 (:func:`descent_floor`), so the cup meets the box softly. Suction switches on when the scene's
 contact query finds the cup touching a box; then the cup lifts straight up.
 
-Chosen values and how: ``alpha = 0.5 s/m``, ``beta = 0.05 s`` (a 0.1 m lead),
-``descend_radius = 0.025 m``, ``funnel_radius = 0.08 m``: the output of
-``ladybot tune grasp --data <default 120-episode data set>`` (``ladybot.experiments.tune``;
-``benchmarks/results_tune_grasp.json`` holds its grid). It runs on the training split only, 16
-episodes per class, with the ground-truth predictor whose prediction carries N(0, 1 cm) per
-step, since model predictions jitter by about a centimetre. The grid is alpha {0.25, 0.5, 1.0}
-x beta {0.02, 0.05, 0.1} x funnel {(0.012, 0.06), (0.025, 0.08)}. The narrow funnel grasped
-9..24 of 32 at every (alpha, beta): the jittering aim keeps leaving a 12 mm descent zone, so
-the cup hovers past frame 399. With the wide funnel, 7 of the 9 points grasped 32/32; the two
-others are (1.0, 0.02) with 26 and (1.0, 0.1) with 31. The plateau tie-break
-(``ladybot.experiments.tune``) picks (0.5, 0.05), the tied point whose grid neighbours do best
-(30.4 of 32 on average). Its median grasp frame is 122, well before the frame-399 deadline.
+Chosen values and how: ``alpha = 0.25 s/m``, ``beta = 0.05 s`` (a 0.2 m lead),
+``descend_radius = 0.025 m``, ``funnel_radius = 0.08 m``, ``aim_smoothing = 0.8``: the output of
+``ladybot tune grasp --data <default 120-episode data set> --episodes 48``
+(``ladybot.experiments.tune``; ``benchmarks/results_tune_grasp.json`` holds its grid). It runs on
+the training split only, all 48 episodes per class, with the ground-truth predictor whose
+prediction carries N(0, 1 cm) per step, the low end of the quick bag model's measured
+step-to-step jitter at the high noise on training episodes (0.8 cm per axis on linear boxes,
+1.5-2.6 cm on circular ones; ``benchmarks/bench_grasp_rates.py --jitter``).
+The grid is alpha {0.25, 0.5, 1.0} x beta {0.02, 0.05, 0.1} x funnel {(0.012, 0.06), (0.025,
+0.08)} x aim_smoothing {0, 0.5, 0.8, 0.9}. Without smoothing (the paper's raw per-step aim) the
+best point grasped 84 of 96: the jittering aim keeps leaving the descent zone and the cup hovers
+past frame 399. With smoothing 0.8 or 0.9 every point grasped 96/96, with 0.5 the wide funnel's
+did; the plateau tie-break (``ladybot.experiments.tune``) then takes the earliest median grasp
+frame (159) among the points whose grid neighbours all grasped 96/96. The arm's synchronised
+joint reference (``ladybot.sim.arm``) is slower than the earlier per-joint one (wrist 1 no
+longer falls behind), so grasps come later than before (median frame 159 against 122).
 """
 
 from __future__ import annotations
@@ -76,9 +83,12 @@ class ControllerConfig:
     lift_frames: length of the lift in control steps (frames at 240 Hz).
     min_lookahead_frames, max_lookahead_frames: eq. 6 clamp, the trained range 1..150.
     dt: control period [s].
+    aim_smoothing: weight in [0, 1) of the previous step's aim in an exponential filter of the
+        predicted target position over control steps (:func:`smooth_aim`), reset when the
+        chosen box changes; 0 uses each step's prediction as it is (the paper's eq. 7).
     """
 
-    alpha: float = 0.5
+    alpha: float = 0.25
     beta: float = 0.05
     approach_height: float = 0.08
     descend_radius: float = 0.025
@@ -92,8 +102,11 @@ class ControllerConfig:
     min_lookahead_frames: int = 1
     max_lookahead_frames: int = 150
     dt: float = DT
+    aim_smoothing: float = 0.8
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.aim_smoothing) and 0.0 <= self.aim_smoothing < 1.0):
+            raise LadybotError(f"controller aim_smoothing must be in [0, 1), got {self.aim_smoothing}")
         if not (np.isfinite(self.alpha) and self.alpha > 0):
             raise LadybotError(f"controller alpha must be a positive s/m, got {self.alpha}")
         if not (np.isfinite(self.beta) and self.beta > 0):
@@ -145,6 +158,21 @@ def lookahead_time(
     """
     d = float(np.linalg.norm(np.asarray(p_ee, dtype=float) - np.asarray(p_target_now, dtype=float)))
     return float(np.clip(alpha * d, min_frames * dt, max_frames * dt))
+
+
+def smooth_aim(prev: np.ndarray | None, predicted: np.ndarray, smoothing: float) -> np.ndarray:
+    """Exponential filter of the predicted target position over control steps.
+
+    prev: (3,) the previous step's aim [m] (None at the first step, or after the chosen box
+    changed); predicted: (3,) this step's prediction [m]; smoothing in [0, 1). Returns (3,)
+    ``smoothing * prev + (1 - smoothing) * predicted``: per-step prediction noise of std s
+    leaves ``s * sqrt((1 - smoothing) / (1 + smoothing))``, at a lag of about
+    ``smoothing / (1 - smoothing)`` steps behind a target moving steadily.
+    """
+    predicted = np.asarray(predicted, dtype=float)
+    if prev is None or smoothing == 0.0:
+        return predicted.copy()
+    return smoothing * np.asarray(prev, dtype=float) + (1.0 - smoothing) * predicted
 
 
 def lookahead_frames(t_l: float, dt: float = DT) -> int:

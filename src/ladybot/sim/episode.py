@@ -39,6 +39,7 @@ from ladybot.sim.controller import (
     grasp_command,
     lookahead_frames,
     lookahead_time,
+    smooth_aim,
 )
 from ladybot.sim.scene import Command as SceneCommand
 from ladybot.sim.scene import Scene
@@ -275,6 +276,7 @@ def _simulate(
     lift_from: np.ndarray | None = None
     lift_steps = 0
     prev_cmd: np.ndarray | None = None
+    aim: np.ndarray | None = None  # the filtered prediction (config.aim_smoothing)
     grasp_frame: int | None = None
     fault: str | None = None
     max_speed = 0.0
@@ -312,8 +314,11 @@ def _simulate(
                 config.min_lookahead_frames, config.max_lookahead_frames, config.dt,
             )
             scores, future = _check_prediction(*predictor.predict(window, t_l), n)
+            if int(np.argmax(scores)) != chosen:
+                aim = None  # another box: its filter starts afresh
             chosen = int(np.argmax(scores))
-            cmd = grasp_command(phase, p_ee, future, t_l, False, None, config, prev_cmd)
+            aim = smooth_aim(aim, future, config.aim_smoothing)
+            cmd = grasp_command(phase, p_ee, aim, t_l, False, None, config, prev_cmd)
             prev_cmd = cmd.position
             # suction on while the cup touches a box; the scene seals only through the face
             command = SceneCommand(cmd.position, bool(obs.touching))
