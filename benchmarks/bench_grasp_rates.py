@@ -8,8 +8,9 @@ none) and model mode at noise none / low / high (``--noises``). Each cell is
 ``grasp_experiment(run, data, mode=..., noise=..., sequences=N)``, the same call as
 ``ladybot grasp --run RUN --data DATA --sequences N --noise LEVEL --json``. The JSON holds,
 per cell, n, successes, the Wilson 95 % interval, the outcome counts, the failure reasons
-counted (numbers stripped so that alike reasons group), and each failed sequence (episode,
-seed, outcome, reason, grasp frame). A rate is a count: no timing here.
+counted (numbers stripped so that alike reasons group), each failed sequence (episode,
+seed, outcome, reason, grasp frame), and how many sequences saw a joint faster than the UR5's
+180 deg/s (``over_joint_speed``; a hard touch-down shows as a one-frame spike at contact). A rate is a count: no timing here.
 
 ``--jitter N`` also measures, on the first N **training** episodes per class (so it may inform
 the tuning noise of ``ladybot tune grasp``), the model's closed-loop prediction error against
@@ -30,6 +31,7 @@ from dataclasses import asdict, fields
 from pathlib import Path
 
 from ladybot.experiments.grasp import grasp_experiment
+from ladybot.sim.arm import JOINT_SPEED_LIMIT
 from ladybot.sim.controller import ControllerConfig
 
 
@@ -51,6 +53,8 @@ def cell(run: str | None, data: str, mode: str, noise: str, sequences: int, seed
             "mode": mode, "noise": row["noise"], "class": row["class"], "instruction": row["instruction"],
             "n": row["sequences"], "successes": row["counts"]["success"], "success": row["success"],
             "success_ci": row["success_ci"], "counts": row["counts"],
+            "over_joint_speed": sum(e["max_joint_speed"] > JOINT_SPEED_LIMIT for e in eps),
+            "max_joint_speed": max((e["max_joint_speed"] for e in eps), default=0.0),
             "reasons": dict(Counter(f"{e['outcome']}: {reason_kind(e['reason'])}" for e in bad)),
             "failures": [{k: e[k] for k in ("episode", "episode_seed", "outcome", "reason", "grasp_frame")}
                          for e in bad],
@@ -139,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     for x in cells:
         lo, hi = x["success_ci"]
         print(f"{x['mode']:<5} {x['noise']:<5} {x['class']:<8} {x['successes']}/{x['n']} [{lo:.3f}, {hi:.3f}] "
-              f"{x['reasons']}")
+              f"over speed {x['over_joint_speed']} {x['reasons']}")
     return 0
 
 

@@ -43,6 +43,27 @@ def test_tune_runs_on_the_training_split_and_writes_grid_and_choice(small_data, 
         tune_grasp(d, None, episodes=50)
 
 
+def test_a_grasp_past_the_joint_speed_limit_is_not_a_success(small_data, monkeypatch) -> None:
+    """The tuning counts a grasp whose joints exceeded 180 deg/s as over_speed, not success."""
+    import ladybot.experiments.tune as tune
+    from ladybot.sim.arm import JOINT_SPEED_LIMIT
+
+    d, _, _ = small_data
+    real = tune.run_episode
+    speeds = iter([JOINT_SPEED_LIMIT + 0.5, JOINT_SPEED_LIMIT - 0.5])
+
+    def run(*args, **kwargs):
+        r = real(*args, **kwargs)
+        r.outcome, r.max_joint_speed = "success", next(speeds)
+        return r
+
+    monkeypatch.setattr(tune, "run_episode", run)
+    res = tune_grasp(d, None, episodes=1, alphas=(0.5,), betas=(0.05,), funnels=((0.025, 0.08),), smoothings=(0.8,))
+    (row,) = res["grid"]
+    assert row["successes"] == 1
+    assert row["counts"] == {"linear": {"over_speed": 1}, "circular": {"success": 1}}
+
+
 def test_cli_tune_refuses_a_folder_without_data(tmp_path, capsys) -> None:
     assert main(["tune", "grasp", "--data", str(tmp_path), "--out", str(tmp_path / "t.json")]) == 2
     assert "meta.json" in capsys.readouterr().err

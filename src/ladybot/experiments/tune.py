@@ -9,6 +9,10 @@ so the choice would only reward speed; a learned predictor's output jitters by a
 centimetre per step, which is what makes a narrow descent funnel or a long lead fail. Every
 grid point's counts are written with the choice.
 
+A grasp counts as a success only if every joint stayed within the UR5's 180 deg/s
+(``JOINT_SPEED_LIMIT``) over the episode: a hard touch-down shows as a one-frame spike of
+wrist 1's speed at contact, and such an episode is counted as ``over_speed``.
+
 Choice rule: the most successes over all tuned episodes; ties broken by the mean successes of
 the point's grid neighbours (one step in one parameter: a point inside a plateau, not on its
 edge, is the one that survives a predictor a little worse than the tuning one), then by the
@@ -31,7 +35,7 @@ import numpy as np
 
 from ladybot.data.episodes import TARGET_CLASSES, load_split, read_meta
 from ladybot.errors import LadybotError
-from ladybot.sim.arm import SYNCHRONISED_REFERENCE
+from ladybot.sim.arm import JOINT_SPEED_LIMIT, SYNCHRONISED_REFERENCE
 from ladybot.sim.controller import ControllerConfig
 from ladybot.sim.episode import GroundTruthPredictor, run_episode
 from ladybot.sim.scene import Scene
@@ -133,7 +137,10 @@ def tune_grasp(
             for j, (pos, target, cls) in enumerate(seqs):
                 pred = PerturbedGroundTruth(pos, target, noise, np.random.default_rng([seed, j]))
                 r = run_episode(pos, target, pred, cfg, scene=scene)
-                counts[cls][r.outcome] = counts[cls].get(r.outcome, 0) + 1
+                outcome = r.outcome
+                if outcome == "success" and r.max_joint_speed > JOINT_SPEED_LIMIT:
+                    outcome = "over_speed"  # grasped, but some joint went past 180 deg/s
+                counts[cls][outcome] = counts[cls].get(outcome, 0) + 1
                 if r.grasp_frame is not None:
                     frames.append(r.grasp_frame)
             successes = sum(c.get("success", 0) for c in counts.values())
@@ -155,6 +162,8 @@ def tune_grasp(
                    "episodes_per_class": episodes, "mode": "gt+prediction noise", "prediction_noise_m": noise,
                    "seed": seed, "base_controller": asdict(base),
                    "arm_reference": "synchronised" if SYNCHRONISED_REFERENCE else "per joint",
+                   "success": "target held after the lift with every joint within JOINT_SPEED_LIMIT "
+                              f"({JOINT_SPEED_LIMIT:.4f} rad/s) over the episode (else over_speed)",
                    "rule": "most successes, then mean successes of the grid neighbours, then smallest "
                            "median grasp frame, then grid order"},
     }

@@ -35,21 +35,22 @@ box top once it is close horizontally, so it never sweeps into a box's side. The
 contact query finds the cup touching a box; then the cup lifts straight up.
 
 Chosen values and how: ``alpha = 0.25 s/m``, ``beta = 0.05 s`` (a 0.2 m lead),
-``descend_radius = 0.025 m``, ``funnel_radius = 0.08 m``, ``aim_smoothing = 0.8``: the output of
+``descend_radius = 0.025 m``, ``funnel_radius = 0.08 m``, ``aim_smoothing = 0.9``: the output of
 ``ladybot tune grasp --data <default 120-episode data set> --episodes 48``
 (``ladybot.experiments.tune``; ``benchmarks/results_tune_grasp.json`` holds its grid). It runs on
 the training split only, all 48 episodes per class, with the ground-truth predictor whose
 prediction carries N(0, 1 cm) per step, the low end of the quick bag model's measured
 step-to-step jitter at the high noise on training episodes (0.8 cm per axis on linear boxes,
-1.5-2.6 cm on circular ones; ``benchmarks/bench_grasp_rates.py --jitter``).
-The grid is alpha {0.25, 0.5, 1.0} x beta {0.02, 0.05, 0.1} x funnel {(0.012, 0.06), (0.025,
-0.08)} x aim_smoothing {0, 0.5, 0.8, 0.9}. Without smoothing (the paper's raw per-step aim) the
-best point grasped 84 of 96: the jittering aim keeps leaving the descent zone and the cup hovers
-past frame 399. With smoothing 0.8 or 0.9 every point grasped 96/96, with 0.5 the wide funnel's
-did; the plateau tie-break (``ladybot.experiments.tune``) then takes the earliest median grasp
-frame (159) among the points whose grid neighbours all grasped 96/96. The arm's synchronised
-joint reference (``ladybot.sim.arm``) is slower than the earlier per-joint one (wrist 1 no
-longer falls behind), so grasps come later than before (median frame 159 against 122).
+1.5-2.6 cm on circular ones; ``benchmarks/bench_grasp_rates.py --jitter``). A grasp counts only
+if every joint stayed within 180 deg/s. The grid is alpha {0.25, 0.5, 1.0} x beta {0.02, 0.05,
+0.1} x funnel {(0.012, 0.06), (0.025, 0.08)} x aim_smoothing {0, 0.5, 0.8, 0.9}. Without
+smoothing (the paper's raw per-step aim) the best point grasped 72 of 96: the jittering aim
+keeps leaving the descent zone and the cup hovers past frame 399. With smoothing 38 points
+grasped 96/96; the plateau tie-break (``ladybot.experiments.tune``) takes the earliest median
+grasp frame (162) among those whose grid neighbours all grasped 96/96 (tied with (0.5, 0.1),
+which the grid order breaks). The arm's synchronised joint reference (``ladybot.sim.arm``) is
+slower than the earlier per-joint one (wrist 1 no longer falls behind), so grasps come later
+than before (median frame 162 against 122).
 """
 
 from __future__ import annotations
@@ -102,7 +103,7 @@ class ControllerConfig:
     min_lookahead_frames: int = 1
     max_lookahead_frames: int = 150
     dt: float = DT
-    aim_smoothing: float = 0.8
+    aim_smoothing: float = 0.9
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.aim_smoothing) and 0.0 <= self.aim_smoothing < 1.0):
@@ -212,7 +213,9 @@ def joint_reference_step(
     stop together): every joint's wanted speed is its remaining distance over the slowest
     joint's time to go (``|err_j| / |v_j|``), so the wanted velocity points along
     ``q_goal - q_ref``; the speed change is then scaled as one vector so that no joint changes
-    by more than ``a_max * dt``. A combination of joints the goal keeps constant (for the UR5
+    by more than ``a_max * dt``, and no joint moves towards its goal faster than the unsynchronised
+    step would (so every joint can still brake in time; while that binds, the joints leave step).
+    A combination of joints the goal keeps constant (for the UR5
     with the cup pointing down, the cup's pitch ``q2 + q3 + q4``) then stays constant while
     the reference moves. Without it each joint runs at its own limit, and the one with the
     farthest to go (wrist 1, which must undo the shoulder's and elbow's pitch) lags behind.
@@ -271,6 +274,9 @@ def _synchronise(
     dv = v_want - v_ref
     big = float(np.max(np.abs(dv))) if dv.size else 0.0
     v_new = v_ref + (dv if big <= a_dt else dv * (a_dt / big))
+    # never faster towards the goal than the joint's own limited step: it can still brake
+    v_own = np.clip(v_opt, v_ref - a_dt, v_ref + a_dt)
+    v_new = np.where(err > 0, np.minimum(v_new, v_own), np.where(err < 0, np.maximum(v_new, v_own), v_new))
     v_new = np.clip(v_new, -v_max, v_max)
     snap = np.abs(err) <= np.abs(v_new) * dt
     v_new = np.where(snap, err / dt, v_new)
@@ -283,19 +289,27 @@ def _joint_reference_step_sync(
     """:func:`_synchronise` on floats (the same operations in the same order)."""
     a_dt = a_max * dt
     a_dt_dt = a_dt * dt
-    errs, tau = [], 0.0
+    errs, opts, tau = [], [], 0.0
     for q, g in zip(q_ref, q_goal, strict=True):
         err = g - q
         errs.append(err)
+        n = max(math.floor(0.5 * (math.sqrt(1.0 + 8.0 * abs(err) / a_dt_dt) - 1.0)), 1.0)
+        sign = 1.0 if err > 0 else (-1.0 if err < 0 else (0.0 if err == 0 else err))
+        opts.append(sign * min(n * a_dt, v_max))
         if err != 0:
-            n = max(math.floor(0.5 * (math.sqrt(1.0 + 8.0 * abs(err) / a_dt_dt) - 1.0)), 1.0)
             tau = max(tau, abs(err) / min(n * a_dt, v_max))
     dvs = [(e / tau if tau > 0 else 0.0) - v for e, v in zip(errs, v_ref, strict=True)]
     big = max((abs(d) for d in dvs), default=0.0)
     scale = 1.0 if big <= a_dt else a_dt / big
     q_out, v_out = [], []
-    for q, v, e, d in zip(q_ref, v_ref, errs, dvs, strict=True):
-        v_new = min(max(v + (d if scale == 1.0 else d * scale), -v_max), v_max)
+    for q, v, e, d, o in zip(q_ref, v_ref, errs, dvs, opts, strict=True):
+        v_new = v + (d if scale == 1.0 else d * scale)
+        own = min(max(o, v - a_dt), v + a_dt)
+        if e > 0:
+            v_new = min(v_new, own)
+        elif e < 0:
+            v_new = max(v_new, own)
+        v_new = min(max(v_new, -v_max), v_max)
         if abs(e) <= abs(v_new) * dt:
             v_new = e / dt
         q_out.append(q + v_new * dt)
