@@ -49,15 +49,13 @@ def test_a_grasp_past_the_joint_speed_limit_is_not_a_success(small_data, monkeyp
     from ladybot.sim.arm import JOINT_SPEED_LIMIT
 
     d, _, _ = small_data
-    real = tune.run_episode
+    real = tune.rollout
     speeds = iter([JOINT_SPEED_LIMIT + 0.5, JOINT_SPEED_LIMIT - 0.5])
 
     def run(*args, **kwargs):
-        r = real(*args, **kwargs)
-        r.outcome, r.max_joint_speed = "success", next(speeds)
-        return r
+        return {**real(*args, **kwargs), "outcome": "success", "max_joint_speed": next(speeds)}
 
-    monkeypatch.setattr(tune, "run_episode", run)
+    monkeypatch.setattr(tune, "rollout", run)
     res = tune_grasp(d, None, episodes=1, alphas=(0.5,), betas=(0.05,), funnels=((0.025, 0.08),), smoothings=(0.8,))
     (row,) = res["grid"]
     assert row["successes"] == 1
