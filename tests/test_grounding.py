@@ -54,6 +54,28 @@ def test_the_three_sets_are_disjoint_and_the_paper_ni_sentences_are_test_only():
     assert len(ni) == 8
 
 
+def test_the_vocabulary_review_keeps_test_v2_words_and_ni_trigrams_out_of_training():
+    """grounding_vocab.tsv (benchmarks/grounding_vocab.py) is training-only and honours its guards."""
+    base = load_sentences(with_vocab=False)
+    vocab = [s for s in load_sentences(with_paper_bag=False) if s not in set(base)]
+    assert len(vocab) > 500 and {s.set for s in vocab} == {"train"}
+
+    def words(t):
+        return normalise(t).split()
+
+    def trigrams(t):
+        w = words(t)
+        return {tuple(w[i:i + 3]) for i in range(len(w) - 2)}
+
+    paper = load_bags("tabletop")
+    ni = set().union(*(trigrams(t) for c in paper.classes for t in paper.test[c]))
+    seen = set().union(*(set(words(s.text)) for s in base if s.set != "test"))
+    test_only = set().union(*(set(words(s.text)) for s in base if s.set == "test")) - seen
+    assert "inert" in test_only and "straightforward" not in test_only
+    assert not [s.text for s in vocab if trigrams(s.text) & ni or set(words(s.text)) & test_only]
+    assert any("straightforward" in words(s.text) for s in vocab)  # the NI 4 review, as the README says
+
+
 def test_each_held_out_set_has_30_sentences_per_class_with_negations():
     sents = load_sentences()
     for split in ("val", "test"):
@@ -216,6 +238,33 @@ def test_a_refused_instruction_never_moves_the_arm(fake_encoder, small_data, mon
     p = grasp.LaDyNetPredictor(lr, "make tea")
     with pytest.raises(LadybotError, match="refused"):
         p.predict(np.zeros((3, 51, 3)), 0.1)
+
+
+def test_the_grounded_grasp_suite_reports_every_instruction_and_a_refusal_keeps_the_arm_home(
+        fake_encoder, small_data, monkeypatch):
+    import ladybot.experiments.grasp as grasp
+    import ladybot.experiments.grasp_grounded as gg
+
+    def no_episode(*a, **k):
+        raise AssertionError("a refused instruction ran an episode or built an environment")
+
+    monkeypatch.setattr(grasp, "rollout", no_episode)
+    monkeypatch.setattr(grasp, "make_grasp_env", no_episode)
+    lr = _grounded_fake_run(fake_encoder, _RefuseAll())
+    monkeypatch.setattr(gg, "suite_setup", lambda run, data, device: (lr, {"hash": "h"}, None, None))
+    monkeypatch.setattr(gg, "_config", lambda *a: {})  # the fake run has no training config
+    res = gg.grounded_grasp_suite("run", small_data[0], sequences=2, progress=False)
+    ins = gg.grounded_instructions()
+    assert [r["instruction"] for r in res["rows"]] == [i.text for i in ins] * 2
+    assert [r["noise"] for r in res["rows"]] == ["none"] * 5 + ["high"] * 5
+    assert [i.cls for i in ins] == ["linear", "circular", "rest", "circular", "none"]
+    assert all(r["refused"] == 1.0 and r["arm_moved"] == 0 for r in res["rows"])
+    assert [r["success"] for r in res["rows"]] == [0.0, 0.0, 0.0, 0.0, 1.0] * 2  # refusing is right for none only
+    table = gg.grounded_grasp_table(res["rows"])
+    assert table.count("| 0 of 2 |") == 10 and "| none | high | 1.00 |" in table and "2/2 (" in table
+    pooled = gg.pooled_rows([res["rows"], res["rows"]])
+    assert [r["sequences"] for r in pooled] == [4] * 10 and pooled[-1]["success"] == 1.0
+    assert pooled[-1]["success_ci"][0] > gg.pooled_rows([res["rows"]])[-1]["success_ci"][0]  # more sequences, tighter
 
 
 def test_only_the_bag_variant_records_augmentation(tmp_path, fake_encoder, small_data):
