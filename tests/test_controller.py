@@ -17,6 +17,7 @@ from ladybot.sim.controller import (
     descent_floor,
     grasp_command,
     joint_reference_step,
+    joint_reference_step_floats,
     lookahead_frames,
     lookahead_time,
     smooth_aim,
@@ -163,7 +164,7 @@ def test_synchronised_joint_reference_moves_the_joints_in_step() -> None:
 
 
 def test_synchronised_float_and_array_paths_agree() -> None:
-    from ladybot.sim.controller import _joint_reference_step_sync, _synchronise
+    from ladybot.sim.controller import _synchronise, joint_reference_step_sync_floats
 
     rng = np.random.default_rng(1)
     a_dt = 40.0 * DT
@@ -175,9 +176,9 @@ def test_synchronised_float_and_array_paths_agree() -> None:
         n = np.maximum(np.floor(0.5 * (np.sqrt(1.0 + 8.0 * np.abs(err) / (a_dt * DT)) - 1.0)), 1.0)
         v_opt = np.sign(err) * np.minimum(n * a_dt, math.pi)
         qa, va = _synchronise(q, v, err, v_opt, math.pi, a_dt, DT)
-        qf, vf = _joint_reference_step_sync(q.tolist(), v.tolist(), g.tolist(), math.pi, 40.0, DT)
-        np.testing.assert_array_equal(qa, qf)
-        np.testing.assert_array_equal(va, vf)
+        qf, vf = joint_reference_step_sync_floats(q.tolist(), v.tolist(), g.tolist(), math.pi, 40.0, DT)
+        np.testing.assert_array_equal(qa, np.array(qf))
+        np.testing.assert_array_equal(va, np.array(vf))
 
 
 def test_smooth_aim_filters_prediction_noise() -> None:
@@ -203,3 +204,20 @@ def test_smooth_aim_filters_prediction_noise() -> None:
 def test_bad_config_is_rejected(kwargs: dict) -> None:
     with pytest.raises(LadybotError):
         ControllerConfig(**kwargs)
+
+
+def test_float_paths_give_the_numpy_bits() -> None:
+    """The per-step float rewrites (joint reference, look-ahead) are the numpy forms, bit for bit."""
+    rng = np.random.default_rng(0)
+    for _ in range(3000):
+        q = rng.normal(size=6) * rng.choice([1e-9, 1e-3, 1.0, 3.0], size=6)
+        v = rng.normal(size=6) * rng.choice([0.0, 1e-3, 1.0, 3.0], size=6)
+        g = q + rng.normal(size=6) * rng.choice([0.0, 1e-9, 1e-4, 1e-2, 1.0, 3.0], size=6)
+        q_new, v_new = joint_reference_step_floats(q.tolist(), v.tolist(), g.tolist(), 0.95 * math.pi, 40.0, DT)
+        # 17 joints take the vectorised numpy path; the first 6 are the same problem
+        pad = np.zeros(11)
+        q_np, v_np = joint_reference_step(*(np.r_[x, pad] for x in (q, v, g)), 0.95 * math.pi, 40.0)
+        assert np.array_equal(q_new, q_np[:6]) and np.array_equal(v_new, v_np[:6])
+        a, b = rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 3)
+        want = float(np.clip(0.5 * np.linalg.norm(a - b), DT, 150 * DT))
+        assert lookahead_time(a, b, 0.5) == want

@@ -157,8 +157,11 @@ def lookahead_time(
 
     p_ee, p_target_now: (3,) positions [m]; alpha [s/m].
     """
-    d = float(np.linalg.norm(np.asarray(p_ee, dtype=float) - np.asarray(p_target_now, dtype=float)))
-    return float(np.clip(alpha * d, min_frames * dt, max_frames * dt))
+    diff = np.asarray(p_ee, dtype=float) - np.asarray(p_target_now, dtype=float)
+    # np.linalg.norm's own computation (sqrt of the dot product) and np.clip's value, without
+    # their per-call overhead (this runs at every control step)
+    d = math.sqrt(float(diff.dot(diff))) if diff.ndim == 1 else float(np.linalg.norm(diff))
+    return min(max(alpha * d, min_frames * dt), max_frames * dt)
 
 
 def smooth_aim(prev: np.ndarray | None, predicted: np.ndarray, smoothing: float) -> np.ndarray:
@@ -224,8 +227,9 @@ def joint_reference_step(
     v_ref = np.asarray(v_ref, dtype=float)
     q_goal = np.asarray(q_goal, dtype=float)
     if q_ref.ndim == 1 and q_ref.size <= 16:  # a handful of joints: plain floats, same IEEE ops
-        step = _joint_reference_step_sync if synchronised else _joint_reference_step_floats
-        return step(q_ref.tolist(), v_ref.tolist(), q_goal.tolist(), v_max, a_max, dt)
+        step = joint_reference_step_sync_floats if synchronised else joint_reference_step_floats
+        q_new, v_new = step(q_ref.tolist(), v_ref.tolist(), q_goal.tolist(), v_max, a_max, dt)
+        return np.array(q_new), np.array(v_new)
     err = q_goal - q_ref
     a_dt = a_max * dt
     # largest speed n * a_dt from which n braking steps of a_dt stop within |err|:
@@ -241,26 +245,37 @@ def joint_reference_step(
     return q_ref + v_new * dt, v_new
 
 
-def _joint_reference_step_floats(
+def joint_reference_step_floats(
     q_ref: list[float], v_ref: list[float], q_goal: list[float], v_max: float, a_max: float, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`joint_reference_step` joint by joint on floats (the same operations in the same
-    order, so the same bits), without numpy's per-call overhead on 6 numbers."""
+) -> tuple[list[float], list[float]]:
+    """:func:`joint_reference_step` joint by joint on lists of floats (the same operations in the
+    same order, so the same bits), without numpy's per-call overhead on 6 numbers: the arm's
+    per-step path, which keeps its reference as lists."""
+    if not len(q_ref) == len(v_ref) == len(q_goal):
+        raise ValueError("q_ref, v_ref and q_goal must have the same length")
     a_dt = a_max * dt
     a_dt_dt = a_dt * dt
+    floor, sqrt = math.floor, math.sqrt
     q_out, v_out = [], []
-    for q, v, g in zip(q_ref, v_ref, q_goal, strict=True):
+    # min/max written out as conditionals with Python's own rule (max(a, b) is b only if b > a),
+    # so the results, NaN included, are those of the min/max form
+    for q, v, g in zip(q_ref, v_ref, q_goal):
         err = g - q
-        n = max(math.floor(0.5 * (math.sqrt(1.0 + 8.0 * abs(err) / a_dt_dt) - 1.0)), 1.0)
+        n = floor(0.5 * (sqrt(1.0 + 8.0 * abs(err) / a_dt_dt) - 1.0))
+        n = 1.0 if 1.0 > n else n
         sign = 1.0 if err > 0 else (-1.0 if err < 0 else (0.0 if err == 0 else err))
-        v_new = sign * min(n * a_dt, v_max)
-        v_new = min(max(v_new, v - a_dt), v + a_dt)
-        v_new = min(max(v_new, -v_max), v_max)
+        cap = n * a_dt
+        v_new = sign * (v_max if v_max < cap else cap)
+        lo, hi = v - a_dt, v + a_dt
+        v_new = lo if lo > v_new else v_new
+        v_new = hi if hi < v_new else v_new
+        v_new = -v_max if -v_max > v_new else v_new
+        v_new = v_max if v_max < v_new else v_new
         if abs(err) <= abs(v_new) * dt:
             v_new = err / dt
         q_out.append(q + v_new * dt)
         v_out.append(v_new)
-    return np.array(q_out), np.array(v_out)
+    return q_out, v_out
 
 
 def _synchronise(
@@ -283,10 +298,13 @@ def _synchronise(
     return q_ref + v_new * dt, v_new
 
 
-def _joint_reference_step_sync(
+def joint_reference_step_sync_floats(
     q_ref: list[float], v_ref: list[float], q_goal: list[float], v_max: float, a_max: float, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_synchronise` on floats (the same operations in the same order)."""
+) -> tuple[list[float], list[float]]:
+    """:func:`_synchronise` on lists of floats (the same operations in the same order), the
+    arm's per-step path, as :func:`joint_reference_step_floats` is for the per-joint reference."""
+    if not len(q_ref) == len(v_ref) == len(q_goal):
+        raise ValueError("q_ref, v_ref and q_goal must have the same length")
     a_dt = a_max * dt
     a_dt_dt = a_dt * dt
     errs, opts, tau = [], [], 0.0
@@ -314,7 +332,7 @@ def _joint_reference_step_sync(
             v_new = e / dt
         q_out.append(q + v_new * dt)
         v_out.append(v_new)
-    return np.array(q_out), np.array(v_out)
+    return q_out, v_out
 
 
 def approach_aim(
@@ -329,10 +347,8 @@ def approach_aim(
     p_ee = np.asarray(p_ee, dtype=float)
     p_box = np.asarray(p_box_future, dtype=float)
     d_xy = float(np.hypot(p_ee[0] - p_box[0], p_ee[1] - p_box[1]))
-    s = np.clip(
-        (d_xy - config.descend_radius) / (config.funnel_radius - config.descend_radius), 0.0, 1.0
-    )
-    top = p_box[2] + config.box_half_height
+    s = min(max((d_xy - config.descend_radius) / (config.funnel_radius - config.descend_radius), 0.0), 1.0)
+    top = float(p_box[2]) + config.box_half_height
     z = top - config.press_depth + s * (config.approach_height + config.press_depth)
     return np.array([p_box[0], p_box[1], z])
 
