@@ -32,7 +32,8 @@ def test_choice_rule_prefers_successes_then_a_plateau_then_early_grasps() -> Non
 def test_tune_runs_on_the_training_split_and_writes_grid_and_choice(small_data, tmp_path) -> None:
     d, _, _ = small_data
     out = tmp_path / "tune.json"
-    res = tune_grasp(d, out, episodes=1, alphas=(0.5,), betas=(0.05,), funnels=((0.012, 0.06), (0.025, 0.08)))
+    res = tune_grasp(d, out, episodes=1, alphas=(0.5,), betas=(0.05,), funnels=((0.012, 0.06), (0.025, 0.08)),
+                     smoothings=(0.0,))
     saved = json.loads(out.read_text())
     assert saved["choice"] == res["choice"] and len(saved["grid"]) == 2
     assert saved["config"]["split"] == "train" and saved["config"]["episodes_per_class"] == 1
@@ -40,6 +41,25 @@ def test_tune_runs_on_the_training_split_and_writes_grid_and_choice(small_data, 
     assert res["choice"] == {k: choose(res["grid"])[k] for k in res["choice"]}
     with pytest.raises(LadybotError, match="training split has"):
         tune_grasp(d, None, episodes=50)
+
+
+def test_a_grasp_past_the_joint_speed_limit_is_not_a_success(small_data, monkeypatch) -> None:
+    """The tuning counts a grasp whose joints exceeded 180 deg/s as over_speed, not success."""
+    import ladybot.experiments.tune as tune
+    from ladybot.sim.arm import JOINT_SPEED_LIMIT
+
+    d, _, _ = small_data
+    real = tune.rollout
+    speeds = iter([JOINT_SPEED_LIMIT + 0.5, JOINT_SPEED_LIMIT - 0.5])
+
+    def run(*args, **kwargs):
+        return {**real(*args, **kwargs), "outcome": "success", "max_joint_speed": next(speeds)}
+
+    monkeypatch.setattr(tune, "rollout", run)
+    res = tune_grasp(d, None, episodes=1, alphas=(0.5,), betas=(0.05,), funnels=((0.025, 0.08),), smoothings=(0.8,))
+    (row,) = res["grid"]
+    assert row["successes"] == 1
+    assert row["counts"] == {"linear": {"over_speed": 1}, "circular": {"success": 1}}
 
 
 def test_cli_tune_refuses_a_folder_without_data(tmp_path, capsys) -> None:

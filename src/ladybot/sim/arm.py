@@ -26,7 +26,7 @@ import pybullet as pb
 
 from ladybot.errors import LadybotError
 from ladybot.sim.checks import SceneFault
-from ladybot.sim.controller import joint_reference_step_floats
+from ladybot.sim.controller import joint_reference_step_floats, joint_reference_step_sync_floats
 from ladybot.sim.gripper import CUP_LINK, cup_urdf
 from ladybot.sim.ur5_ik import UR5Kinematics
 from ladybot.sim.world import DT
@@ -42,6 +42,12 @@ overshoots its cap by ~1e-4 rad/s."""
 REFERENCE_SPEED = 0.95 * JOINT_SPEED_LIMIT
 """Speed cap of the joint reference [rad/s], under the motors' cap so tracking lag can be
 made up without saturating."""
+SYNCHRONISED_REFERENCE = True
+"""The joint reference moves the joints in step (``joint_reference_step(synchronised=True)``),
+as a UR5's joint move does, so the cup keeps pointing down while the arm moves. With each
+joint at its own limit, wrist 1 (which must undo the shoulder's and elbow's pitch) saturated
+at 180 deg/s while they descended: the cup met the box tilted by 14-18 deg, and the seal
+breaks above 15 deg (measured in issue 10's failures; see the README's closed-loop section)."""
 POSITION_GAIN = 0.3
 VELOCITY_GAIN = 1.0
 """PyBullet position-motor gains (dimensionless)."""
@@ -101,6 +107,7 @@ class UR5Arm:
         text = ur5_with_cup_urdf(self._share)
         self.robot = load_ur5(client, self._share)
         self._seen: np.ndarray | None = None
+        self.synchronised = SYNCHRONISED_REFERENCE
         self._read_joints()
         try:
             kin = UR5Kinematics.from_urdf_string(text, CUP_LINK)
@@ -224,7 +231,8 @@ class UR5Arm:
         """Advance the joint reference one step and hand it to the position motors (one
         ``setJointMotorControlArray`` call; the motors' speed cap, which that call cannot set,
         was set per joint when the arm loaded and stays)."""
-        self._q_ref, self._v_ref = joint_reference_step_floats(
+        step = joint_reference_step_sync_floats if self.synchronised else joint_reference_step_floats
+        self._q_ref, self._v_ref = step(
             self._q_ref, self._v_ref, self._q_goal, REFERENCE_SPEED, JOINT_ACCEL_LIMIT, DT
         )
         pb.setJointMotorControlArray(

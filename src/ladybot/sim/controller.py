@@ -24,25 +24,33 @@ acceleration-limited joint reference the motors track, see ``ladybot.sim.arm``),
 decides how hard the arm is driven: a lead under the joints' braking distance
 (about 0.1 m at 180 deg/s and 40 rad/s^2) slows the arm down.
 
-``p_aim`` is the predicted future position ``p_d,k+L`` lifted to a hover height while the cup is
+``p_aim`` is the predicted future position ``p_d,k+L``, filtered over control steps
+(:func:`smooth_aim`, ``aim_smoothing``: a learned predictor's output jitters by about a
+centimetre from step to step at the high noise, and an aim that jumps keeps the cup out of the
+descent zone), lifted to a hover height while the cup is
 not yet above it (:func:`approach_aim`): the cup approaches from above and only descends to the
 box top once it is close horizontally, so it never sweeps into a box's side. The last
 ``slow_zone`` metres above the box are descended at ``descent_speed`` at most
 (:func:`descent_floor`), so the cup meets the box softly. Suction switches on when the scene's
 contact query finds the cup touching a box; then the cup lifts straight up.
 
-Chosen values and how: ``alpha = 0.5 s/m``, ``beta = 0.05 s`` (a 0.1 m lead),
-``descend_radius = 0.025 m``, ``funnel_radius = 0.08 m``: the output of
-``ladybot tune grasp --data <default 120-episode data set>`` (``ladybot.experiments.tune``;
-``benchmarks/results_tune_grasp.json`` holds its grid). It runs on the training split only, 16
-episodes per class, with the ground-truth predictor whose prediction carries N(0, 1 cm) per
-step, since model predictions jitter by about a centimetre. The grid is alpha {0.25, 0.5, 1.0}
-x beta {0.02, 0.05, 0.1} x funnel {(0.012, 0.06), (0.025, 0.08)}. The narrow funnel grasped
-9..24 of 32 at every (alpha, beta): the jittering aim keeps leaving a 12 mm descent zone, so
-the cup hovers past frame 399. With the wide funnel, 7 of the 9 points grasped 32/32; the two
-others are (1.0, 0.02) with 26 and (1.0, 0.1) with 31. The plateau tie-break
-(``ladybot.experiments.tune``) picks (0.5, 0.05), the tied point whose grid neighbours do best
-(30.4 of 32 on average). Its median grasp frame is 122, well before the frame-399 deadline.
+Chosen values and how: ``alpha = 0.25 s/m``, ``beta = 0.05 s`` (a 0.2 m lead),
+``descend_radius = 0.025 m``, ``funnel_radius = 0.08 m``, ``aim_smoothing = 0.9``: the output of
+``ladybot tune grasp --data <default 120-episode data set> --episodes 48``
+(``ladybot.experiments.tune``; ``benchmarks/results_tune_grasp.json`` holds its grid). It runs on
+the training split only, all 48 episodes per class, with the ground-truth predictor whose
+prediction carries N(0, 1 cm) per step, the low end of the quick bag model's measured
+step-to-step jitter at the high noise on training episodes (0.8 cm per axis on linear boxes,
+1.5-2.6 cm on circular ones; ``benchmarks/bench_grasp_rates.py --jitter``). A grasp counts only
+if every joint stayed within 180 deg/s. The grid is alpha {0.25, 0.5, 1.0} x beta {0.02, 0.05,
+0.1} x funnel {(0.012, 0.06), (0.025, 0.08)} x aim_smoothing {0, 0.5, 0.8, 0.9}. Without
+smoothing (the paper's raw per-step aim) the best point grasped 72 of 96: the jittering aim
+keeps leaving the descent zone and the cup hovers past frame 399. With smoothing 38 points
+grasped 96/96; the plateau tie-break (``ladybot.experiments.tune``) takes the earliest median
+grasp frame (162) among those whose grid neighbours all grasped 96/96 (tied with (0.5, 0.1),
+which the grid order breaks). The arm's synchronised joint reference (``ladybot.sim.arm``) is
+slower than the earlier per-joint one (wrist 1 no longer falls behind), so grasps come later
+than before (median frame 162 against 122).
 """
 
 from __future__ import annotations
@@ -76,9 +84,12 @@ class ControllerConfig:
     lift_frames: length of the lift in control steps (frames at 240 Hz).
     min_lookahead_frames, max_lookahead_frames: eq. 6 clamp, the trained range 1..150.
     dt: control period [s].
+    aim_smoothing: weight in [0, 1) of the previous step's aim in an exponential filter of the
+        predicted target position over control steps (:func:`smooth_aim`), reset when the
+        chosen box changes; 0 uses each step's prediction as it is (the paper's eq. 7).
     """
 
-    alpha: float = 0.5
+    alpha: float = 0.25
     beta: float = 0.05
     approach_height: float = 0.08
     descend_radius: float = 0.025
@@ -92,8 +103,11 @@ class ControllerConfig:
     min_lookahead_frames: int = 1
     max_lookahead_frames: int = 150
     dt: float = DT
+    aim_smoothing: float = 0.9
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.aim_smoothing) and 0.0 <= self.aim_smoothing < 1.0):
+            raise LadybotError(f"controller aim_smoothing must be in [0, 1), got {self.aim_smoothing}")
         if not (np.isfinite(self.alpha) and self.alpha > 0):
             raise LadybotError(f"controller alpha must be a positive s/m, got {self.alpha}")
         if not (np.isfinite(self.beta) and self.beta > 0):
@@ -150,6 +164,21 @@ def lookahead_time(
     return min(max(alpha * d, min_frames * dt), max_frames * dt)
 
 
+def smooth_aim(prev: np.ndarray | None, predicted: np.ndarray, smoothing: float) -> np.ndarray:
+    """Exponential filter of the predicted target position over control steps.
+
+    prev: (3,) the previous step's aim [m] (None at the first step, or after the chosen box
+    changed); predicted: (3,) this step's prediction [m]; smoothing in [0, 1). Returns (3,)
+    ``smoothing * prev + (1 - smoothing) * predicted``: per-step prediction noise of std s
+    leaves ``s * sqrt((1 - smoothing) / (1 + smoothing))``, at a lag of about
+    ``smoothing / (1 - smoothing)`` steps behind a target moving steadily.
+    """
+    predicted = np.asarray(predicted, dtype=float)
+    if prev is None or smoothing == 0.0:
+        return predicted.copy()
+    return smoothing * np.asarray(prev, dtype=float) + (1.0 - smoothing) * predicted
+
+
 def lookahead_frames(t_l: float, dt: float = DT) -> int:
     """Look-ahead time [s] -> whole frames (at least 1)."""
     return max(1, int(round(t_l / dt)))
@@ -173,6 +202,7 @@ def joint_reference_step(
     v_max: float,
     a_max: float,
     dt: float = DT,
+    synchronised: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Advance a speed- and acceleration-limited joint reference one step towards ``q_goal``.
 
@@ -181,12 +211,24 @@ def joint_reference_step(
     remaining distance (at most ``v_max``), changing speed by at most ``a_max * dt`` per
     step; a goal closer than one step at the new speed is reached exactly. Returns the new
     (q_ref, v_ref); ``|v_ref| <= v_max`` always.
+
+    ``synchronised``: the joints move in step, as a robot's joint move does (all start and
+    stop together): every joint's wanted speed is its remaining distance over the slowest
+    joint's time to go (``|err_j| / |v_j|``), so the wanted velocity points along
+    ``q_goal - q_ref``; the speed change is then scaled as one vector so that no joint changes
+    by more than ``a_max * dt``, and no joint moves towards its goal faster than the unsynchronised
+    step would (so every joint can still brake in time; while that binds, the joints leave step).
+    A combination of joints the goal keeps constant (for the UR5
+    with the cup pointing down, the cup's pitch ``q2 + q3 + q4``) then stays constant while
+    the reference moves. Without it each joint runs at its own limit, and the one with the
+    farthest to go (wrist 1, which must undo the shoulder's and elbow's pitch) lags behind.
     """
     q_ref = np.asarray(q_ref, dtype=float)
     v_ref = np.asarray(v_ref, dtype=float)
     q_goal = np.asarray(q_goal, dtype=float)
     if q_ref.ndim == 1 and q_ref.size <= 16:  # a handful of joints: plain floats, same IEEE ops
-        q_new, v_new = joint_reference_step_floats(q_ref.tolist(), v_ref.tolist(), q_goal.tolist(), v_max, a_max, dt)
+        step = joint_reference_step_sync_floats if synchronised else joint_reference_step_floats
+        q_new, v_new = step(q_ref.tolist(), v_ref.tolist(), q_goal.tolist(), v_max, a_max, dt)
         return np.array(q_new), np.array(v_new)
     err = q_goal - q_ref
     a_dt = a_max * dt
@@ -194,6 +236,8 @@ def joint_reference_step(
     # |err| = a_dt * dt * n (n + 1) / 2
     n = np.maximum(np.floor(0.5 * (np.sqrt(1.0 + 8.0 * np.abs(err) / (a_dt * dt)) - 1.0)), 1.0)
     v_want = np.sign(err) * np.minimum(n * a_dt, v_max)
+    if synchronised:
+        return _synchronise(q_ref, v_ref, err, v_want, v_max, a_dt, dt)
     v_new = np.clip(v_want, v_ref - a_dt, v_ref + a_dt)
     v_new = np.clip(v_new, -v_max, v_max)
     snap = np.abs(err) <= np.abs(v_new) * dt
@@ -229,6 +273,63 @@ def joint_reference_step_floats(
         v_new = v_max if v_max < v_new else v_new
         if abs(err) <= abs(v_new) * dt:
             v_new = err / dt
+        q_out.append(q + v_new * dt)
+        v_out.append(v_new)
+    return q_out, v_out
+
+
+def _synchronise(
+    q_ref: np.ndarray, v_ref: np.ndarray, err: np.ndarray, v_opt: np.ndarray, v_max: float, a_dt: float, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The synchronised step of :func:`joint_reference_step` from each joint's time-optimal
+    speed ``v_opt`` (J,) [rad/s] towards its remaining distance ``err`` (J,) [rad]."""
+    moving = err != 0
+    tau = float(np.max(np.abs(err[moving]) / np.abs(v_opt[moving]))) if moving.any() else 0.0
+    v_want = err / tau if tau > 0 else np.zeros_like(err)
+    dv = v_want - v_ref
+    big = float(np.max(np.abs(dv))) if dv.size else 0.0
+    v_new = v_ref + (dv if big <= a_dt else dv * (a_dt / big))
+    # never faster towards the goal than the joint's own limited step: it can still brake
+    v_own = np.clip(v_opt, v_ref - a_dt, v_ref + a_dt)
+    v_new = np.where(err > 0, np.minimum(v_new, v_own), np.where(err < 0, np.maximum(v_new, v_own), v_new))
+    v_new = np.clip(v_new, -v_max, v_max)
+    snap = np.abs(err) <= np.abs(v_new) * dt
+    v_new = np.where(snap, err / dt, v_new)
+    return q_ref + v_new * dt, v_new
+
+
+def joint_reference_step_sync_floats(
+    q_ref: list[float], v_ref: list[float], q_goal: list[float], v_max: float, a_max: float, dt: float
+) -> tuple[list[float], list[float]]:
+    """:func:`_synchronise` on lists of floats (the same operations in the same order), the
+    arm's per-step path, as :func:`joint_reference_step_floats` is for the per-joint reference."""
+    if not len(q_ref) == len(v_ref) == len(q_goal):
+        raise ValueError("q_ref, v_ref and q_goal must have the same length")
+    a_dt = a_max * dt
+    a_dt_dt = a_dt * dt
+    errs, opts, tau = [], [], 0.0
+    for q, g in zip(q_ref, q_goal, strict=True):
+        err = g - q
+        errs.append(err)
+        n = max(math.floor(0.5 * (math.sqrt(1.0 + 8.0 * abs(err) / a_dt_dt) - 1.0)), 1.0)
+        sign = 1.0 if err > 0 else (-1.0 if err < 0 else (0.0 if err == 0 else err))
+        opts.append(sign * min(n * a_dt, v_max))
+        if err != 0:
+            tau = max(tau, abs(err) / min(n * a_dt, v_max))
+    dvs = [(e / tau if tau > 0 else 0.0) - v for e, v in zip(errs, v_ref, strict=True)]
+    big = max((abs(d) for d in dvs), default=0.0)
+    scale = 1.0 if big <= a_dt else a_dt / big
+    q_out, v_out = [], []
+    for q, v, e, d, o in zip(q_ref, v_ref, errs, dvs, opts, strict=True):
+        v_new = v + (d if scale == 1.0 else d * scale)
+        own = min(max(o, v - a_dt), v + a_dt)
+        if e > 0:
+            v_new = min(v_new, own)
+        elif e < 0:
+            v_new = max(v_new, own)
+        v_new = min(max(v_new, -v_max), v_max)
+        if abs(e) <= abs(v_new) * dt:
+            v_new = e / dt
         q_out.append(q + v_new * dt)
         v_out.append(v_new)
     return q_out, v_out
