@@ -307,27 +307,40 @@ def joint_reference_step_sync_floats(
         raise ValueError("q_ref, v_ref and q_goal must have the same length")
     a_dt = a_max * dt
     a_dt_dt = a_dt * dt
+    floor, sqrt = math.floor, math.sqrt
+    # min/max written out as conditionals with Python's own rule (max(a, b) is b only if b > a,
+    # min(a, b) is b only if b < a), so the results, NaN included, are those of the min/max form
     errs, opts, tau = [], [], 0.0
-    for q, g in zip(q_ref, q_goal, strict=True):
+    for q, g in zip(q_ref, q_goal):
         err = g - q
         errs.append(err)
-        n = max(math.floor(0.5 * (math.sqrt(1.0 + 8.0 * abs(err) / a_dt_dt) - 1.0)), 1.0)
+        n = floor(0.5 * (sqrt(1.0 + 8.0 * abs(err) / a_dt_dt) - 1.0))
+        n = 1.0 if 1.0 > n else n
         sign = 1.0 if err > 0 else (-1.0 if err < 0 else (0.0 if err == 0 else err))
-        opts.append(sign * min(n * a_dt, v_max))
+        cap = n * a_dt
+        cap = v_max if v_max < cap else cap
+        opts.append(sign * cap)
         if err != 0:
-            tau = max(tau, abs(err) / min(n * a_dt, v_max))
-    dvs = [(e / tau if tau > 0 else 0.0) - v for e, v in zip(errs, v_ref, strict=True)]
-    big = max((abs(d) for d in dvs), default=0.0)
+            x = abs(err) / cap
+            tau = x if x > tau else tau
+    dvs = [(e / tau if tau > 0 else 0.0) - v for e, v in zip(errs, v_ref)]
+    big = abs(dvs[0]) if dvs else 0.0
+    for d in dvs:
+        a = abs(d)
+        big = a if a > big else big
     scale = 1.0 if big <= a_dt else a_dt / big
     q_out, v_out = [], []
-    for q, v, e, d, o in zip(q_ref, v_ref, errs, dvs, opts, strict=True):
+    for q, v, e, d, o in zip(q_ref, v_ref, errs, dvs, opts):
         v_new = v + (d if scale == 1.0 else d * scale)
-        own = min(max(o, v - a_dt), v + a_dt)
+        lo, hi = v - a_dt, v + a_dt
+        own = lo if lo > o else o
+        own = hi if hi < own else own
         if e > 0:
-            v_new = min(v_new, own)
+            v_new = own if own < v_new else v_new
         elif e < 0:
-            v_new = max(v_new, own)
-        v_new = min(max(v_new, -v_max), v_max)
+            v_new = own if own > v_new else v_new
+        v_new = -v_max if -v_max > v_new else v_new
+        v_new = v_max if v_max < v_new else v_new
         if abs(e) <= abs(v_new) * dt:
             v_new = e / dt
         q_out.append(q + v_new * dt)
