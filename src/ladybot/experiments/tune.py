@@ -1,4 +1,4 @@
-"""``ladybot tune grasp``: the controller's alpha, beta and descent funnel, chosen on training data.
+"""``ladybot tune grasp``: the controller's alpha, beta, descent funnel and aim smoothing, chosen on training data.
 
 The grid runs the closed loop (each episode through ``ladybot/GraspMovingBox-v0``) on episodes
 of the data folder's **training split only** (the
@@ -10,6 +10,10 @@ so the choice would only reward speed; a learned predictor's output jitters by a
 centimetre per step, which is what makes a narrow descent funnel or a long lead fail. Every
 grid point's counts are written with the choice.
 
+A grasp counts as a success only if every joint stayed within the UR5's 180 deg/s
+(``JOINT_SPEED_LIMIT``) over the episode: a hard touch-down shows as a one-frame spike of
+wrist 1's speed at contact, and such an episode is counted as ``over_speed``.
+
 Choice rule: the most successes over all tuned episodes; ties broken by the mean successes of
 the point's grid neighbours (one step in one parameter: a point inside a plateau, not on its
 edge, is the one that survives a predictor a little worse than the tuning one), then by the
@@ -17,8 +21,8 @@ smallest median grasp frame, then by the grid order. (This tie-break was set aft
 8-episode grid tied three points at 16/16, one of them on the grid's corner.)
 
 The committed defaults of :class:`~ladybot.sim.controller.ControllerConfig` equal the output of
-``ladybot tune grasp --data <the default 120-episode data set>``
-(``benchmarks/results_tune_grasp.json``).
+``ladybot tune grasp --data <the default 120-episode data set> --episodes 48`` (every training
+episode; ``benchmarks/results_tune_grasp.json``).
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from ladybot.envs.policy import ControllerPolicy, rollout
 from ladybot.envs.sequences import Sequence
 from ladybot.errors import LadybotError
 from ladybot.language.instructions import load_bags
+from ladybot.sim.arm import JOINT_SPEED_LIMIT, SYNCHRONISED_REFERENCE
 from ladybot.sim.controller import ControllerConfig
 from ladybot.sim.episode import GroundTruthPredictor
 
@@ -44,6 +49,10 @@ BETAS = (0.02, 0.05, 0.1)
 """eq. 7 gains tried [s]."""
 FUNNELS = ((0.012, 0.06), (0.025, 0.08))
 """(descend_radius, funnel_radius) pairs tried [m]."""
+SMOOTHINGS = (0.0, 0.5, 0.8, 0.9)
+"""aim_smoothing values tried (the exponential filter of the prediction over control steps)."""
+TUNED = ("alpha", "beta", "descend_radius", "funnel_radius", "aim_smoothing")
+"""The ControllerConfig fields the grid chooses."""
 
 
 class PerturbedGroundTruth:
@@ -108,6 +117,7 @@ def tune_grasp(
     alphas: tuple[float, ...] = ALPHAS,
     betas: tuple[float, ...] = BETAS,
     funnels: tuple[tuple[float, float], ...] = FUNNELS,
+    smoothings: tuple[float, ...] = SMOOTHINGS,
     noise: float = 0.01,
     seed: int = 0,
     progress: bool = False,
@@ -127,23 +137,27 @@ def tune_grasp(
     canonical = load_bags("tabletop").canonical
     env = make_grasp_env(base)  # the tuned parameters leave the lift (the env's success check) alone
     try:
-        points = itertools.product(enumerate(alphas), enumerate(betas), enumerate(funnels))
-        for order, ((ia, a), (ib, b), (jf, (dr, fr))) in enumerate(points):
-            cfg = replace(base, alpha=a, beta=b, descend_radius=dr, funnel_radius=fr)
+        points = itertools.product(enumerate(alphas), enumerate(betas), enumerate(funnels), enumerate(smoothings))
+        for order, ((ia, a), (ib, b), (jf, (dr, fr)), (js, sm)) in enumerate(points):
+            cfg = replace(base, alpha=a, beta=b, descend_radius=dr, funnel_radius=fr, aim_smoothing=sm)
             counts: dict[str, dict[str, int]] = {c: {} for c in TARGET_CLASSES}
             frames = []
             for j, (pos, target, cls, seq) in enumerate(seqs):
                 pred = PerturbedGroundTruth(pos, target, noise, np.random.default_rng([seed, j]))
                 r = rollout(env, ControllerPolicy(pred, cfg), options={"sequence": seq, "instruction": canonical[cls]})
-                counts[cls][r["outcome"]] = counts[cls].get(r["outcome"], 0) + 1
+                outcome = r["outcome"]
+                if outcome == "success" and r["max_joint_speed"] > JOINT_SPEED_LIMIT:
+                    outcome = "over_speed"  # grasped, but some joint went past 180 deg/s
+                counts[cls][outcome] = counts[cls].get(outcome, 0) + 1
                 if r["grasp_frame"] is not None:
                     frames.append(r["grasp_frame"])
             successes = sum(c.get("success", 0) for c in counts.values())
-            grid.append({"order": order, "index": [ia, ib, jf], "alpha": a, "beta": b, "descend_radius": dr, "funnel_radius": fr,
+            grid.append({"order": order, "index": [ia, ib, jf, js], "alpha": a, "beta": b, "descend_radius": dr,
+                         "funnel_radius": fr, "aim_smoothing": sm,
                          "successes": successes, "episodes": len(seqs), "counts": counts,
                          "grasp_frame_median": float(np.median(frames)) if frames else None})
             if progress:
-                print(f"alpha {a} beta {b} funnel ({dr}, {fr}): {successes}/{len(seqs)}", flush=True)
+                print(f"alpha {a} beta {b} funnel ({dr}, {fr}) smoothing {sm}: {successes}/{len(seqs)}", flush=True)
     finally:
         env.close()
     for r in grid:
@@ -151,10 +165,13 @@ def tune_grasp(
     best = choose(grid)
     res = {
         "grid": grid,
-        "choice": {k: best[k] for k in ("alpha", "beta", "descend_radius", "funnel_radius")},
+        "choice": {k: best[k] for k in TUNED},
         "config": {"data": str(data_dir), "data_hash": meta["hash"], "split": "train",
                    "episodes_per_class": episodes, "mode": "gt+prediction noise", "prediction_noise_m": noise,
                    "seed": seed, "base_controller": asdict(base),
+                   "arm_reference": "synchronised" if SYNCHRONISED_REFERENCE else "per joint",
+                   "success": "target held after the lift with every joint within JOINT_SPEED_LIMIT "
+                              f"({JOINT_SPEED_LIMIT:.4f} rad/s) over the episode (else over_speed)",
                    "rule": "most successes, then mean successes of the grid neighbours, then smallest "
                            "median grasp frame, then grid order"},
     }
