@@ -16,6 +16,9 @@ Guards (so that the held-out sets stay held out):
   weaker evidence than the others: a reader should weigh it so.
 
     PYTHONPATH=src python benchmarks/grounding_vocab.py > src/ladybot/language/grounding_vocab.tsv
+
+The shipped file was written while test v2 was the test set (test v2 is now val, lang2 session);
+re-run today, the guard would keep test v3's new words out instead and draw other rows.
 """
 
 from __future__ import annotations
