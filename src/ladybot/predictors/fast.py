@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from ladybot.errors import LadybotError
+from ladybot.model.ladynet import ModelSpec
 
 DTYPE = np.float32
 """Precision of the folded weights and of the products."""
@@ -71,7 +72,29 @@ def fold_first_layer(
     return np.concatenate([a_rel, wx[:, p : p + 1]], axis=1), -(wx @ mean)
 
 
-class FastMLP:
+class PrimedFirstLayer:
+    """The instruction's share of a folded first layer: ``c = w_emb @ embedding + c0`` (float64
+    ``w_emb (H, E)``, ``c0 (H,)``, set by the subclass), computed once per instruction."""
+
+    spec: ModelSpec
+    w_emb: np.ndarray
+    c0: np.ndarray
+    c: np.ndarray | None
+    primes: int
+
+    def prime(self, embedding: np.ndarray | None) -> None:
+        """Fold one instruction embedding ``(E,)`` into the first layer's bias (once per instruction)."""
+        if self.spec.embed_dim:
+            if embedding is None:
+                raise LadybotError("this model was trained with language: an embedding is required")
+            e = np.asarray(embedding, np.float64).reshape(-1)
+            if e.size != self.spec.embed_dim:
+                raise LadybotError(f"embedding has {e.size} values, the run takes {self.spec.embed_dim}")
+            self.c = (self.w_emb @ e + self.c0).astype(DTYPE)
+        self.primes += 1
+
+
+class FastMLP(PrimedFirstLayer):
     """A trained :class:`~ladybot.model.ladynet.LaDyNetMLP` folded for batch-1 numpy inference.
 
     ``model``: the torch module (``arch = "mlp"``, two or more hidden layers); ``n_slots``: boxes in
@@ -111,17 +134,6 @@ class FastMLP:
         self._r = self._x[:p].reshape(self.n_slots, spec.window, spec.frame_dim)
         self.c: np.ndarray | None = None if spec.embed_dim else self.c0.astype(DTYPE)
         self.primes = 0  # how many times an instruction was folded in
-
-    def prime(self, embedding: np.ndarray | None) -> None:
-        """Fold one instruction embedding ``(E,)`` into the first layer's bias (once per instruction)."""
-        if self.spec.embed_dim:
-            if embedding is None:
-                raise LadybotError("this model was trained with language: an embedding is required")
-            e = np.asarray(embedding, np.float64).reshape(-1)
-            if e.size != self.spec.embed_dim:
-                raise LadybotError(f"embedding has {e.size} values, the run takes {self.spec.embed_dim}")
-            self.c = (self.w_emb @ e + self.c0).astype(DTYPE)
-        self.primes += 1
 
     def hidden_state(self, observed: np.ndarray, lookahead_s: float) -> np.ndarray:
         """The last hidden layer ``(H,)`` (float32) for ``observed: (N, W+1, D)`` m, ``lookahead_s`` s."""

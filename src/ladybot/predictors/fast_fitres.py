@@ -34,10 +34,10 @@ import torch
 
 from ladybot.errors import LadybotError
 from ladybot.model.fitres import FPS, RSS_FLOOR
-from ladybot.predictors.fast import DTYPE, f64, fold_first_layer, softmax_argmax
+from ladybot.predictors.fast import DTYPE, PrimedFirstLayer, f64, fold_first_layer, softmax_argmax
 
 
-class FastFitRes:
+class FastFitRes(PrimedFirstLayer):
     """A trained ``fitres`` network folded for batch-1 numpy inference (the :class:`FastMLP`
     interface: :meth:`prime` once per instruction, then :meth:`predict` per step; one input
     buffer per instance, not for concurrent use)."""
@@ -99,17 +99,6 @@ class FastFitRes:
         self._rows = np.arange(n)
         self.c: np.ndarray | None = None if spec.embed_dim else self.c0.astype(DTYPE)
         self.primes = 0
-
-    def prime(self, embedding: np.ndarray | None) -> None:
-        """Fold one instruction embedding ``(E,)`` into the first layer's bias (once per instruction)."""
-        if self.spec.embed_dim:
-            if embedding is None:
-                raise LadybotError("this model was trained with language: an embedding is required")
-            e = np.asarray(embedding, np.float64).reshape(-1)
-            if e.size != self.spec.embed_dim:
-                raise LadybotError(f"embedding has {e.size} values, the run takes {self.spec.embed_dim}")
-            self.c = (self.w_emb @ e + self.c0).astype(DTYPE)
-        self.primes += 1
 
     def _fits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """On the relative window in the buffer: per slot mean and line slope ``(N, 2, 3)`` [m,
