@@ -1,6 +1,7 @@
 from hypothesis import given
 from hypothesis import strategies as st
 
+from ladybot.language import typos
 from ladybot.language.typos import correct_text, correct_word, osa_distance, vocabulary
 
 VOCAB = vocabulary(["Pick the box moving in a straight line", "Take the circling box", "Grab the still box",
@@ -20,7 +21,8 @@ def test_osa_is_symmetric_and_zero_only_for_equal_words(a, b):
     assert d == osa_distance(b, a, limit=20) and (d == 0) == (a == b)
 
 
-def test_unknown_words_are_read_as_the_nearest_training_word():
+def test_unknown_words_are_read_as_the_nearest_training_word(monkeypatch):
+    monkeypatch.setattr(typos, "REAL_WORD_ZIPF", None)  # the edit rule alone (the guard: below)
     assert correct_word("striaght", VOCAB) == "straight"
     assert correct_word("stationery", VOCAB) == "stationary"
     assert correct_word("stil", VOCAB, min_len_1=4) == "still" and correct_word("stil", VOCAB) is None  # 4 letters
@@ -35,3 +37,15 @@ def test_unknown_words_are_read_as_the_nearest_training_word():
 
 def test_without_a_vocabulary_nothing_changes():
     assert correct_text("Pick the box movng", {}) == ("Pick the box movng", [])
+
+
+def test_a_real_english_word_is_never_corrected(monkeypatch):
+    """lang3: "swaying" is a real word (Zipf 3.1), not a typo of the training word "staying"."""
+    vocab = vocabulary(["the box staying still", "go straight"])
+    monkeypatch.setattr(typos, "REAL_WORD_ZIPF", None)
+    assert correct_word("swaying", vocab) == "staying"  # lang2's error on test v3
+    monkeypatch.setattr(typos, "REAL_WORD_ZIPF", 2.5)
+    assert correct_word("swaying", vocab) is None
+    assert correct_word("stayng", vocab) == "staying" and correct_word("straigth", vocab) == "straight"  # Zipf 0
+    assert correct_text("Take the box that is swaying", vocab) == ("Take the box that is swaying", [])
+    assert typos.zipf("swaying") > 2.5 > typos.zipf("stayng")

@@ -5,7 +5,11 @@ An edit is an insertion, deletion, substitution or swap of two adjacent letters 
 alignment, the restricted Damerau-Levenshtein distance): "striaght" -> "straight" (a swap),
 "cirlce" -> "circle", "stationery" -> "stationary". Short words are never changed (too many
 real words are one edit apart), and a word with no training word close enough stays as it is.
-The word-length limits were chosen on the validation sentences (``benchmarks/bench_grounding.py``).
+A real English word is never "corrected" either ("swaying" is not a typo of "staying"): a word
+whose Zipf frequency in English (``wordfreq``, offline data shipped in the package; 3 = once per
+million words) is at least :data:`REAL_WORD_ZIPF` is kept as written.
+The word-length limits and the Zipf threshold were chosen on the validation sentences
+(``benchmarks/bench_grounding.py``).
 """
 
 from __future__ import annotations
@@ -20,6 +24,16 @@ MIN_LEN_1 = 5
 with MPNet against 0.995 for 4, which also "corrects" four-letter words into other ones)."""
 MIN_LEN_2 = 8
 """Words of at least this many letters may be corrected by two edits (val: ties with never)."""
+REAL_WORD_ZIPF: float | None = None
+"""A word at least this frequent in English (Zipf scale, ``wordfreq``) is a real word and is never
+corrected; None: no guard. Chosen on val (``bench_grounding.py --grid lang3``)."""
+
+
+def zipf(word: str) -> float:
+    """Zipf frequency of ``word`` in English (log10 of occurrences per billion words; 0: unseen)."""
+    from wordfreq import zipf_frequency  # offline: the frequency lists ship inside the package
+
+    return float(zipf_frequency(word, "en"))
 
 
 def osa_distance(a: str, b: str, limit: int = 2) -> int:
@@ -58,11 +72,14 @@ def max_edits(word: str, min_len_1: int | None = None, min_len_2: int | None = N
 
 def correct_word(word: str, vocab: dict[str, int], min_len_1: int | None = None, min_len_2: int | None = None) -> str | None:
     """The training word nearest ``word`` (lower case) within its edit budget, the most frequent
-    on ties (then alphabetical); None when ``word`` is a training word or none is close enough."""
+    on ties (then alphabetical); None when ``word`` is a training word, a real English word
+    (:data:`REAL_WORD_ZIPF`) or none is close enough."""
     w = word.lower()
     k = max_edits(w, min_len_1, min_len_2)
     if w in vocab or k == 0:
         return None
+    if REAL_WORD_ZIPF is not None and zipf(w) >= REAL_WORD_ZIPF:
+        return None  # a real word, not a typo
     best: tuple[int, int, str] | None = None
     for v, n in vocab.items():
         if len(v) < (MIN_LEN_1 if min_len_1 is None else min_len_1):
