@@ -15,8 +15,9 @@ The grounder works on sentence embeddings only (the grounded variant: MPNet), on
    ``without``, ``no``, ...) is found, the words after it (the scope) are classified alone and
    negated among the three boxes (linear <-> circular, moving -> rest, rest -> "moving", i.e.
    ambiguous); when the scope names no motion, the words before the cue decide;
-3. refusal: ``moving`` and ``none`` are refused, and so is any decision whose probability is
-   below ``threshold``, chosen on the validation set (:func:`calibrate_threshold`).
+3. refusal: ``moving`` and ``none`` are refused, and so is any decision whose open-set score
+   (``score``: by default the decided label's probability, :data:`SCORES`) is below
+   ``threshold``, chosen on the validation set (:func:`calibrate_threshold`).
 
 Methods compared on the validation set (``benchmarks/bench_grounding.py``): ``prototype``
 (cosine to each class's mean training embedding, refuse below a similarity threshold, no
@@ -54,6 +55,10 @@ CLASSES = (*BOX_CLASSES, NONE)
 LABELS = (*BOX_CLASSES, "moving", NONE)
 """The classifier's internal labels."""
 METHODS = ("prototype", "classifier", "negation-rule", "phrase")
+SCORES = ("confidence", "margin", "maxlogit")
+"""Open-set scores the refusal threshold may be put on (classifier methods): the decided label's
+softmax probability, its margin over the next label's probability, or its raw logit (the
+max-logit score, which the softmax's normalisation does not squash); compared on val."""
 KINDS = ("canonical", "plain", "negation", "phrase", "unrelated", "unknown", "ambiguous", "moving", "paper")
 SETS = ("train", "val", "test")
 VOCAB_FILE = "grounding_vocab.tsv"
@@ -189,6 +194,12 @@ class Grounding:
         return self.cls is None
 
 
+def _softmax(z: np.ndarray) -> np.ndarray:
+    """Softmax over the last axis of ``z (..., L)``."""
+    e = np.exp(z - z.max(axis=-1, keepdims=True))
+    return e / e.sum(axis=-1, keepdims=True)
+
+
 def _fit_softmax(x: np.ndarray, y: np.ndarray, n_labels: int, l2: float) -> tuple[np.ndarray, np.ndarray]:
     """Multinomial logistic regression ``(N, E), (N,)`` -> ``W (L, E), b (L,)`` (L-BFGS, float64,
     deterministic); ``l2`` is the weight-decay coefficient on ``W``, class-balanced loss."""
@@ -223,16 +234,26 @@ class Grounder:
     l2: float = 0.0
     info: dict = field(default_factory=dict)
     vocab: dict = field(default_factory=dict)  # training word counts; empty: no typo correction
+    score: str = "confidence"  # the open-set score the threshold is on (SCORES)
     encoder: object = field(default=None, repr=False, compare=False)  # set when loaded for a run; not saved
+
+    def logits(self, emb: np.ndarray) -> np.ndarray:
+        """``(N, E)`` -> ``(N, L)`` label logits (``prototype``: cosine similarities)."""
+        return np.asarray(emb, np.float64) @ self.weight.T + self.bias
 
     def probs(self, emb: np.ndarray) -> np.ndarray:
         """``(N, E)`` -> ``(N, L)`` label probabilities (``prototype``: cosine similarities)."""
-        z = np.asarray(emb, np.float64) @ self.weight.T + self.bias
-        if self.method == "prototype":
-            return z
-        z = z - z.max(axis=1, keepdims=True)
-        e = np.exp(z)
-        return e / e.sum(axis=1, keepdims=True)
+        z = self.logits(emb)
+        return z if self.method == "prototype" else _softmax(z)
+
+    def _score(self, z: np.ndarray, label: int) -> float:
+        """The open-set score (``self.score``) of deciding ``label`` from logits ``z (L,)``."""
+        if self.score == "maxlogit":
+            return float(z[label])
+        p = _softmax(z)
+        if self.score == "margin":
+            return float(p[label] - np.delete(p, label).max())
+        return float(p[label])
 
     def ground(self, texts: Sequence[str], embed: Embed) -> list[Grounding]:
         """Ground each text; ``embed`` is the (cached) encoder's ``encode``. With a vocabulary,
@@ -260,49 +281,50 @@ class Grounder:
         splits = [split_negation(t) if self.method in ("negation-rule", "phrase") else None for t in texts]
         tails = [motion_phrase(t) if self.method == "phrase" and s is None else None for t, s in zip(texts, splits)]
         parts = list(dict.fromkeys([*texts, *(p for s in splits if s for p in s if p), *(t for t in tails if t)]))
-        p = dict(zip(parts, self.probs(embed(parts)))) if parts else {}
+        z = dict(zip(parts, self.logits(embed(parts)))) if parts else {}
         out = []
         for t, s, tail in zip(texts, splits, tails):
-            g = self._decide(t, p[t], None if s is None else (p.get(s[0]), p.get(s[1])))
+            g = self._decide(t, z[t], None if s is None else (z.get(s[0]), z.get(s[1])))
             if g.refused and tail is not None:  # the motion phrase alone ("... that whirls around")
-                label, conf = self._read(p[tail])
-                if label in BOX_CLASSES and conf >= max(PHRASE_MIN, self.threshold):
+                label, prob, conf = self._read(z[tail])
+                if label in BOX_CLASSES and prob >= PHRASE_MIN and conf >= self.threshold:
                     g = Grounding(t, label, conf, f"motion phrase {tail!r} ({label})")
             out.append(g)
         return out
 
-    @staticmethod
-    def _read(p: np.ndarray) -> tuple[str, float]:
-        """Label and probability of one part, a box class winning over a generic ``moving``
-        when it is at least ``QUALIFIED_RATIO`` as likely."""
-        label = LABELS[int(np.argmax(p))]
-        if label == "moving":
+    def _read(self, z: np.ndarray) -> tuple[str, float, float]:
+        """Label, probability and open-set score of one part (logits ``z (L,)``), a box class
+        winning over a generic ``moving`` when it is at least ``QUALIFIED_RATIO`` as likely."""
+        p = _softmax(z)
+        i = int(np.argmax(p))
+        if LABELS[i] == "moving":
             b = int(np.argmax(p[: len(BOX_CLASSES)]))
             if p[b] >= QUALIFIED_RATIO * p[LABELS.index("moving")]:
-                return BOX_CLASSES[b], float(p[b])
-        return label, float(p.max())
+                i = b
+        return LABELS[i], float(p[i]), self._score(z, i)
 
     def _decide(self, text: str, whole: np.ndarray, neg: tuple[np.ndarray | None, np.ndarray | None] | None) -> Grounding:
-        (label, conf), how = self._read(whole), "whole sentence"
+        (label, _, conf), how = self._read(whole), "whole sentence"
         if neg is not None:
             head, scope = neg
-            s_label = LABELS[int(np.argmax(scope))] if scope is not None else NONE
+            s_top = int(np.argmax(scope)) if scope is not None else LABELS.index(NONE)
+            s_label = LABELS[s_top]
             negated = NEGATE[s_label]
             if negated in BOX_CLASSES:
-                label, conf, how = negated, float(scope.max()), f"negation of {s_label}"
+                label, conf, how = negated, self._score(scope, s_top), f"negation of {s_label}"
             else:
-                h_label, h_conf = self._read(head) if head is not None else (NONE, 0.0)
+                h_label, _, h_conf = self._read(head) if head is not None else (NONE, 0.0, 0.0)
                 if h_label in BOX_CLASSES:
                     label, conf, how = h_label, h_conf, f"words before the negation ({h_label})"
                 else:
                     label, how = (negated if negated == "moving" else h_label), f"negation of {s_label}"
-                    conf = float(scope.max()) if scope is not None else 0.0
+                    conf = self._score(scope, s_top) if scope is not None else 0.0
         if label == "moving":
             return Grounding(text, None, conf, "ambiguous: it fits both moving boxes (" + how + ")")
         if label == NONE:
             return Grounding(text, None, conf, "it names no box by a motion this robot knows (" + how + ")")
         if conf < self.threshold:
-            return Grounding(text, None, conf, f"unsure: confidence {conf:.2f} for {label} is below the "
+            return Grounding(text, None, conf, f"unsure: {self.score} {conf:.2f} for {label} is below the "
                                                f"validated threshold {self.threshold:.2f}")
         return Grounding(text, label, conf, how)
 
@@ -311,6 +333,8 @@ class Grounder:
              "threshold": self.threshold, "l2": self.l2, "info": self.info}
         if self.vocab:
             d["vocab"] = dict(sorted(self.vocab.items()))
+        if self.score != "confidence":
+            d["score"] = self.score
         return d
 
     @classmethod
@@ -318,16 +342,20 @@ class Grounder:
         try:
             return cls(d["method"], np.asarray(d["weight"], np.float64), np.asarray(d["bias"], np.float64),
                        float(d["threshold"]), float(d.get("l2", 0.0)), dict(d.get("info", {})),
-                       {str(k): int(v) for k, v in d.get("vocab", {}).items()})
+                       {str(k): int(v) for k, v in d.get("vocab", {}).items()}, str(d.get("score", "confidence")))
         except (KeyError, TypeError, ValueError) as e:
             raise LadybotError(f"malformed grounder ({e})") from None
 
 
 def fit_grounder(train: Sequence[Sentence], embed: Embed, method: str = "negation-rule", l2: float = 1e-3,
-                 typos: bool = False) -> Grounder:
+                 typos: bool = False, score: str = "confidence") -> Grounder:
     """Fit a grounder (threshold 0) on training sentences; see the module docstring. ``typos``:
-    keep the training vocabulary and correct unknown words before grounding."""
+    keep the training vocabulary and correct unknown words before grounding; ``score``: the
+    open-set score the threshold is on (:data:`SCORES`)."""
+    if score not in SCORES:
+        raise LadybotError(f"unknown open-set score {score!r} (choose from {', '.join(SCORES)})")
     g = _fit(train, embed, method, l2)
+    g.score = score
     if typos:
         g.vocab = vocabulary(s.text for s in train)
     return g
@@ -384,7 +412,8 @@ def calibrate_threshold(grounder: Grounder, val: Sequence[Sentence], embed: Embe
     texts = [s.text for s in val]
     gs = at(-np.inf)
     conf = np.array([g.confidence for g in gs])
-    cands = np.unique(np.concatenate([[-np.inf if grounder.method == "prototype" else 0.0], conf]))
+    lowest = 0.0 if grounder.method != "prototype" and grounder.score == "confidence" else -np.inf
+    cands = np.unique(np.concatenate([[lowest], conf]))
     best, best_score = cands[0], -1.0
     valid = np.array([s.cls != NONE for s in val])
     for t in cands:
