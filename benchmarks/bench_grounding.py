@@ -6,6 +6,8 @@ validation set (at most 1 % of valid sentences refused by it), report validation
 class, on negations, the share of ``none`` refused and of valid sentences refused.
 
     PYTHONPATH=src python benchmarks/bench_grounding.py [--out benchmarks/results_grounding.json]
+    PYTHONPATH=src python benchmarks/bench_grounding.py --grid lang3 --stage rows \
+        --out benchmarks/results_grounding_lang3.json    # then --stage scores --shapes 1 --zipf Z
 """
 
 from __future__ import annotations
@@ -32,12 +34,17 @@ TYPO_LIMITS = (None, (4, 8), (5, 8), (4, 99))
 :mod:`ladybot.language.typos` (99: never two edits)."""
 
 
-def bare_verb_texts() -> set[str]:
-    """The training rows of grounding.tsv's bare-verb block (lang2), to fit without them."""
+ZIPF_LIMITS = (None, 2.5, 3.0, 3.5, 4.0)
+"""Grid ``lang3``: the typo corrector's real-word guard (``typos.REAL_WORD_ZIPF``; None: off)."""
+
+
+def block_texts(comment: str = "# bare verbs") -> set[str]:
+    """The rows of grounding.tsv's block under the comment starting with ``comment`` (the bare-verb
+    block of lang2, the shape block or the val probes of lang3), to fit or score without them."""
     from importlib import resources
 
     raw = resources.files("ladybot").joinpath("language/grounding.tsv").read_text("utf-8").splitlines()
-    start = next(i for i, line in enumerate(raw) if line.startswith("# bare verbs"))
+    start = next(i for i, line in enumerate(raw) if line.startswith(comment))
     out = set()
     for line in raw[start + 1:]:
         if line.startswith("#") and out:
@@ -51,14 +58,23 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="benchmarks/results_grounding.json")
     ap.add_argument("--encoders", nargs="+", default=list(ENCODER_NAMES))
-    ap.add_argument("--grid", choices=("encoders", "improvements"), default="encoders",
+    ap.add_argument("--stage", choices=("rows", "scores"), default="rows",
+                    help="grid lang3: rows = shape rows x real-word guard (confidence score); scores = "
+                         "the open-set scores with --shapes / --zipf fixed")
+    ap.add_argument("--shapes", type=int, default=1)
+    ap.add_argument("--zipf", type=float, default=None)
+    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3"), default="encoders",
                     help="encoders: encoder x method x L2 on the earlier training set (no bare verbs, no "
-                         "typo tolerance); improvements: method phrase, encoder x bare verbs x typo limits x L2")
+                         "typo tolerance); improvements: method phrase, encoder x bare verbs x typo limits x L2; "
+                         "lang3: the shipped grounder x shape rows x real-word guard x open-set score")
     a = ap.parse_args()
     torch.set_num_threads(1)
     sents = load_sentences()
     val = [s for s in sents if s.set == "val"]
-    bare = bare_verb_texts()
+    bare = block_texts()
+    if a.grid == "lang3":
+        lang3(a, sents, val)
+        return
     rows = []
     default_min = grounding.PHRASE_MIN
     encoders = {n: make_encoder(n) for n in a.encoders}
@@ -86,6 +102,44 @@ def main() -> None:
             f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")))
     with open(a.out, "w") as f:
         json.dump({"set": "val", "grid": a.grid, "n_val": len(val), "rows": rows}, f, indent=2)
+
+
+def lang3(a, sents, val) -> None:
+    """Grid ``lang3`` (MPNet, method phrase, L2 1e-5, bare verbs, typo limits 5 / 8): with or
+    without the shape rows, the real-word guard's Zipf threshold, the open-set score; the
+    threshold is chosen on val for each row as always. Appends to ``--out`` when it exists."""
+    import os
+
+    from ladybot.tasks.grounded import GROUNDING_L2, GROUNDING_METHOD
+
+    enc = make_encoder(a.encoders[0] if a.encoders != list(ENCODER_NAMES) else "mpnet")
+    shape = block_texts("# shapes, sizes and colours")
+    probes = block_texts("# val probes (lang3")
+    options = ([(sh, z, "confidence") for sh in (False, True) for z in ZIPF_LIMITS] if a.stage == "rows"
+               else [(bool(a.shapes), a.zipf, sc) for sc in grounding.SCORES])
+    rows = []
+    fitted = {}
+    for shapes, zipf, score in options:
+        typos.REAL_WORD_ZIPF = zipf  # read at grounding time
+        train = [s for s in sents if s.set == "train" and (shapes or s.text not in shape)]
+        t0 = time.perf_counter()
+        if shapes not in fitted:
+            fitted[shapes] = fit_grounder(train, enc.encode, GROUNDING_METHOD, GROUNDING_L2, typos=True)
+        g = fitted[shapes]
+        g.score = score
+        g.threshold = calibrate_threshold(g, val, enc.encode)
+        gs = g.ground([s.text for s in val], enc.encode)
+        m = grounding_metrics(gs, val)
+        pr = [(d, s) for d, s in zip(gs, val) if s.text in probes]
+        m["probes"] = grounding_metrics([d for d, _ in pr], [s for _, s in pr])["overall"]
+        rows.append({"encoder": enc.name, "shape_rows": shapes, "real_word_zipf": zipf, "score": score,
+                     "n_train": len(train), "threshold": g.threshold, **m, "fit_s": time.perf_counter() - t0})
+        print(f"shapes={shapes!s:5s} zipf={zipf!s:4s} score={score:10s} thr={g.threshold:7.3f} " + " ".join(
+            f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused",
+                                        "probes", "overall")), flush=True)
+    old = json.load(open(a.out))["rows"] if os.path.exists(a.out) else []
+    with open(a.out, "w") as f:
+        json.dump({"set": "val", "grid": "lang3", "n_val": len(val), "rows": old + rows}, f, indent=2)
 
 
 if __name__ == "__main__":

@@ -185,6 +185,46 @@ def test_threshold_refuses_unsure_decisions_and_round_trips(tmp_path):
         load_grounder(tmp_path / "bad.json")
 
 
+def test_open_set_scores_are_the_probability_its_margin_or_the_logit(tmp_path):
+    text = ["go in a straight line"]
+    z = fit_grounder(TRAIN, _keyword_embed, "negation-rule", 1e-4).logits(_keyword_embed(text))[0]
+    p = np.exp(z - z.max()) / np.exp(z - z.max()).sum()
+    i = int(np.argmax(p))
+    want = {"confidence": p[i], "margin": p[i] - np.sort(p)[-2], "maxlogit": z[i]}
+    for score, value in want.items():
+        g = fit_grounder(TRAIN, _keyword_embed, "negation-rule", 1e-4, score=score)
+        (d,) = g.ground(text, _keyword_embed)
+        assert d.cls == "linear" and d.confidence == pytest.approx(value)
+        save_grounder(tmp_path / "g.json", g)
+        assert load_grounder(tmp_path / "g.json").score == score
+    assert 0 < want["margin"] < want["confidence"]
+    with pytest.raises(LadybotError, match="open-set score"):
+        fit_grounder(TRAIN, _keyword_embed, "negation-rule", 1e-4, score="energy")
+
+
+def test_the_shape_rows_are_training_none_rows_that_copy_no_held_out_wording():
+    """lang3: a shape, size or colour is not a motion; the rows share no word trigram with val or test."""
+    from importlib import resources
+
+    raw = resources.files("ladybot").joinpath("language/grounding.tsv").read_text("utf-8").splitlines()
+    start = next(i for i, line in enumerate(raw) if line.startswith("# shapes, sizes and colours"))
+    block = []
+    for line in raw[start + 1:]:
+        if line.startswith("#") and block:
+            break
+        if line.strip() and not line.startswith("#"):
+            block.append(line.split("\t"))
+    assert len(block) >= 40 and all(r[:3] == ["train", "none", "unknown"] for r in block)
+    assert any("round" in r[3].split() for r in block)
+
+    def trigrams(t):
+        w = normalise(t).split()
+        return {tuple(w[i:i + 3]) for i in range(len(w) - 2)}
+
+    held = set().union(*(trigrams(s.text) for s in load_sentences() if s.set in ("val", "test")))
+    assert not [r[3] for r in block if trigrams(r[3]) & held]
+
+
 def test_calibration_keeps_valid_refusals_within_the_budget():
     g = fit_grounder(TRAIN, _keyword_embed, "negation-rule", 1e-4)
     val = [Sentence("val", c, "plain", t) for c, t in [
