@@ -25,6 +25,7 @@ import numpy as np
 
 from ladybot.errors import LadybotError
 from ladybot.evaluation.metrics import score
+from ladybot.language import typos
 from ladybot.language.grounding import (
     BOX_CLASSES,
     NONE,
@@ -51,7 +52,10 @@ would otherwise see only; the paper's variants train at 1 cm as the paper does."
 GROUNDING_METHOD = "phrase"
 GROUNDING_L2 = 1e-5
 GROUNDING_TYPOS = True
-"""Method, L2 weight and typo tolerance chosen on the validation sentences
+GROUNDING_SCORE = "margin"
+"""Method, L2 weight, typo tolerance and open-set score (lang3: the margin of the decided label's
+probability over the next one, against the plain probability and the max-logit) chosen on the
+validation sentences
 (``benchmarks/bench_grounding.py``, ``benchmarks/results_grounding*.json``); the encoder is
 ``LanguageConfig.grounding_encoder``."""
 
@@ -72,9 +76,11 @@ def fit_run_grounder(encoder, sentences: Sequence[Sentence] | None = None) -> Gr
     sents = load_sentences() if sentences is None else list(sentences)
     train = [s for s in sents if s.set == "train"]
     val = [s for s in sents if s.set == "val"]
-    g = fit_grounder(train, encoder.encode, GROUNDING_METHOD, GROUNDING_L2, typos=GROUNDING_TYPOS)
+    g = fit_grounder(train, encoder.encode, GROUNDING_METHOD, GROUNDING_L2, typos=GROUNDING_TYPOS,
+                     score=GROUNDING_SCORE)
     g.threshold = calibrate_threshold(g, val, encoder.encode)
     g.info = {"encoder": encoder.key, "encoder_name": encoder.name, "train_sentences": len(train),
+              "real_word_zipf": typos.REAL_WORD_ZIPF if GROUNDING_TYPOS else None,
               "val_sentences": len(val), "val": grounding_metrics(g.ground([s.text for s in val], encoder.encode), val)}
     g.encoder = encoder
     return g
@@ -100,7 +106,8 @@ def prepare_run(run_dir: str | Path, encoder, language=None) -> dict:
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     save_grounder(run_dir / GROUNDER_FILE, g)
-    return {"method": g.method, "l2": g.l2, "typos": bool(g.vocab), "encoder": g.info["encoder"], "file": GROUNDER_FILE}
+    return {"method": g.method, "l2": g.l2, "typos": bool(g.vocab), "score": g.score, "encoder": g.info["encoder"],
+            "file": GROUNDER_FILE}
 
 
 def run_grounder(run_dir: str | Path, config: dict, encoder=None):
