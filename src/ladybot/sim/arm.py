@@ -107,6 +107,8 @@ class UR5Arm:
         text = ur5_with_cup_urdf(self._share)
         self.robot = load_ur5(client, self._share)
         self._seen: np.ndarray | None = None
+        self._goal_target: tuple[float, float, float] | None = None  # the cup target the goal solves
+        self._sent: tuple[list[float], list[float]] | None = None  # the reference the motors hold
         self.synchronised = SYNCHRONISED_REFERENCE
         self._read_joints()
         try:
@@ -181,6 +183,7 @@ class UR5Arm:
         self._seen = None
         self._q_ref = np.array(q, dtype=float).tolist()  # the reference as floats (see drive)
         self._v_ref = [0.0] * 6
+        self._sent = None
         self.command_joints(q)
 
     # ----------------------------------------------------------------- IK
@@ -217,29 +220,43 @@ class UR5Arm:
         moves a speed/acceleration-limited reference towards it and the position motors
         (URDF efforts, velocity cap pi rad/s) track that reference."""
         self._q_goal = np.clip(np.asarray(q, dtype=float), self.lower, self.upper).tolist()
+        self._goal_target = None
 
     def command_position(self, target: np.ndarray) -> np.ndarray:
         """IK for the cup tip at ``target`` (3,), the branch nearest the measured joints (those
         last read if the physics has not stepped since); sets the joint goal and returns it (6,).
-        Raises SceneFault (see :meth:`solve_ik`)."""
+        The target the goal already solves keeps that goal without solving again (a lift
+        commands one target for many steps and the arm is on its way to that very branch; a
+        fresh solve would give the same branch, its angles differing only in the last bits of
+        their 2 pi wrapping near the measured joints). Raises SceneFault (see :meth:`solve_ik`)."""
+        key = tuple(np.asarray(target, dtype=float).tolist())
+        if key == self._goal_target:
+            return np.array(self._q_goal)
         q_now = self._seen if self._seen is not None else self.joint_state()[0]
         q = self.solve_ik(target, q_now)
         self._q_goal = q.tolist()  # within the limits already (the IK only returns in-limit solutions)
+        self._goal_target = key
         return q
 
     def drive(self) -> None:
         """Advance the joint reference one step and hand it to the position motors (one
         ``setJointMotorControlArray`` call; the motors' speed cap, which that call cannot set,
-        was set per joint when the arm loaded and stays)."""
-        step = joint_reference_step_sync_floats if self.synchronised else joint_reference_step_floats
-        self._q_ref, self._v_ref = step(
-            self._q_ref, self._v_ref, self._q_goal, REFERENCE_SPEED, JOINT_ACCEL_LIMIT, DT
-        )
+        was set per joint when the arm loaded and stays). A reference at rest on its goal stays
+        there (the step would return it unchanged), and the motors keep the targets they were
+        last sent, so neither is redone."""
+        if not (self._q_ref == self._q_goal and not any(self._v_ref)):
+            step = joint_reference_step_sync_floats if self.synchronised else joint_reference_step_floats
+            self._q_ref, self._v_ref = step(
+                self._q_ref, self._v_ref, self._q_goal, REFERENCE_SPEED, JOINT_ACCEL_LIMIT, DT
+            )
+        if self._sent is not None and self._sent[0] == self._q_ref and self._sent[1] == self._v_ref:
+            return
         pb.setJointMotorControlArray(
             self.robot, self.joints, pb.POSITION_CONTROL, targetPositions=self._q_ref,
             targetVelocities=self._v_ref, forces=self._forces, positionGains=self._kp,
             velocityGains=self._kd, physicsClientId=self.client,
         )
+        self._sent = (self._q_ref, self._v_ref)
 
     def _init_motors(self) -> None:
         """Position motors on every joint with the URDF efforts and the speed cap
