@@ -167,6 +167,23 @@ def test_gt_experiment_grasps_one_sequence_per_class(trained):
     assert res["rows"][0]["success_ci"][1] == 1.0 and res["config"]["controller"]["alpha"] > 0
 
 
+def _records(res: dict) -> tuple[list, list]:
+    """Rows and episode records without their wall times."""
+    timing = {"wall_s", "step_latency_median_s"}
+    return res["rows"], [{k: v for k, v in e.items() if k not in timing} for e in res["episodes"]]
+
+
+@pytest.mark.slow
+def test_workers_give_the_serial_records(trained):
+    kw = {"sequences": 3, "noise": "high", "progress": False}  # 2 test + 1 fresh sequence per class
+    serial = grasp_experiment(trained / "run", trained / "data", **kw)
+    parallel = grasp_experiment(trained / "run", trained / "data", workers=2, **kw)
+    assert _records(parallel) == _records(serial) and len(serial["episodes"]) == 6
+    assert parallel["config"]["workers"] == 2 and serial["config"]["workers"] == 1
+    with pytest.raises(LadybotError, match="workers"):
+        grasp_experiment(None, trained / "data", mode="gt", sequences=1, progress=False, workers=0)
+
+
 @pytest.mark.slow
 def test_cli_grasp_json_rows(trained, capsys):
     assert main(["grasp", "--run", str(trained / "run"), "--data", str(trained / "data"), "--sequences", "1",
@@ -222,6 +239,10 @@ def test_cli_grasp_bad_inputs_exit_2(trained, tmp_path, capsys):
     assert "--class" in _err(capsys)
     assert main(["grasp", "--run", run, "--data", data, "--noise", "loud"]) == 2
     _err(capsys)
+    assert main(["grasp", "--run", run, "--data", data, "--workers", "0"]) == 2
+    assert "--workers" in _err(capsys)
+    assert main(["grasp", "--run", run, "--data", data, "--mode", "gt", "--workers", "2", "--gui"]) == 2
+    assert "--workers" in _err(capsys)
 
 
 @pytest.mark.slow

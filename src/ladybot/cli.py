@@ -110,6 +110,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--figure", help="write Figure 3 of the first sequence to this PNG")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--device", default="cpu")
+    g.add_argument("--workers", type=int, default=1,
+                   help="processes rolling out sequences at once (default 1; model and gt modes, headless; same results)")
 
     tu = sub.add_parser("tune", help="choose controller gains on the training split (grasp: alpha, beta, funnel, aim smoothing)")
     tu.add_argument("what", choices=("grasp",))
@@ -215,6 +217,8 @@ def cmd_grasp(a: argparse.Namespace) -> int:
         a.figure = str(figure_path(a.figure, "figure3.png"))
     if a.sequences < 1:
         raise LadybotError("--sequences must be at least 1")
+    if a.workers < 1:
+        raise LadybotError("--workers must be at least 1")
     if a.cls is not None and a.instruction is None:
         raise LadybotError("--class goes with --instruction")
     if a.policy is not None and a.mode is not None:
@@ -229,7 +233,7 @@ def cmd_grasp(a: argparse.Namespace) -> int:
     elif a.instructions:
         ins = read_instruction_file(a.instructions, CLASSES)
     res = grasp_experiment(a.run, a.data, mode=a.mode, noise=a.noise, instructions=ins, sequences=a.sequences,
-                           seed=a.seed, device=a.device, progress=True, gui=a.gui, policy=a.policy)
+                           seed=a.seed, device=a.device, progress=True, gui=a.gui, policy=a.policy, workers=a.workers)
     first = res["rows"][0]
     if a.figure or a.record:
         _, labels = select_sequences(a.data, first["class"], 1, a.seed)

@@ -41,6 +41,7 @@ from ladybot.data.episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, 
 from ladybot.envs.policy import ControllerPolicy, Policy, ground_truth_policy, rollout
 from ladybot.envs.sequences import Sequence as EnvSequence
 from ladybot.errors import LadybotError
+from ladybot.experiments.parallel import Job, Recipe, RolloutPool
 from ladybot.io import atomic_write, write_figure
 from ladybot.language.grounding import CLASSES, NONE
 from ladybot.language.instructions import Instruction, load_bags
@@ -182,51 +183,71 @@ def _run_rows(
     gui: bool = False,
     make_predictor: Callable[[LoadedRun, Instruction, float], object] | None = None,
     policy_factory: Callable[[object], Policy] | None = None,
+    pool: RolloutPool | None = None,
 ) -> tuple[list[dict], list[dict], object | None, list[np.ndarray]]:
     """Rows and per-episode records of one (mode, noise) over ``instructions``, every sequence
     rolled out through the environment ``env`` (made on the first episode if None) and a policy:
     the paper's controller with LaDyNet (``model``; ``make_predictor(run, instruction, sigma)``
     another predictor), with the ground truth (``gt``), or ``policy_factory(env)`` (``policy``).
-    Returns (rows, episodes, env, per-episode control-step latencies)."""
+    With ``pool`` (model or gt mode, LaDyNet) the sequences are rolled out by its workers
+    instead, with the same records. Returns (rows, episodes, env, per-episode control-step
+    latencies)."""
+    if pool is not None and (mode not in ("model", "gt") or make_predictor is not None or gui):
+        raise LadybotError("parallel workers run the model and gt modes with LaDyNet, headless")
     label, sigma = _noise_label(noise)
     seqs = {c: select_sequences(data_dir, c, sequences, seed) for c in dict.fromkeys(i.cls for i in instructions)}
-    rows, episodes, latencies = [], [], []
-    total = sum(len(seqs[i.cls][1]) for i in instructions)
+    if mode == "gt" and any(i.cls == NONE for i in instructions):
+        raise LadybotError("gt mode needs a box to grasp; an instruction of class none names none")
+    make = make_predictor or (lambda run, i, _sigma: LaDyNetPredictor(run, i))
+    # the plan: per instruction its predictor (model mode: it decides a refusal once) and the
+    # record and reset options of each sequence
+    plan = []
+    for ins in instructions:
+        eps, labels = seqs[ins.cls]
+        ci = TARGET_CLASSES.index(ins.cls) if ins.cls in TARGET_CLASSES else REST_CLASS
+        targets = eps.box_of_class(ci)  # none: the box at rest stands in (any pick is wrong)
+        predictor_model = make(lr, ins, sigma) if mode == "model" else None
+        refused = predictor_model is not None and predictor_model.refused
+        items = []
+        for j in range(len(eps)):
+            record = {"class": ins.cls, "mode": mode, "noise": label, "instruction_id": ins.id,
+                      "episode": labels[j], "episode_seed": int(eps.episode_seed[j]), "target_index": int(targets[j])}
+            options = None if refused else {"sequence": sequence_of(eps, j, ci, labels[j]), "instruction": ins.text,
+                                            "noise": sigma, "noise_seed": [seed, j]}
+            items.append((record, options))
+        plan.append((ins, predictor_model, labels, items))
+    total = sum(len(items) for *_, items in plan)
     bar = tqdm(total=total, desc=f"grasp {mode} {label}", disable=not progress, leave=False)
     pace = (lambda *_: time.sleep(config.dt)) if gui else None
+    rows, episodes, latencies = [], [], []
     try:
-        for ins in instructions:
-            eps, labels = seqs[ins.cls]
-            ci = TARGET_CLASSES.index(ins.cls) if ins.cls in TARGET_CLASSES else REST_CLASS
-            targets = eps.box_of_class(ci)  # none: the box at rest stands in (any pick is wrong)
-            if mode == "gt" and ins.cls == NONE:
-                raise LadybotError("gt mode needs a box to grasp; an instruction of class none names none")
-            make = make_predictor or (lambda run, i, _sigma: LaDyNetPredictor(run, i))
-            predictor_model = make(lr, ins, sigma) if mode == "model" else None
+        if pool is not None:
+            jobs = [Job(mode, ins, options) for ins, _, _, items in plan for _, options in items if options is not None]
+            done = iter(pool.map(jobs))
+        for ins, predictor_model, labels, items in plan:
             policy = None
             counts = dict.fromkeys(GRASP_OUTCOMES, 0)
-            for j in range(len(eps)):
-                record = {"class": ins.cls, "mode": mode, "noise": label, "instruction_id": ins.id,
-                          "episode": labels[j], "episode_seed": int(eps.episode_seed[j]), "target_index": int(targets[j])}
-                if predictor_model is not None and predictor_model.refused:
+            for record, options in items:
+                if options is None:
                     counts["refused"] += 1  # the arm stays at home: no env, no step, no command
                     episodes.append({**record, "outcome": "refused", "reason": predictor_model.refusal_reason,
                                      "held": None, "grasp_frame": None, "max_joint_speed": 0.0,
                                      "step_latency_median_s": None})
                     bar.update(1)
                     continue
-                if env is None:
-                    env = make_grasp_env(config, gui)
-                if policy is None:
-                    if mode == "model":
-                        policy = ControllerPolicy(predictor_model, config)
-                    elif mode == "gt":
-                        policy = ground_truth_policy(env, config)
-                    else:
-                        policy = policy_factory(env)
-                r = rollout(env, policy, options={"sequence": sequence_of(eps, j, ci, labels[j]),
-                                                  "instruction": ins.text, "noise": sigma, "noise_seed": [seed, j]},
-                            on_step=pace)
+                if pool is not None:
+                    r = next(done)
+                else:
+                    if env is None:
+                        env = make_grasp_env(config, gui)
+                    if policy is None:
+                        if mode == "model":
+                            policy = ControllerPolicy(predictor_model, config)
+                        elif mode == "gt":
+                            policy = ground_truth_policy(env, config)
+                        else:
+                            policy = policy_factory(env)
+                    r = rollout(env, policy, options=options, on_step=pace)
                 outcome, reason = r["outcome"], r["reason"]
                 if ins.cls == NONE and outcome == "success":  # it grasped a box for words that name none
                     outcome, reason = "wrong_pick", f"held box {r['held']} for an instruction that names no box"
@@ -240,7 +261,7 @@ def _run_rows(
                     "sim_frames": r["sim_frames"], "wall_s": r["wall_s"],  # the env's reset included
                 })
                 bar.update(1)
-            n = len(eps)
+            n = len(items)
             good = counts["refused"] if ins.cls == NONE else counts["success"]  # none: success = refused
             lo, hi = wilson_interval(good, n)
             rows.append({
@@ -251,8 +272,8 @@ def _run_rows(
                 "knocked": counts["knocked"] / n, "refused": counts["refused"] / n,
                 "counts": counts,
                 "test_sequences": sum(lb.startswith("test:") for lb in labels),
-                "fresh_episode_seeds": [int(eps.episode_seed[j]) for j, lb in enumerate(labels)
-                                        if lb.startswith("fresh:")],
+                "fresh_episode_seeds": [record["episode_seed"] for record, _ in items
+                                        if record["episode"].startswith("fresh:")],
             })
     finally:
         bar.close()
@@ -274,10 +295,10 @@ def _latency_summary(latencies: list[np.ndarray], episodes: list[dict] | None = 
 
 
 def _config(lr: LoadedRun | None, run_dir, data_dir, meta: dict, seed: int, sequences: int, ccfg: ControllerConfig,
-            device: str) -> dict:
+            device: str, workers: int = 1) -> dict:
     out = {
         "run": None if run_dir is None else str(run_dir), "data": str(data_dir), "data_hash": meta["hash"],
-        "sequences_per_row": sequences, "seed": seed, "device": device,
+        "sequences_per_row": sequences, "seed": seed, "device": device, "workers": workers,
         "sequence_source": "test split by target class, then fresh generator seeds "
                            f"{FRESH_SEED_BASE}+seed (disjoint from training)",
         "controller": asdict(ccfg), "deadline_frame": DEADLINE_FRAME, "ladybot_version": __version__,
@@ -287,6 +308,15 @@ def _config(lr: LoadedRun | None, run_dir, data_dir, meta: dict, seed: int, sequ
         out.update(variant=tc["language"]["variant"], profile=tc["profile"], train_seed=tc["runtime"]["seed"],
                    encoder=lr.run.config.get("encoder"))
     return out
+
+
+def _pool(workers: int, lr: LoadedRun | None, device: str, config: ControllerConfig) -> RolloutPool | None:
+    """A pool of ``workers`` processes (None for one: the serial loop)."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise LadybotError(f"workers must be an integer >= 1, got {workers!r}")
+    if workers == 1:
+        return None
+    return RolloutPool(workers, Recipe(None if lr is None else str(lr.path), device, config))
 
 
 def _resolve_instructions(instructions: Sequence[Instruction] | None) -> list[Instruction]:
@@ -338,6 +368,7 @@ def grasp_experiment(
     config: ControllerConfig | None = None,
     gui: bool = False,
     policy: str | Callable[[object], Policy] | None = None,
+    workers: int = 1,
 ) -> dict:
     """Grasp ``sequences`` unseen sequences per instruction in one mode at one noise level, each
     rolled out through ``ladybot/GraspMovingBox-v0``.
@@ -346,8 +377,10 @@ def grasp_experiment(
     (true target, true future; ``run_dir`` may be None) or ``policy`` (set by ``policy``: a
     ``package.module:callable`` spec or the callable itself, ``make_policy(env) -> (obs ->
     action)``, called once; ``run_dir`` may be None); noise: none/low/high or sigma [m];
-    instructions: default the canonical instruction of each class. Returns ``{"rows": [...],
-    "episodes": [...], "config": {...}}`` (see the module docstring and ``ladybot grasp --json``).
+    instructions: default the canonical instruction of each class; workers: processes rolling
+    out sequences at once (model and gt modes, headless; the same records, see
+    :mod:`ladybot.experiments.parallel`). Returns ``{"rows": [...], "episodes": [...], "config":
+    {...}}`` (see the module docstring and ``ladybot grasp --json``).
     """
     factory = None
     if policy is not None:
@@ -378,14 +411,19 @@ def grasp_experiment(
     elif mode == "model":
         raise LadybotError("model mode needs a run")
     meta = _check_data(lr if mode == "model" else None, data_dir)  # gt and policy modes never read the model
-    env = None
+    if workers > 1 and (mode == "policy" or gui):
+        raise LadybotError("--workers runs the model and gt modes headless; a policy or --gui runs in one process")
+    env = pool = None
     try:
+        pool = _pool(workers, lr, device, ccfg)
         rows, episodes, env, lat = _run_rows(lr, data_dir, mode, noise, ins, sequences, seed, ccfg, None, progress, gui,
-                                             policy_factory=factory)
+                                             policy_factory=factory, pool=pool)
     finally:
         if env is not None:
             env.close()
-    cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
+        if pool is not None:
+            pool.close()
+    cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device, workers)
     cfg.update(mode=mode, noise=rows[0]["noise"], noise_sigma_m=rows[0]["noise_sigma_m"],
                step_latency=_latency_summary(lat, episodes))
     if factory is not None:
@@ -413,6 +451,7 @@ def grasp_suite(
     device: str = "cpu",
     progress: bool = True,
     config: ControllerConfig | None = None,
+    workers: int = 1,
 ) -> dict:
     """The paper's grasp columns for one model: GT poses (if ``with_gt``), LB with noise
     none/low/high on the canonical instructions, LB + NI 1..4 (noise none). One environment
@@ -427,10 +466,11 @@ def grasp_suite(
     plan += [("model", n, canonical) for n in ("none", "low", "high")]
     plan.append(("model", "none", ni))
     rows, episodes, lat_model = [], [], []
-    env = None
+    env = pool = None
     try:
+        pool = _pool(workers, lr, device, ccfg)  # one pool for every column
         for mode, noise, ins in plan:
-            r, e, env, lat = _run_rows(lr, data_dir, mode, noise, ins, sequences, seed, ccfg, env, progress)
+            r, e, env, lat = _run_rows(lr, data_dir, mode, noise, ins, sequences, seed, ccfg, env, progress, pool=pool)
             rows += r
             episodes += e
             if mode == "model":
@@ -438,7 +478,9 @@ def grasp_suite(
     finally:
         if env is not None:
             env.close()
-    cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
+        if pool is not None:
+            pool.close()
+    cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device, workers)
     cfg.update(with_gt=with_gt,
                step_latency=_latency_summary(lat_model, [e for e in episodes if e["mode"] == "model"]))
     return {"rows": rows, "episodes": episodes, "config": cfg}
