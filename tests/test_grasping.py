@@ -179,7 +179,7 @@ def test_workers_give_the_serial_records(trained):
     serial = grasp_experiment(trained / "run", trained / "data", **kw)
     parallel = grasp_experiment(trained / "run", trained / "data", workers=2, **kw)
     assert _records(parallel) == _records(serial) and len(serial["episodes"]) == 6
-    assert parallel["config"]["workers"] == 2 and serial["config"]["workers"] == 1
+    assert parallel["config"]["workers"] == 2 and "workers" not in serial["config"]
     with pytest.raises(LadybotError, match="workers"):
         grasp_experiment(None, trained / "data", mode="gt", sequences=1, progress=False, workers=0)
 

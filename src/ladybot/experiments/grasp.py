@@ -298,11 +298,13 @@ def _config(lr: LoadedRun | None, run_dir, data_dir, meta: dict, seed: int, sequ
             device: str, workers: int = 1) -> dict:
     out = {
         "run": None if run_dir is None else str(run_dir), "data": str(data_dir), "data_hash": meta["hash"],
-        "sequences_per_row": sequences, "seed": seed, "device": device, "workers": workers,
+        "sequences_per_row": sequences, "seed": seed, "device": device,
         "sequence_source": "test split by target class, then fresh generator seeds "
                            f"{FRESH_SEED_BASE}+seed (disjoint from training)",
         "controller": asdict(ccfg), "deadline_frame": DEADLINE_FRAME, "ladybot_version": __version__,
     }
+    if workers != 1:  # recorded when used (the records are the same; older configs stay as they were)
+        out["workers"] = workers
     if lr is not None:
         tc = lr.run.config["train"]
         out.update(variant=tc["language"]["variant"], profile=tc["profile"], train_seed=tc["runtime"]["seed"],
