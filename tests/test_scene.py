@@ -328,3 +328,27 @@ def test_the_synchronised_joint_reference_keeps_the_cup_pointing_down() -> None:
             tilts[sync] = (worst[0], r.outcome)
     assert tilts[True][0] < 1.0 and tilts[True][1] == "success"
     assert tilts[False][0] > 10.0
+
+
+def test_a_target_the_goal_solves_is_not_solved_again_and_a_settled_reference_is_not_resent(scene, monkeypatch) -> None:
+    scene.reset()
+    arm = scene.arm
+    solves, sends = [], []
+    solve = arm._solve
+    monkeypatch.setattr(arm, "_solve", lambda *a: solves.append(a) or solve(*a))
+    send = pb.setJointMotorControlArray
+    monkeypatch.setattr(pb, "setJointMotorControlArray", lambda *a, **k: sends.append(1) or send(*a, **k))
+    target = scene.observe().cup + np.array([0.01, 0.0, -0.01])
+    q = arm.command_position(target)
+    assert np.array_equal(arm.command_position(target.copy()), q) and len(solves) == 1  # same target: same goal
+    arm.command_position(target + [0.001, 0.0, 0.0])
+    assert len(solves) == 2
+    arm.command_joints(arm.home_q)  # a joint goal forgets the target it solved
+    arm.command_position(target)
+    assert len(solves) == 3
+    scene.reset()  # the reference rests on its goal at home
+    for _ in range(5):
+        scene.step()
+    assert len(sends) == 1 and arm._v_ref == [0.0] * 6  # sent once after the reset, then held
+    scene.step(Command(target))
+    assert len(sends) == 2 and any(arm._v_ref)  # moving again: stepped and sent
