@@ -61,6 +61,7 @@ episode's), ``instruction`` (text; default the target class's canonical instruct
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -273,7 +274,7 @@ class GraspMovingBoxEnv(gym.Env):
                 self._pending = (*classify_outcome(None, obs.boxes, obs.cup, self.target_index,
                                                    self.min_height, fault=info["fault"]), False)
                 break
-            self._max_speed = max(self._max_speed, float(np.abs(obs.dq).max()))
+            self._max_speed = max(self._max_speed, max(map(abs, obs.dq.tolist())))  # np.abs().max()'s value
             if self.target_index in obs.knocked and obs.held is None:
                 self._pending = ("knocked", info["knocked"][self.target_index], False)
                 break
@@ -306,7 +307,7 @@ class GraspMovingBoxEnv(gym.Env):
         extra = {"action_clipped": clipped, "seal_broke": info["seal_broke"], "fault": info["fault"]}
         if terminated:
             return self._finish(obs, *self._classify(obs, fault=info["fault"]), False, extra)
-        self._max_speed = max(self._max_speed, float(np.abs(obs.dq).max()))
+        self._max_speed = max(self._max_speed, max(map(abs, obs.dq.tolist())))  # np.abs().max()'s value
         if self._grasp_frame is None:
             if self.target_index in obs.knocked and obs.held is None:
                 return self._finish(obs, "knocked", info["knocked"][self.target_index], False, extra)
@@ -321,7 +322,8 @@ class GraspMovingBoxEnv(gym.Env):
                 why = info["seal_broke"] or ("the seal broke" if suction else "the suction was switched off")
                 return self._finish(obs, *self._classify(obs, fault=why, lifted=True), False, extra)
             p = obs.boxes[obs.held]
-            up = p[2] >= self.min_height and float(np.linalg.norm(p - obs.cup)) <= CUP_MAX_DISTANCE
+            d = p - obs.cup
+            up = p[2] >= self.min_height and math.sqrt(float(d.dot(d))) <= CUP_MAX_DISTANCE  # np.linalg.norm's value
             self._held_for = self._held_for + 1 if up else 0
             if self._held_for >= self.hold_frames:
                 return self._finish(obs, *self._classify(obs, lifted=True), False, extra)

@@ -78,10 +78,11 @@ class ControllerPolicy:
         p_ee = np.asarray(obs["cup"], dtype=float)
         if self.phase is Phase.APPROACH and any_set(obs["held"]):
             self.phase, self.lift_from = Phase.LIFT, p_ee.copy()
+            # straight up from where the seal formed: the same target at every lift step
+            self._lift_target = grasp_command(Phase.LIFT, p_ee, self.lift_from, 1.0, True, self.lift_from, cfg).position
         if self.phase is Phase.LIFT:
             self.scores = self.predicted = None
-            cmd = grasp_command(Phase.LIFT, p_ee, self.lift_from, 1.0, True, self.lift_from, cfg)
-            return {"target": cmd.position, "suction": 1}
+            return {"target": self._lift_target.copy(), "suction": 1}
         if self.home is None:
             self.home = p_ee.copy()
         pred = self._predictor_for(str(obs["instruction"]))
