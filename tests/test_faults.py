@@ -25,7 +25,7 @@ from ladybot.language.instructions import load_bags
 from ladybot.lock import folder_lock
 from ladybot.tasks import get_task
 from ladybot.training import checkpoint
-from ladybot.training.checkpoint import MANIFEST, read_checkpoint
+from ladybot.training.checkpoint import MANIFEST, read_checkpoint, setup_sha256
 from ladybot.training.config import resolve_config, with_overrides
 from ladybot.training.loop import train_fold
 from ladybot.training.runs import load_run, weights_path
@@ -453,3 +453,32 @@ def test_written_files_have_normal_permissions(trained_run):
     for p in trained_run.iterdir():
         if p.name != ".lock":
             assert p.stat().st_mode & 0o777 == 0o666 & ~mask, p.name
+
+
+def test_a_refitted_grounder_record_resumes_the_run_and_older_manifests_still_verify(small_data, fake_encoder,
+                                                                                      tmp_path):
+    run = tmp_path / "run"
+    make, cfg = _setup(small_data[0], 1)
+
+    def fold(grounding: dict, epochs: int = 1):
+        return train_fold(run, TT, make, load_bags("tabletop"), fake_encoder, with_overrides(cfg, epochs=epochs),
+                          {"name": "tabletop", "grounding": grounding}, progress=False)
+
+    fold({"score": None})
+    w = _weights(run)
+    # a manifest written while the grounder record was part of the hash (older grounded runs)
+    m = json.loads((run / MANIFEST).read_text())
+    m["config_sha256"] = setup_sha256(json.loads((run / "config.json").read_text()), with_grounding=True)
+    (run / MANIFEST).write_text(json.dumps(m))
+    assert _equal(_weights(run), w)
+    fold({"score": "margin"})  # the grounder refitted with another setting: the same network, nothing to train
+    assert json.loads((run / "config.json").read_text())["task"]["grounding"] == {"score": "margin"}
+    assert _equal(_weights(run), w) and _log_epochs(run) == [1]
+    fold({"score": "margin"}, epochs=2)
+    assert _log_epochs(run) == [1, 2]
+    cfg_path = run / "config.json"
+    edited = json.loads(cfg_path.read_text())
+    edited["task"]["name"] = "another"
+    cfg_path.write_text(json.dumps(edited))
+    with pytest.raises(LadybotError, match="not the config these weights were trained with"):
+        load_run(run, "cpu")

@@ -92,20 +92,37 @@ def log_text(rows: list[dict]) -> str:
     return "".join(json.dumps(r, allow_nan=False) + "\n" for r in rows)
 
 
-def setup_sha256(config: dict) -> str:
-    """SHA-256 of a run config without what may change between re-runs (epochs, device,
-    threads, package version): the identity of the setup the weights belong to."""
+def network_setup(config: dict, with_grounding: bool = False) -> dict:
+    """A run config without what may change between re-runs of the same network (epochs,
+    device, threads, package version) and without the grounded variant's grounder record
+    (``task.grounding``: the text-side grounder is refitted by every ``train`` call on the run and
+    the network does not depend on it). ``with_grounding`` keeps that record (how manifests
+    written before it was left out hashed the config)."""
     from ladybot.training.config import setup_key
 
     c = json.loads(json.dumps(config, default=str))
     if isinstance(c.get("train"), dict):
         c["train"] = setup_key(c["train"])
     c.pop("ladybot_version", None)
-    return _sha(json.dumps(c, sort_keys=True))
+    if not with_grounding and isinstance(c.get("task"), dict):
+        c["task"].pop("grounding", None)
+    return c
+
+
+def setup_sha256(config: dict, with_grounding: bool = False) -> str:
+    """SHA-256 of :func:`network_setup`: the identity of the setup the weights belong to."""
+    return _sha(json.dumps(network_setup(config, with_grounding), sort_keys=True))
 
 
 def config_sha256(run_dir: Path) -> str:
     return setup_sha256(read_json(run_dir / CONFIG, "run config"))
+
+
+def _config_hashes(run_dir: Path) -> tuple[str, str]:
+    """The config's hash as manifests write it now, and as they wrote it while the grounder
+    record was part of it (older grounded runs; the same for every other run)."""
+    config = read_json(run_dir / CONFIG, "run config")
+    return setup_sha256(config), setup_sha256(config, with_grounding=True)
 
 
 def write_checkpoint(
@@ -143,6 +160,17 @@ def write_checkpoint(
     remove_stale(run_dir, keep={weights, optim})
     _point("cleanup")
     return manifest
+
+
+def adopt_config_hash(run_dir: Path) -> None:
+    """Rewrite a verified manifest's config hash in today's form (without the grounder record,
+    see :func:`network_setup`) if it holds the older one; before a resume writes a config whose
+    grounder record differs, so that every moment of that pair of writes verifies."""
+    path = run_dir / MANIFEST
+    m = read_json(path, "checkpoint manifest")
+    current = config_sha256(run_dir)
+    if m.get("config_sha256") != current:
+        write_json(path, {**m, "config_sha256": current})
 
 
 def adopt_legacy(run_dir: Path, ckpt: Checkpoint) -> None:
@@ -210,7 +238,7 @@ def read_checkpoint(run_dir: str | Path, need_optimiser: bool = False) -> Checkp
     if not (isinstance(log, list) and len(log) == epoch and all(isinstance(r, dict) for r in log)
             and m.get("log_lines") == epoch and m.get("log_sha256") == _sha(log_text(log))):
         raise LadybotError(f"{path}: loss log does not match the manifest (edited or damaged)")
-    if not (run_dir / CONFIG).is_file() or m.get("config_sha256") != config_sha256(run_dir):
+    if not (run_dir / CONFIG).is_file() or m.get("config_sha256") not in _config_hashes(run_dir):
         raise LadybotError(f"{run_dir}: {CONFIG} is not the config these weights were trained with "
                            "(edited, or files copied in from another run); restore it or train a new run")
     w = _entry(m, "weights", path)

@@ -25,7 +25,7 @@ from ladybot.lock import folder_lock
 from ladybot.model.ladynet import ModelSpec, build_model
 from ladybot.progress import report as report_progress
 from ladybot.tasks.base import Fold, Task, get_task
-from ladybot.training.checkpoint import check_run_folder, read_checkpoint, write_checkpoint
+from ladybot.training.checkpoint import check_run_folder, network_setup, read_checkpoint, write_checkpoint
 from ladybot.training.config import TrainConfig, setup_key
 from ladybot.training.language import TextTable, sample_embeddings, text_table
 from ladybot.training.resume import check_epoch, resume_point
@@ -97,12 +97,9 @@ def _epoch_data(
 
 
 def _same_setup(old: dict, new: dict) -> bool:
-    """Whether an existing run was made by the same setup (the epoch count may grow)."""
-    a, b = dict(old), dict(new)
-    for d in (a, b):
-        d["train"] = setup_key(d["train"])
-        d.pop("ladybot_version", None)
-    return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+    """Whether an existing run was made by the same setup (the epoch count may grow; the
+    grounder record may change, the grounder being refitted: see ``network_setup``)."""
+    return json.dumps(network_setup(old), sort_keys=True) == json.dumps(network_setup(new), sort_keys=True)
 
 
 def train(

@@ -21,6 +21,7 @@ from ladybot.training.checkpoint import (
     CONFIG,
     LOG,
     MANIFEST,
+    adopt_config_hash,
     adopt_legacy,
     check_normaliser,
     load_optimiser_state,
@@ -72,6 +73,8 @@ def resume_point(
             raise LadybotError(f"{ckpt.optimiser}: optimiser state of another model ({e}); "
                                "delete the folder and train again") from None
         start, rows = ckpt.epoch, [dict(r) for r in ckpt.log]
+    if ckpt is not None and not ckpt.legacy:
+        adopt_config_hash(run_dir)  # a refitted grounder changes the config's grounder record
     write_json(run_dir / CONFIG, config)
     if ckpt is not None and ckpt.legacy:
         adopt_legacy(run_dir, ckpt)
