@@ -41,10 +41,11 @@ def reason_kind(reason: str) -> str:
 
 
 def cell(run: str | None, data: str, mode: str, noise: str, sequences: int, seed: int,
-         config: ControllerConfig) -> list[dict]:
-    """One (mode, noise) over the canonical instructions: a summary per class."""
+         config: ControllerConfig, workers: int = 1) -> list[dict]:
+    """One (mode, noise) over the canonical instructions: a summary per class (``workers``
+    processes: the same records, faster)."""
     res = grasp_experiment(run, data, mode=mode, noise=noise, sequences=sequences, seed=seed,
-                           progress=False, config=config)
+                           progress=False, config=config, workers=workers)
     out = []
     for row in res["rows"]:
         eps = [e for e in res["episodes"] if e["class"] == row["class"]]
@@ -113,6 +114,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="override a ControllerConfig field (for diagnosis; defaults otherwise)")
     ap.add_argument("--jitter", type=int, default=0, metavar="N",
                     help="also measure the model's prediction jitter on N training episodes per class")
+    ap.add_argument("--workers", type=int, default=1, help="processes per cell (ladybot grasp --workers; same records)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     import torch
@@ -127,10 +129,10 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     cells = []
     if a.gt:
-        cells += cell(None, a.data, "gt", "none", a.sequences, a.seed, config)
+        cells += cell(None, a.data, "gt", "none", a.sequences, a.seed, config, a.workers)
     if a.run:
         for noise in [n for n in a.noises.split(",") if n]:
-            cells += cell(a.run, a.data, "model", noise, a.sequences, a.seed, config)
+            cells += cell(a.run, a.data, "model", noise, a.sequences, a.seed, config, a.workers)
             c = cells[-2:]
             print(" | ".join(f"{x['class']} {x['noise']} {x['successes']}/{x['n']}" for x in c), flush=True)
     jit = jitter(a.run, a.data, a.jitter, [n for n in a.noises.split(",") if n], a.seed) if a.jitter and a.run else None

@@ -258,3 +258,22 @@ def test_classify_outcome_knocked_and_hold_time() -> None:
     outcome, reason = classify_outcome(0, boxes, cup, 0, 0.09, held_s=0.2)
     assert outcome == "fail_pick" and "0.20 s" in reason
     assert classify_outcome(None, boxes, cup, 0, 0.09, knocked="box 0 knocked")[0] == "knocked"
+
+
+def test_an_episode_in_a_reused_scene_is_bit_for_bit_the_episode_in_a_fresh_scene() -> None:
+    """A reset leaves nothing of the episode before it (the boxes' contact caches are dropped and
+    the broadphase pairs sorted), so records do not depend on what a scene ran before; without
+    those two, the last of these 20 episodes, after the 20 before it, differed in its last bits."""
+
+    def record(r):
+        return r.outcome, r.sim_frames, r.grasp_frame, r.ee.tobytes(), r.predicted.tobytes(), r.max_joint_speed
+
+    def run(pos, target, scene=None):
+        return record(run_episode(pos, target, GroundTruthPredictor(pos, target), noise_sigma=0.01,
+                                  rng=np.random.default_rng(target), scene=scene))
+
+    fresh = {seed: run(make_episode(seed), seed % 2) for seed in range(40, 60)}
+    with Scene(make_episode(39)) as scene:
+        run(make_episode(39), 0, scene)
+        for seed in range(40, 60):
+            assert run(make_episode(seed), seed % 2, scene) == fresh[seed], seed

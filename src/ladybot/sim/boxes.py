@@ -150,6 +150,11 @@ class Boxes:
         self.positions = positions
         self.velocities = np.gradient(positions, DT, axis=1)
         self.kinds = [motion_kind(p) for p in positions]
+        for body in (*self.bodies, *self.plates):
+            # re-entering the broadphase drops the body's contact caches (their warm-start
+            # impulses), which would otherwise carry the last episode into this one; the
+            # filter itself stays PyBullet's default for a dynamic body (group 1, every mask bit)
+            pb.setCollisionFilterGroupMask(body, -1, 1, -1, physicsClientId=c)
         for i, body in enumerate(self.bodies):
             p0, v0 = self.positions[i, 0], self.velocities[i, 0]
             pb.resetBasePositionAndOrientation(body, p0.tolist(), (0, 0, 0, 1), physicsClientId=c)

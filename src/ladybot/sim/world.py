@@ -36,6 +36,11 @@ GRAVITY = -9.81
 """Gravity along z [m/s^2]."""
 SOLVER_ITERATIONS = 50
 """Constraint-solver iterations per step (PyBullet's default, set explicitly)."""
+DETERMINISTIC_PAIRS = 1
+"""Sort the broadphase's overlapping pairs every step (``deterministicOverlappingPairs``), so
+that the solver meets the contacts in an order that does not depend on the broadphase tree's
+history: a scene reused for many episodes then gives each the bits a fresh scene gives it
+(with :meth:`ladybot.sim.boxes.Boxes.reset` clearing the boxes' contact caches)."""
 PEDESTAL_HEIGHT = 0.75
 """Height of the robot's pedestal and of the table's legs [m]."""
 
@@ -60,7 +65,8 @@ def connect(gui: bool = False) -> int:
     pb.resetSimulation(physicsClientId=client)
     pb.setGravity(0, 0, GRAVITY, physicsClientId=client)
     pb.setPhysicsEngineParameter(
-        fixedTimeStep=DT, numSubSteps=0, numSolverIterations=SOLVER_ITERATIONS, physicsClientId=client
+        fixedTimeStep=DT, numSubSteps=0, numSolverIterations=SOLVER_ITERATIONS,
+        deterministicOverlappingPairs=DETERMINISTIC_PAIRS, physicsClientId=client,
     )
     pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, physicsClientId=client)
     return client
