@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from ladybot.experiments.grasp import _config, _latency_summary, _run_rows, suite_setup
+from ladybot.experiments.grasp import _config, _latency_summary, _pool, _run_rows, suite_setup
 from ladybot.language.grounding import NONE, canonical_texts
 from ladybot.language.instructions import Instruction
 from ladybot.sim.controller import ControllerConfig
@@ -47,27 +47,32 @@ def grounded_grasp_suite(
     config: ControllerConfig | None = None,
     instructions: Sequence[Instruction] | None = None,
     noises: Sequence[str] = NOISES,
+    workers: int = 1,
 ) -> dict:
     """``sequences`` unseen sequences per instruction (default :func:`grounded_instructions`) and
-    noise level. Returns ``{"rows", "episodes", "config"}``; each row adds ``arm_moved``: refused
-    sequences in which the arm left home."""
+    noise level, rolled out by ``workers`` processes (the same records). Returns ``{"rows",
+    "episodes", "config"}``; each row adds ``arm_moved``: refused sequences in which the arm left
+    home."""
     ccfg = config or ControllerConfig()
     lr, meta, _, _ = suite_setup(run_dir, data_dir, device)
     ins = list(instructions) if instructions is not None else grounded_instructions()
-    env = None  # one environment serves every episode (refused ones never make it)
+    env = pool = None  # one environment serves every episode (refused ones never make it)
     rows, episodes, lat = [], [], []
     try:
+        pool = _pool(workers, lr, device, ccfg)
         for noise in noises:
-            r, e, env, la = _run_rows(lr, data_dir, "model", noise, ins, sequences, seed, ccfg, env, progress)
+            r, e, env, la = _run_rows(lr, data_dir, "model", noise, ins, sequences, seed, ccfg, env, progress, pool=pool)
             rows, episodes, lat = rows + r, episodes + e, lat + la
     finally:
         if env is not None:
             env.close()
+        if pool is not None:
+            pool.close()
     for r in rows:
         mine = [e for e in episodes if e["instruction_id"] == r["instruction_id"] and e["class"] == r["class"]
                 and e["noise"] == r["noise"]]
         r["arm_moved"] = sum(1 for e in mine if e["outcome"] == "refused" and e["max_joint_speed"] > 0)
-    cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device)
+    cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device, workers)
     cfg.update(step_latency=_latency_summary(lat, episodes))
     return {"rows": rows, "episodes": episodes, "config": cfg}
 
