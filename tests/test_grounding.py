@@ -24,7 +24,9 @@ from ladybot.language.grounding import (
     load_grounder,
     load_sentences,
     normalise,
+    restore_apostrophes,
     save_grounder,
+    scope_alternatives,
     split_negation,
 )
 from ladybot.language.instructions import load_bags, read_instruction_file
@@ -132,6 +134,29 @@ def test_split_negation_finds_the_cue_and_its_scope():
     assert split_negation("the one that isn't circling") == ("the one that is", "circling")
     assert split_negation("grab the box going straight") is None
     assert split_negation("Not the circling one") == ("", "the circling one")
+
+
+def test_negation_cues_without_apostrophes_and_scopes_naming_two_motions():
+    assert restore_apostrophes("Grab the box that doesnt move, it isnt, Wont, cant") == (
+        "Grab the box that doesn't move, it isn't, Won't, can't")
+    assert restore_apostrophes("I want the pint of paint") == "I want the pint of paint"  # no auxiliary
+    assert scope_alternatives("moving in a line or in a circle") == ["moving in a line", "in a circle"]
+    assert scope_alternatives("sliding straight nor spinning") == ["sliding straight", "spinning"]
+    assert scope_alternatives("rotating and not sliding") == ["rotating", "sliding"]
+    assert scope_alternatives("circling and going straight") is None  # "and" without a cue negates one
+    assert scope_alternatives("spinning") is None
+    assert split_negation("the box that is neither straight nor round") == ("the box that is", "straight nor round")
+
+
+def test_both_motions_negated_name_the_box_at_rest_and_apostrophes_are_optional():
+    g = fit_grounder(TRAIN, _keyword_embed, "negation-rule", 1e-4)
+    texts = ["the moving one that doesnt go straight", "the box that is not going straight or round",
+             "the box that is neither in a line nor in a circle", "the box that is not round and not straight",
+             "the box that is not moving or going round", "the moving box that is not going round and straight"]
+    got = [r.cls for r in g.ground(texts, _keyword_embed)]
+    assert got == ["circular", "rest", "rest", "rest", "rest", "linear"]
+    assert g.ground(texts[:1], _keyword_embed)[0].text == texts[0]  # the user's words are kept
+    assert "both motions" in g.ground(texts[1:2], _keyword_embed)[0].reason
 
 
 WORDS = {"straight": 0, "line": 0, "circle": 1, "round": 1, "still": 2, "rest": 2, "moving": 3, "moves": 3}

@@ -64,9 +64,17 @@ SETS = ("train", "val", "test")
 VOCAB_FILE = "grounding_vocab.tsv"
 
 NEGATION = re.compile(
-    r"\b(?:not|never|without|no|nor|except|rather than|instead of|other than|no longer)\b|n't\b", re.IGNORECASE
+    r"\b(?:not|never|neither|without|no|nor|except|rather than|instead of|other than|no longer)\b|n't\b",
+    re.IGNORECASE,
 )
 """Negation cues; the scope is the rest of the sentence after the first cue."""
+CONTRACTION = re.compile(r"\b(do|does|did|is|are|was|were|has|have|had|wo|would|should|could|ca)nt\b", re.IGNORECASE)
+"""A negated auxiliary written without its apostrophe ("doesnt", "isnt", "wont"): read as "n't"
+before anything else (val probes of the lead's session after lang3: 18 of 20 wrong without it)."""
+ALTERNATIVE = re.compile(r"\b(?:or|nor)\b|\band\b(?=\s+(?:not|never|no|doesn't|isn't|don't|won't)\b)", re.IGNORECASE)
+"""Where a negation's scope names two motions, both negated: "not straight or around", "neither
+sliding nor spinning", "not rotating and not sliding" (an "and" only before another cue: "not
+circling and going straight" negates one motion)."""
 QUALIFIED_RATIO = 0.5
 """A sentence read as "the moving box" is read as box class ``b`` instead when
 ``P(b) >= QUALIFIED_RATIO * P(moving)``: a motion word qualifies the generic one ("the linearly
@@ -169,6 +177,19 @@ def motion_phrase(text: str) -> str | None:
     return tail or None
 
 
+def restore_apostrophes(text: str) -> str:
+    """``text`` with each :data:`CONTRACTION` written as the "n't" form ("doesnt" -> "doesn't")."""
+    return CONTRACTION.sub(lambda m: m.group(1) + "n't", text)
+
+
+def scope_alternatives(scope: str) -> list[str] | None:
+    """The motions a negation's scope joins (:data:`ALTERNATIVE`), each without its own cue; None
+    when it names one."""
+    parts = [NEGATION.sub(" ", p).strip(" ,;.?!-") for p in ALTERNATIVE.split(scope)]
+    parts = [" ".join(p.split()) for p in parts if p.strip(" ,;.?!-")]
+    return parts if len(parts) >= 2 else None
+
+
 def split_negation(text: str) -> tuple[str, str] | None:
     """``(head, scope)`` around the first negation cue, or None without one."""
     m = NEGATION.search(text)
@@ -260,8 +281,8 @@ class Grounder:
         unknown words are corrected first (the reason says so; ``text`` stays the user's)."""
         texts = [" ".join(t.split()) for t in texts]
         if not self.vocab:
-            return self._ground(texts, embed)
-        fixed = [correct_text(t, self.vocab) for t in texts]
+            return [replace(g, text=t) for t, g in zip(texts, self._ground([restore_apostrophes(t) for t in texts], embed))]
+        fixed = [correct_text(restore_apostrophes(t), self.vocab) for t in texts]
         out = []
         for t, (_, made), g in zip(texts, fixed, self._ground([c for c, _ in fixed], embed)):
             note = ", ".join(f"{a!r} read as {b!r}" for a, b in made)
@@ -280,11 +301,14 @@ class Grounder:
             return out
         splits = [split_negation(t) if self.method in ("negation-rule", "phrase") else None for t in texts]
         tails = [motion_phrase(t) if self.method == "phrase" and s is None else None for t, s in zip(texts, splits)]
-        parts = list(dict.fromkeys([*texts, *(p for s in splits if s for p in s if p), *(t for t in tails if t)]))
+        alts = [scope_alternatives(s[1]) if s and s[1] else None for s in splits]
+        parts = list(dict.fromkeys([*texts, *(p for s in splits if s for p in s if p), *(t for t in tails if t),
+                                    *(p for a in alts if a for p in a)]))
         z = dict(zip(parts, self.logits(embed(parts)))) if parts else {}
         out = []
-        for t, s, tail in zip(texts, splits, tails):
-            g = self._decide(t, z[t], None if s is None else (z.get(s[0]), z.get(s[1])))
+        for t, s, tail, alt in zip(texts, splits, tails, alts):
+            g = self._decide(t, z[t], None if s is None else (z.get(s[0]), z.get(s[1])),
+                             None if alt is None else [z[p] for p in alt])
             if g.refused and tail is not None:  # the motion phrase alone ("... that whirls around")
                 label, prob, conf = self._read(z[tail])
                 if label in BOX_CLASSES and prob >= PHRASE_MIN and conf >= self.threshold:
@@ -303,8 +327,15 @@ class Grounder:
                 i = b
         return LABELS[i], float(p[i]), self._score(z, i)
 
-    def _decide(self, text: str, whole: np.ndarray, neg: tuple[np.ndarray | None, np.ndarray | None] | None) -> Grounding:
+    def _decide(self, text: str, whole: np.ndarray, neg: tuple[np.ndarray | None, np.ndarray | None] | None,
+                alternatives: list[np.ndarray] | None = None) -> Grounding:
         (label, _, conf), how = self._read(whole), "whole sentence"
+        both = [self._read(a) for a in alternatives or ()]
+        read = {r[0] for r in both}
+        if neg is not None and ({"linear", "circular"} <= read or ("moving" in read and read & {"linear", "circular"})):
+            # the scope negates both motions (or a motion and moving at all): the box at rest, as
+            # sure as the least sure reading
+            return self._decide_label(text, "rest", min(r[2] for r in both), "negation of both motions")
         if neg is not None:
             head, scope = neg
             s_top = int(np.argmax(scope)) if scope is not None else LABELS.index(NONE)
@@ -319,6 +350,11 @@ class Grounder:
                 else:
                     label, how = (negated if negated == "moving" else h_label), f"negation of {s_label}"
                     conf = self._score(scope, s_top) if scope is not None else 0.0
+        return self._decide_label(text, label, conf, how)
+
+    def _decide_label(self, text: str, label: str, conf: float, how: str) -> Grounding:
+        """The grounding of a decided label: refused for ``moving``, ``none`` or a score below
+        the threshold."""
         if label == "moving":
             return Grounding(text, None, conf, "ambiguous: it fits both moving boxes (" + how + ")")
         if label == NONE:
