@@ -23,6 +23,7 @@ from ladybot.language.grounding import (
     grounding_metrics,
     load_grounder,
     load_sentences,
+    clauses_of,
     normalise,
     restore_apostrophes,
     save_grounder,
@@ -157,6 +158,19 @@ def test_both_motions_negated_name_the_box_at_rest_and_apostrophes_are_optional(
     assert got == ["circular", "rest", "rest", "rest", "rest", "linear"]
     assert g.ground(texts[:1], _keyword_embed)[0].text == texts[0]  # the user's words are kept
     assert "both motions" in g.ground(texts[1:2], _keyword_embed)[0].reason
+
+
+def test_a_sentence_refused_as_a_whole_is_read_clause_by_clause():
+    assert clauses_of("The box on the straight track, grab it") == ["The box on the straight track", "grab it"]
+    assert clauses_of("grab the box going straight") == []
+    g = fit_grounder(TRAIN, _keyword_embed, "phrase", 1e-4)
+    g.threshold = 0.9  # the whole sentence is unsure; its motion clause alone is not
+    (r,) = g.ground(["make me a cup of tea, the box in a circle"], _keyword_embed)
+    assert r.cls == "circular" and r.reason.startswith("clause ")
+    assert g.ground(["make me a cup of tea the box in a circle"], _keyword_embed)[0].refused  # one clause: unsure
+    assert g.ground(["make me a cup of tea, what is the time"], _keyword_embed)[0].refused  # no clause names a box
+    two = g.ground(["make me a cup of tea, the box in a straight line, the box in a circle"], _keyword_embed)[0]
+    assert two.refused  # two clauses naming two boxes stay refused
 
 
 WORDS = {"straight": 0, "line": 0, "circle": 1, "round": 1, "still": 2, "rest": 2, "moving": 3, "moves": 3}

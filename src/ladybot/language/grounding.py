@@ -79,6 +79,9 @@ QUALIFIED_RATIO = 0.5
 """A sentence read as "the moving box" is read as box class ``b`` instead when
 ``P(b) >= QUALIFIED_RATIO * P(moving)``: a motion word qualifies the generic one ("the linearly
 moving cube"). Every ratio in [0.1, 0.9] gives the same validation decisions; 0.5 is their middle."""
+CLAUSE = re.compile(r"[,;:?]")
+"""Clause breaks: a sentence refused as a whole is read clause by clause ("The box on the straight
+track, grab it"), each clause as a motion phrase is (:data:`PHRASE_MIN`, the threshold)."""
 RELATIVE = re.compile(r"\b(?:that|which|who|whose|with|is|are)\b", re.IGNORECASE)
 """Markers after which an instruction's motion phrase starts ("the box *that* whirls around")."""
 PHRASE_MIN = 0.5
@@ -188,6 +191,13 @@ def scope_alternatives(scope: str) -> list[str] | None:
     parts = [NEGATION.sub(" ", p).strip(" ,;.?!-") for p in ALTERNATIVE.split(scope)]
     parts = [" ".join(p.split()) for p in parts if p.strip(" ,;.?!-")]
     return parts if len(parts) >= 2 else None
+
+
+def clauses_of(text: str) -> list[str]:
+    """The clauses of ``text`` between :data:`CLAUSE` breaks, when it has at least two."""
+    parts = [" ".join(p.split()) for p in CLAUSE.split(text)]
+    parts = [p for p in parts if p.strip(" .!-")]
+    return parts if len(parts) >= 2 else []
 
 
 def split_negation(text: str) -> tuple[str, str] | None:
@@ -302,17 +312,24 @@ class Grounder:
         splits = [split_negation(t) if self.method in ("negation-rule", "phrase") else None for t in texts]
         tails = [motion_phrase(t) if self.method == "phrase" and s is None else None for t, s in zip(texts, splits)]
         alts = [scope_alternatives(s[1]) if s and s[1] else None for s in splits]
+        clauses = [clauses_of(t) if self.method == "phrase" and s is None else [] for t, s in zip(texts, splits)]
         parts = list(dict.fromkeys([*texts, *(p for s in splits if s for p in s if p), *(t for t in tails if t),
-                                    *(p for a in alts if a for p in a)]))
+                                    *(p for a in alts if a for p in a), *(c for cs in clauses for c in cs)]))
         z = dict(zip(parts, self.logits(embed(parts)))) if parts else {}
         out = []
-        for t, s, tail, alt in zip(texts, splits, tails, alts):
+        for t, s, tail, alt, cs in zip(texts, splits, tails, alts, clauses):
             g = self._decide(t, z[t], None if s is None else (z.get(s[0]), z.get(s[1])),
                              None if alt is None else [z[p] for p in alt])
             if g.refused and tail is not None:  # the motion phrase alone ("... that whirls around")
                 label, prob, conf = self._read(z[tail])
                 if label in BOX_CLASSES and prob >= PHRASE_MIN and conf >= self.threshold:
                     g = Grounding(t, label, conf, f"motion phrase {tail!r} ({label})")
+            if g.refused and cs:  # one clause names the motion ("The box going in circles, grab it")
+                reads = [(self._read(z[c]), c) for c in cs]
+                boxes = {r[0] for r, _ in reads if r[0] in BOX_CLASSES and r[1] >= PHRASE_MIN and r[2] >= self.threshold}
+                if len(boxes) == 1:  # clauses naming two different boxes stay refused
+                    (label, _, conf), c = max(((r, c) for r, c in reads if r[0] in boxes), key=lambda rc: rc[0][2])
+                    g = Grounding(t, label, conf, f"clause {c!r} ({label})")
             out.append(g)
         return out
 
