@@ -312,12 +312,16 @@ def _config(lr: LoadedRun | None, run_dir, data_dir, meta: dict, seed: int, sequ
     return out
 
 
-def _pool(workers: int, lr: LoadedRun | None, device: str, config: ControllerConfig) -> RolloutPool | None:
-    """A pool of ``workers`` processes (None for one: the serial loop)."""
+def _pool(workers: int, lr: LoadedRun | None, device: str, config: ControllerConfig, mode: str = "model",
+          gui: bool = False) -> RolloutPool | None:
+    """A pool of ``workers`` processes (None for one: the serial loop); more than one runs the
+    model and gt modes headless only."""
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise LadybotError(f"workers must be an integer >= 1, got {workers!r}")
     if workers == 1:
         return None
+    if mode not in ("model", "gt") or gui:
+        raise LadybotError("--workers runs the model and gt modes headless; a policy or --gui runs in one process")
     return RolloutPool(workers, Recipe(None if lr is None else str(lr.path), device, config))
 
 
@@ -413,11 +417,9 @@ def grasp_experiment(
     elif mode == "model":
         raise LadybotError("model mode needs a run")
     meta = _check_data(lr if mode == "model" else None, data_dir)  # gt and policy modes never read the model
-    if workers > 1 and (mode == "policy" or gui):
-        raise LadybotError("--workers runs the model and gt modes headless; a policy or --gui runs in one process")
     env = pool = None
     try:
-        pool = _pool(workers, lr, device, ccfg)
+        pool = _pool(workers, lr, device, ccfg, mode, gui)
         rows, episodes, env, lat = _run_rows(lr, data_dir, mode, noise, ins, sequences, seed, ccfg, None, progress, gui,
                                              policy_factory=factory, pool=pool)
     finally:

@@ -6,7 +6,7 @@ It rolls out the sequences it is handed with the same reset options (sequence, i
 noise and noise seed), and a scene reset leaves nothing of the episode before it (tested), so
 the records are those of the serial loop whatever the number of workers, in the same order.
 Only wall times differ. On this 2-core machine two workers roughly double the sequences per
-second (``benchmarks/bench_grasp.py --workers``); a worker costs a few seconds to start
+second (``benchmarks/bench_grasp_workers.py``); a worker costs a few seconds to start
 (importing torch and PyBullet, loading the run), so a handful of sequences is faster serial.
 """
 

@@ -321,17 +321,23 @@ class Grounder:
             g = self._decide(t, z[t], None if s is None else (z.get(s[0]), z.get(s[1])),
                              None if alt is None else [z[p] for p in alt])
             if g.refused and tail is not None:  # the motion phrase alone ("... that whirls around")
-                label, prob, conf = self._read(z[tail])
-                if label in BOX_CLASSES and prob >= PHRASE_MIN and conf >= self.threshold:
+                label, _, conf = r = self._read(z[tail])
+                if self._names_box(r):
                     g = Grounding(t, label, conf, f"motion phrase {tail!r} ({label})")
             if g.refused and cs:  # one clause names the motion ("The box going in circles, grab it")
-                reads = [(self._read(z[c]), c) for c in cs]
-                boxes = {r[0] for r, _ in reads if r[0] in BOX_CLASSES and r[1] >= PHRASE_MIN and r[2] >= self.threshold}
-                if len(boxes) == 1:  # clauses naming two different boxes stay refused
-                    (label, _, conf), c = max(((r, c) for r, c in reads if r[0] in boxes), key=lambda rc: rc[0][2])
+                reads = [(r, c) for c in cs if self._names_box(r := self._read(z[c]))]
+                if len({r[0] for r, _ in reads}) == 1:  # clauses naming two different boxes stay refused
+                    (label, _, conf), c = max(reads, key=lambda rc: rc[0][2])
                     g = Grounding(t, label, conf, f"clause {c!r} ({label})")
             out.append(g)
         return out
+
+    def _names_box(self, read: tuple[str, float, float]) -> bool:
+        """Whether a part read alone (:meth:`_read`: label, probability, score) names a box surely
+        enough to stand for a refused sentence: a box label, probability >= PHRASE_MIN and a score
+        at the threshold."""
+        label, prob, conf = read
+        return label in BOX_CLASSES and prob >= PHRASE_MIN and conf >= self.threshold
 
     def _read(self, z: np.ndarray) -> tuple[str, float, float]:
         """Label, probability and open-set score of one part (logits ``z (L,)``), a box class
