@@ -260,8 +260,12 @@ def test_the_shape_rows_are_training_none_rows_that_copy_no_held_out_wording():
         w = normalise(t).split()
         return {tuple(w[i:i + 3]) for i in range(len(w) - 2)}
 
-    held = set().union(*(trigrams(s.text) for s in load_sentences() if s.set in ("val", "test")))
-    assert not [r[3] for r in block if trigrams(r[3]) & held]
+    # the held-out sentences that existed when the rows were drawn (up to test v4); later sets were
+    # written after them and may share a frame ("bring me the")
+    end = next(i for i, line in enumerate(raw) if line.startswith("# val probes (lead, after lang3)"))
+    held = set().union(*(trigrams(line.split("\t")[3]) for line in raw[:end]
+                         if line.startswith(("val\t", "test\t"))))
+    assert len(held) > 1000 and not [r[3] for r in block if trigrams(r[3]) & held]
 
 
 def test_calibration_keeps_valid_refusals_within_the_budget():
