@@ -63,10 +63,11 @@ def main() -> None:
                          "the open-set scores with --shapes / --zipf fixed")
     ap.add_argument("--shapes", type=int, default=1)
     ap.add_argument("--zipf", type=float, default=None)
-    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3"), default="encoders",
+    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3", "v7"), default="encoders",
                     help="encoders: encoder x method x L2 on the earlier training set (no bare verbs, no "
                          "typo tolerance); improvements: method phrase, encoder x bare verbs x typo limits x L2; "
-                         "lang3: the shipped grounder x shape rows x real-word guard x open-set score")
+                         "lang3: the shipped grounder x shape rows x real-word guard x open-set score; "
+                         "v7: method phrase or span x the frame review's rows")
     a = ap.parse_args()
     torch.set_num_threads(1)
     sents = load_sentences()
@@ -74,6 +75,9 @@ def main() -> None:
     bare = block_texts()
     if a.grid == "lang3":
         lang3(a, sents, val)
+        return
+    if a.grid == "v7":
+        v7(a, val)
         return
     rows = []
     default_min = grounding.PHRASE_MIN
@@ -140,6 +144,44 @@ def lang3(a, sents, val) -> None:
     old = json.load(open(a.out))["rows"] if os.path.exists(a.out) else []
     with open(a.out, "w") as f:
         json.dump({"set": "val", "grid": "lang3", "n_val": len(val), "rows": old + rows}, f, indent=2)
+
+
+V7_OPTIONS = [("phrase", 0, ()), ("span", 0, ()), ("phrase", 160, grounding.BOX_CLASSES)] + [
+    ("span", n, labels) for labels in (grounding.BOX_CLASSES, (*grounding.BOX_CLASSES, "moving", "none"))
+    for n in (60, 160)]
+"""Grid ``v7``: (method, frame-review rows per label, labels augmented)."""
+
+
+def v7(a, val) -> None:
+    """Grid ``v7`` (the shipped grounder otherwise: MPNet, L2 1e-5, typos, margin score): method
+    ``phrase`` (lang3 and after) or ``span`` (motion phrases after an object noun, in each clause),
+    with or without the frame review's rows (``benchmarks/grounding_frames.py``), how many per
+    label and for which labels; the threshold is chosen on val for each row as always."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    import grounding_frames
+
+    from ladybot.tasks.grounded import GROUNDING_L2, GROUNDING_SCORE
+
+    enc = make_encoder("mpnet")
+    base = [s for s in load_sentences(with_frames=False) if s.set == "train"]
+    rows = []
+    for method, n, labels in V7_OPTIONS:
+        rows_ = grounding_frames.generate(per_label=n, labels=labels) if n else []
+        frames = [grounding.Sentence("train", c, k, t) for c, k, t in rows_]
+        t0 = time.perf_counter()
+        g = fit_grounder(base + frames, enc.encode, method, GROUNDING_L2, typos=True, score=GROUNDING_SCORE)
+        g.threshold = calibrate_threshold(g, val, enc.encode)
+        m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
+        rows.append({"method": method, "frame_rows_per_label": n, "frame_labels": list(labels),
+                     "n_train": len(base) + len(frames), "threshold": g.threshold, **m, "fit_s": time.perf_counter() - t0})
+        print(f"{method:6s} frames={n:3d} {','.join(labels) or '-':34s} thr={g.threshold:6.3f} " + " ".join(
+            f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")),
+            flush=True)
+    with open(a.out, "w") as f:
+        json.dump({"set": "val", "grid": "v7", "n_val": len(val), "rows": rows}, f, indent=2)
 
 
 if __name__ == "__main__":

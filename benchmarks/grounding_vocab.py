@@ -126,7 +126,7 @@ def _trigrams(text: str) -> set[tuple[str, ...]]:
 
 def generate(seed: int = SEED, per_class: int = PER_CLASS) -> list[tuple[str, str, str]]:
     """``(class, kind, text)`` rows, guarded as the module docstring says."""
-    sents = load_sentences(with_vocab=False)
+    sents = load_sentences(with_vocab=False, with_frames=False)
     bags = load_bags("tabletop")
     ni = [t for c in bags.classes for t in bags.test[c]]
     ni_tri = set().union(*(_trigrams(t) for t in ni))

@@ -24,6 +24,7 @@ from ladybot.language.grounding import (
     grounding_metrics,
     load_grounder,
     load_sentences,
+    motion_phrases,
     normalise,
     restore_apostrophes,
     save_grounder,
@@ -171,6 +172,37 @@ def test_a_sentence_refused_as_a_whole_is_read_clause_by_clause():
     assert g.ground(["make me a cup of tea, what is the time"], _keyword_embed)[0].refused  # no clause names a box
     two = g.ground(["make me a cup of tea, the box in a straight line, the box in a circle"], _keyword_embed)[0]
     assert two.refused  # two clauses naming two boxes stay refused
+
+
+def test_span_reads_the_motion_phrase_after_an_object_noun_in_each_clause():
+    assert "whirling around" in motion_phrases("Go grab the box whirling around")
+    assert "gliding along the belt" in motion_phrases("There, the carton gliding along the belt, take it")
+    assert motion_phrases("Take the box that whirls") == ["whirls"]  # after the relative marker only
+    text = "make me a cup of tea and hand me the box going round"
+    phrase, span = (fit_grounder(TRAIN, _keyword_embed, m, 1e-4) for m in ("phrase", "span"))
+    phrase.threshold = span.threshold = 0.9  # the whole sentence is unsure; its motion phrase alone is not
+    assert phrase.ground([text], _keyword_embed)[0].refused  # no relative marker: phrase cannot find it
+    (r,) = span.ground([text], _keyword_embed)
+    assert r.cls == "circular" and r.reason.startswith("words 'going round'")
+    two = span.ground(["make me a cup of tea, the box in a straight line, the block going round"], _keyword_embed)[0]
+    assert two.refused  # parts naming two boxes stay refused
+
+
+def test_the_frame_review_is_reproducible_training_rows_of_the_boxes():
+    """grounding_frames.tsv is what benchmarks/grounding_frames.py writes: training rows of the
+    three boxes only, none copying a held-out sentence or an NI trigram."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    import grounding_frames
+
+    base = load_sentences(with_frames=False)
+    frames = [s for s in load_sentences(with_paper_bag=False) if s not in set(base)]
+    assert len(frames) == 3 * grounding_frames.PER_LABEL and {s.set for s in frames} == {"train"}
+    assert {s.cls for s in frames} == set(BOX_CLASSES)
+    assert [(s.cls, s.kind, s.text) for s in frames] == grounding_frames.generate()
+    held = {normalise(s.text) for s in base if s.set != "train"}
+    assert not [s for s in frames if normalise(s.text) in held]
 
 
 WORDS = {"straight": 0, "line": 0, "circle": 1, "round": 1, "still": 2, "rest": 2, "moving": 3, "moves": 3}

@@ -22,9 +22,12 @@ The grounder works on sentence embeddings only (the grounded variant: MPNet), on
 Methods compared on the validation set (``benchmarks/bench_grounding.py``): ``prototype``
 (cosine to each class's mean training embedding, refuse below a similarity threshold, no
 ``none`` examples), ``classifier`` (step 1 alone, negations learnt from examples) and
-``negation-rule`` (steps 1 and 2) and ``phrase`` (steps 1 and 2, and a sentence without negation
+``negation-rule`` (steps 1 and 2), ``phrase`` (steps 1 and 2, and a sentence without negation
 that step 1 refuses is read again by its motion phrase alone, the words after "that", "which",
-"with", ...: :data:`PHRASE_MIN`).
+"with", ...: :data:`PHRASE_MIN`, then clause by clause) and ``span`` (shipped since test v7: as
+``phrase``, but the parts read again are the clauses and the motion phrases of the sentence and
+of each clause, after a relative marker or an object noun, :func:`motion_phrases`; all parts that
+name a box must name the same one).
 
 Typo tolerance (``typos=True`` in :func:`fit_grounder`, :mod:`ladybot.language.typos`): before
 anything else, a word the training sentences never use is replaced by the training word one
@@ -54,7 +57,7 @@ CLASSES = (*BOX_CLASSES, NONE)
 """Classes a grounding sentence or a user's instruction file may give."""
 LABELS = (*BOX_CLASSES, "moving", NONE)
 """The classifier's internal labels."""
-METHODS = ("prototype", "classifier", "negation-rule", "phrase")
+METHODS = ("prototype", "classifier", "negation-rule", "phrase", "span")
 SCORES = ("confidence", "margin", "maxlogit")
 """Open-set scores the refusal threshold may be put on (classifier methods): the decided label's
 softmax probability, its margin over the next label's probability, or its raw logit (the
@@ -62,6 +65,7 @@ max-logit score, which the softmax's normalisation does not squash); compared on
 KINDS = ("canonical", "plain", "negation", "phrase", "unrelated", "unknown", "ambiguous", "moving", "paper")
 SETS = ("train", "val", "test")
 VOCAB_FILE = "grounding_vocab.tsv"
+FRAMES_FILE = "grounding_frames.tsv"
 
 NEGATION = re.compile(
     r"\b(?:not|never|neither|without|no|nor|except|rather than|instead of|other than|no longer)\b|n't\b",
@@ -88,6 +92,11 @@ PHRASE_MIN = 0.5
 """Method ``phrase``: a sentence the whole-sentence reading refuses is grounded by its motion
 phrase alone when that phrase reads as a box with at least this probability (and the threshold);
 chosen on the validation sentences (``benchmarks/bench_grounding.py``)."""
+OBJECT = re.compile(
+    r"\b(?:box|block|cube|object|item|thing|one|package|parcel|carton|crate|container|case|pack|"
+    r"brick|piece|unit|pudding)(?:e?s)?\b(?!\s*(?:that|which|who|whose|with|is|are)\b)", re.IGNORECASE)
+"""Method ``span``: an object noun (the training frames' nouns and a thesaurus's for "box"), after
+which a motion phrase may start without a relative marker ("the box *gliding along the belt*")."""
 NEGATE = {"linear": "circular", "circular": "linear", "moving": "rest", "rest": "moving", NONE: NONE}
 """What "not <label>" names among the three boxes."""
 
@@ -138,20 +147,23 @@ def _read_sentences(raw: str, where: str) -> list[Sentence]:
     return out
 
 
-def load_sentences(path: str | Path | None = None, with_paper_bag: bool = True, with_vocab: bool = True) -> list[Sentence]:
-    """The grounding sentences (``language/grounding.tsv`` or ``path``), plus the vocabulary
-    review's training rows (``language/grounding_vocab.tsv``, written by
-    ``benchmarks/grounding_vocab.py``; ``with_vocab``, package file only) and Table 1's training
-    bag as set ``train``, kind ``paper`` (``with_paper_bag``)."""
+def load_sentences(path: str | Path | None = None, with_paper_bag: bool = True, with_vocab: bool = True,
+                   with_frames: bool = True) -> list[Sentence]:
+    """The grounding sentences (``language/grounding.tsv`` or ``path``), plus, for the package
+    file only, the vocabulary review's training rows (``language/grounding_vocab.tsv``, written by
+    ``benchmarks/grounding_vocab.py``; ``with_vocab``) and the frame review's
+    (``language/grounding_frames.tsv``, ``benchmarks/grounding_frames.py``; ``with_frames``), and
+    Table 1's training bag as set ``train``, kind ``paper`` (``with_paper_bag``)."""
     if path is None:
         pkg = resources.files("ladybot")
         out = _read_sentences(pkg.joinpath("language/grounding.tsv").read_text("utf-8"), "ladybot/language/grounding.tsv")
-        if with_vocab:
-            vocab = _read_sentences(pkg.joinpath(f"language/{VOCAB_FILE}").read_text("utf-8"),
-                                    f"ladybot/language/{VOCAB_FILE}")
-            if any(s.set != "train" for s in vocab):
-                raise LadybotError(f"ladybot/language/{VOCAB_FILE}: vocabulary rows are training rows only")
-            out += vocab
+        for name, wanted in ((VOCAB_FILE, with_vocab), (FRAMES_FILE, with_frames)):
+            if not wanted:
+                continue
+            rows = _read_sentences(pkg.joinpath(f"language/{name}").read_text("utf-8"), f"ladybot/language/{name}")
+            if any(s.set != "train" for s in rows):
+                raise LadybotError(f"ladybot/language/{name}: review rows are training rows only")
+            out += rows
     else:
         p = Path(path)
         if not p.is_file():
@@ -191,6 +203,19 @@ def scope_alternatives(scope: str) -> list[str] | None:
     parts = [NEGATION.sub(" ", p).strip(" ,;.?!-") for p in ALTERNATIVE.split(scope)]
     parts = [" ".join(p.split()) for p in parts if p.strip(" ,;.?!-")]
     return parts if len(parts) >= 2 else None
+
+
+def motion_phrases(text: str) -> list[str]:
+    """Method ``span``: the parts of ``text`` read alone when it is refused as a whole: its clauses
+    (:func:`clauses_of`), and the motion phrase of the text and of each clause, after a relative
+    marker (:func:`motion_phrase`) or an object noun (:data:`OBJECT`)."""
+    cs = clauses_of(text)
+    out = list(cs)
+    for part in [text, *cs]:
+        m = OBJECT.search(part)
+        tails = [motion_phrase(part), part[m.end():].strip(" ,;.?!-") if m else None]
+        out += [t for t in tails if t]
+    return [p for p in dict.fromkeys(out) if p != text]
 
 
 def clauses_of(text: str) -> list[str]:
@@ -309,10 +334,12 @@ class Grounder:
                 out.append(Grounding(t, BOX_CLASSES[c] if ok else None, float(s[c]),
                                      "" if ok else f"similarity {s[c]:.2f} to the nearest class is below {self.threshold:.2f}"))
             return out
-        splits = [split_negation(t) if self.method in ("negation-rule", "phrase") else None for t in texts]
+        splits = [split_negation(t) if self.method in ("negation-rule", "phrase", "span") else None for t in texts]
         tails = [motion_phrase(t) if self.method == "phrase" and s is None else None for t, s in zip(texts, splits)]
         alts = [scope_alternatives(s[1]) if s and s[1] else None for s in splits]
-        clauses = [clauses_of(t) if self.method == "phrase" and s is None else [] for t, s in zip(texts, splits)]
+        # parts read alone when the whole is refused: clauses (phrase), clauses and motion phrases (span)
+        reread = {"phrase": clauses_of, "span": motion_phrases}.get(self.method)
+        clauses = [reread(t) if reread and s is None else [] for t, s in zip(texts, splits)]
         parts = list(dict.fromkeys([*texts, *(p for s in splits if s for p in s if p), *(t for t in tails if t),
                                     *(p for a in alts if a for p in a), *(c for cs in clauses for c in cs)]))
         z = dict(zip(parts, self.logits(embed(parts)))) if parts else {}
@@ -324,11 +351,11 @@ class Grounder:
                 label, _, conf = r = self._read(z[tail])
                 if self._names_box(r):
                     g = Grounding(t, label, conf, f"motion phrase {tail!r} ({label})")
-            if g.refused and cs:  # one clause names the motion ("The box going in circles, grab it")
+            if g.refused and cs:  # one part names the motion ("The box going in circles, grab it")
                 reads = [(r, c) for c in cs if self._names_box(r := self._read(z[c]))]
-                if len({r[0] for r, _ in reads}) == 1:  # clauses naming two different boxes stay refused
+                if len({r[0] for r, _ in reads}) == 1:  # parts naming two different boxes stay refused
                     (label, _, conf), c = max(reads, key=lambda rc: rc[0][2])
-                    g = Grounding(t, label, conf, f"clause {c!r} ({label})")
+                    g = Grounding(t, label, conf, f"{'clause' if self.method == 'phrase' else 'words'} {c!r} ({label})")
             out.append(g)
         return out
 

@@ -49,13 +49,13 @@ TRAIN_NOISE_LEVELS = tuple(NOISE_LEVELS.values())
 """The grounded variant trains on windows at every noise condition of the paper (none, low,
 high: 0, 1 mm, 1 cm, one drawn per window), so the recommended model is not tied to the 1 cm it
 would otherwise see only; the paper's variants train at 1 cm as the paper does."""
-GROUNDING_METHOD = "phrase"
+GROUNDING_METHOD = "span"
 GROUNDING_L2 = 1e-5
 GROUNDING_TYPOS = True
 GROUNDING_SCORE = "margin"
-"""Method, L2 weight, typo tolerance and open-set score (lang3: the margin of the decided label's
-probability over the next one, against the plain probability and the max-logit) chosen on the
-validation sentences
+"""Method (v7: ``span`` against ``phrase``, ``--grid v7``), L2 weight, typo tolerance and open-set
+score (lang3: the margin of the decided label's probability over the next one, against the plain
+probability and the max-logit) chosen on the validation sentences
 (``benchmarks/bench_grounding.py``, ``benchmarks/results_grounding*.json``); the encoder is
 ``LanguageConfig.grounding_encoder``."""
 

@@ -1,0 +1,105 @@
+"""The frame review of the grounding training set: known motions in new frames, nouns and places.
+
+Prompted by validation errors (test v6, retired into val): a sentence whose motion the training
+set knows was refused or misread because of the words around it: a request verb the training
+frames never use ("Go grab", "Retrieve"), an object noun they never use ("carton", "parcel",
+"crate") or a place ("on the belt" read as circular, "on the table" as rest). This script writes,
+once and with a fixed seed, training rows that put the training set's own sentences of every
+label (the three boxes, "moving" and none) into other frames, nouns and places, so that those
+words carry no class: each row is a training sentence with its request verb, its object noun or
+both swapped, and a place or courtesy appended or not.
+
+Guards: a row that clashes with any existing sentence after normalising, or shares a word trigram
+with a paper NI sentence, is dropped. The word lists are a thesaurus's requests, container nouns
+and scene places, not words read from a test set.
+
+    PYTHONPATH=src python benchmarks/grounding_frames.py > src/ladybot/language/grounding_frames.tsv
+"""
+
+from __future__ import annotations
+
+import random
+import re
+
+from ladybot.language.grounding import NEGATION, load_sentences, normalise
+from ladybot.language.instructions import load_bags
+
+SEED = 0
+PER_LABEL = 160
+"""Rows per label."""
+LABELS = ("linear", "circular", "rest")
+"""The labels whose sentences are put in other frames: the three boxes. Chosen on val
+(``bench_grounding.py --grid v7``): 160 rows per box label beat 60, and beat augmenting the
+"moving" and none sentences as well (which lets more unknown motions through)."""
+REQUESTS = ("Pick up", "Pick", "Grab", "Take", "Get", "Select", "Choose", "Fetch", "Bring me", "Hand me",
+            "Go for", "Reach for", "Go grab", "Go get", "Retrieve", "Collect", "Lift", "Seize", "Snatch",
+            "Give me", "Pass me", "Get me", "Find", "Pick out", "Take hold of", "Go and get", "Could you grab",
+            "Can you get", "Would you fetch", "Please take", "Kindly pick up", "I need", "I want", "I'd like",
+            "Show me", "Point to")
+NOUNS = ("box", "block", "cube", "object", "item", "thing", "package", "parcel", "carton", "crate",
+         "container", "case", "pack", "brick", "piece", "pudding box", "one")
+PLACES = ("on the table", "on the belt", "on the conveyor", "on the conveyor belt", "over there",
+          "in front of you", "near you", "on the tabletop", "in the workspace", "right now", "please",
+          "for me", "now", "at the moment", "in the scene", "next to the arm")
+LEAD = re.compile(r"^(?:" + "|".join(sorted((re.escape(r) for r in REQUESTS), key=len, reverse=True)) + r")\b",
+                  re.IGNORECASE)
+NOUN = re.compile(r"\b(?:box|block|cube|object|item|thing|package|one)\b")
+
+
+def _trigrams(text: str) -> set[tuple[str, ...]]:
+    w = normalise(text).split()
+    return {tuple(w[i:i + 3]) for i in range(len(w) - 2)}
+
+
+def _variant(text: str, rng: random.Random) -> str:
+    """``text`` with its request verb and/or object noun swapped, and a place appended or not."""
+    out = text
+    if LEAD.search(out) and rng.random() < 0.7:
+        out = LEAD.sub(rng.choice(REQUESTS), out, count=1)
+    if NOUN.search(out) and rng.random() < 0.7:
+        out = NOUN.sub(rng.choice(NOUNS), out, count=1)
+    if rng.random() < 0.6:
+        out = f"{out.rstrip(' .!?')} {rng.choice(PLACES)}"
+    return out[0].upper() + out[1:]
+
+
+def generate(seed: int = SEED, per_label: int = PER_LABEL,
+             labels: tuple[str, ...] = LABELS) -> list[tuple[str, str, str]]:
+    """``(class, kind, text)`` rows, guarded as the module docstring says."""
+    sents = load_sentences(with_frames=False)
+    bags = load_bags("tabletop")
+    ni = [t for c in bags.classes for t in bags.test[c]]
+    ni_tri = set().union(*(_trigrams(t) for t in ni))
+    taken = {normalise(s.text) for s in sents} | {normalise(t) for t in ni}
+    sources = [s for s in sents if s.set == "train" and s.kind not in ("paper", "canonical", "negation")
+               and not NEGATION.search(s.text)]
+    rng = random.Random(seed)
+    out = []
+    for label in labels:
+        pool = [s for s in sources if s.label == label]
+        rng.shuffle(pool)
+        n = 0
+        for s in pool * 3:
+            text = _variant(s.text, rng)
+            key = normalise(text)
+            if key in taken or _trigrams(text) & ni_tri:
+                continue
+            taken.add(key)
+            out.append((s.cls, s.kind, text))
+            n += 1
+            if n == per_label:
+                break
+    return out
+
+
+def main() -> None:
+    print("# LaDyBot grounding sentences, frame review (train only; same columns as grounding.tsv).")
+    print("# Known motions in other request verbs, object nouns and places, written once by")
+    print(f"# benchmarks/grounding_frames.py (seed {SEED}, {PER_LABEL} rows per label of {', '.join(LABELS)});")
+    print("# see its docstring.")
+    for c, k, t in generate():
+        print(f"train\t{c}\t{k}\t{t}")
+
+
+if __name__ == "__main__":
+    main()
