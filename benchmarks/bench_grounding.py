@@ -63,11 +63,13 @@ def main() -> None:
                          "the open-set scores with --shapes / --zipf fixed")
     ap.add_argument("--shapes", type=int, default=1)
     ap.add_argument("--zipf", type=float, default=None)
-    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3", "v7"), default="encoders",
+    ap.add_argument("--rows", default="", help="grids v7/v8: only these option rows (comma-separated indices), "
+                                               "appended to --out")
+    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3", "v7", "v8"), default="encoders",
                     help="encoders: encoder x method x L2 on the earlier training set (no bare verbs, no "
                          "typo tolerance); improvements: method phrase, encoder x bare verbs x typo limits x L2; "
                          "lang3: the shipped grounder x shape rows x real-word guard x open-set score; "
-                         "v7: method phrase or span x the frame review's rows")
+                         "v7: method phrase or span x the frame review's rows; v8: its none rows")
     a = ap.parse_args()
     torch.set_num_threads(1)
     sents = load_sentences()
@@ -76,7 +78,7 @@ def main() -> None:
     if a.grid == "lang3":
         lang3(a, sents, val)
         return
-    if a.grid == "v7":
+    if a.grid in ("v7", "v8"):
         v7(a, val)
         return
     rows = []
@@ -146,10 +148,15 @@ def lang3(a, sents, val) -> None:
         json.dump({"set": "val", "grid": "lang3", "n_val": len(val), "rows": old + rows}, f, indent=2)
 
 
-V7_OPTIONS = [("phrase", 0, ()), ("span", 0, ()), ("phrase", 160, grounding.BOX_CLASSES)] + [
-    ("span", n, labels) for labels in (grounding.BOX_CLASSES, (*grounding.BOX_CLASSES, "moving", "none"))
+V7_OPTIONS = [("phrase", 0, (), 0, False), ("span", 0, (), 0, False), ("phrase", 160, grounding.BOX_CLASSES, 0, False)] + [
+    ("span", n, labels, 0, False) for labels in (grounding.BOX_CLASSES, (*grounding.BOX_CLASSES, "moving", "none"))
     for n in (60, 160)]
-"""Grid ``v7``: (method, frame-review rows per label, labels augmented)."""
+"""Grid ``v7``: (method, frame-review rows per label, labels augmented, none rows of frames alone,
+``grounding.OR_AMBIGUOUS``)."""
+V8_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n, False) for n in (0, 80, 160, 320)] + [
+    ("span", 160, grounding.BOX_CLASSES, 0, True)]
+"""Grid ``v8`` (val with test v7): the frame review's none rows of frames without a motion, and
+the "or" rule."""
 
 
 def v7(a, val) -> None:
@@ -168,20 +175,28 @@ def v7(a, val) -> None:
     enc = make_encoder("mpnet")
     base = [s for s in load_sentences(with_frames=False) if s.set == "train"]
     rows = []
-    for method, n, labels in V7_OPTIONS:
-        rows_ = grounding_frames.generate(per_label=n, labels=labels) if n else []
+    import os
+
+    options = V7_OPTIONS if a.grid == "v7" else V8_OPTIONS
+    keep = [int(i) for i in a.rows.split(",")] if a.rows else range(len(options))
+    for method, n, labels, none_rows, either in [options[i] for i in keep]:
+        grounding.OR_AMBIGUOUS = either  # read at grounding time
+        rows_ = grounding_frames.generate(per_label=n, labels=labels, none_rows=none_rows) if n else []
         frames = [grounding.Sentence("train", c, k, t) for c, k, t in rows_]
         t0 = time.perf_counter()
         g = fit_grounder(base + frames, enc.encode, method, GROUNDING_L2, typos=True, score=GROUNDING_SCORE)
         g.threshold = calibrate_threshold(g, val, enc.encode)
         m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
-        rows.append({"method": method, "frame_rows_per_label": n, "frame_labels": list(labels),
+        rows.append({"method": method, "frame_rows_per_label": n, "frame_labels": list(labels), "none_rows": none_rows,
+                     "or_ambiguous": either,
                      "n_train": len(base) + len(frames), "threshold": g.threshold, **m, "fit_s": time.perf_counter() - t0})
-        print(f"{method:6s} frames={n:3d} {','.join(labels) or '-':34s} thr={g.threshold:6.3f} " + " ".join(
+        print(f"{method:6s} frames={n:3d} {','.join(labels) or '-':34s} none={none_rows:3d} or={either!s:5s} "
+              f"thr={g.threshold:6.3f} " + " ".join(
             f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")),
             flush=True)
+    old = json.load(open(a.out))["rows"] if a.rows and os.path.exists(a.out) else []
     with open(a.out, "w") as f:
-        json.dump({"set": "val", "grid": "v7", "n_val": len(val), "rows": rows}, f, indent=2)
+        json.dump({"set": "val", "grid": a.grid, "n_val": len(val), "rows": old + rows}, f, indent=2)
 
 
 if __name__ == "__main__":

@@ -41,6 +41,16 @@ NOUNS = ("box", "block", "cube", "object", "item", "thing", "package", "parcel",
 PLACES = ("on the table", "on the belt", "on the conveyor", "on the conveyor belt", "over there",
           "in front of you", "near you", "on the tabletop", "in the workspace", "right now", "please",
           "for me", "now", "at the moment", "in the scene", "next to the arm")
+DETERMINERS = ("the", "a", "any", "one", "some")
+SCENE_VERBS = ("Stop", "Start", "Switch off", "Turn on", "Speed up", "Slow down", "Clean", "Wipe", "Check",
+               "Reset", "Move", "Look at", "Watch", "Inspect", "Empty", "Tidy up")
+SCENE_THINGS = ("the conveyor belt", "the belt", "the conveyor", "the table", "the arm", "the gripper",
+                "the robot", "the camera", "the workspace", "the tabletop")
+NONE_ROWS = 160
+"""None rows of frames without a motion, chosen on val (``--grid v8``): a request, an object and a
+place that name no box ("Take a box from the table": kind ambiguous, it fits all three), a bare
+place (kind phrase: what a motion-phrase reading may see alone), and a command about the scene
+("Stop the conveyor belt": unrelated); a third of them each."""
 LEAD = re.compile(r"^(?:" + "|".join(sorted((re.escape(r) for r in REQUESTS), key=len, reverse=True)) + r")\b",
                   re.IGNORECASE)
 NOUN = re.compile(r"\b(?:box|block|cube|object|item|thing|package|one)\b")
@@ -63,8 +73,27 @@ def _variant(text: str, rng: random.Random) -> str:
     return out[0].upper() + out[1:]
 
 
-def generate(seed: int = SEED, per_label: int = PER_LABEL,
-             labels: tuple[str, ...] = LABELS) -> list[tuple[str, str, str]]:
+def _frames_alone(rng: random.Random) -> list[tuple[str, str]]:
+    """``(kind, text)`` none candidates: frames, objects, places and scene commands, no motion."""
+    c = []
+    for r in REQUESTS:
+        for _ in range(2):
+            c.append(("ambiguous", f"{r} {rng.choice(DETERMINERS)} {rng.choice(NOUNS)} {rng.choice(PLACES)}"))
+            c.append(("ambiguous", f"{r} {rng.choice(DETERMINERS)} {rng.choice(NOUNS)}"))
+    for p in PLACES:
+        c.append(("phrase", p.capitalize()))
+        if " the " in f" {p}" and "moment" not in p:  # a place with a thing: other prepositions before it
+            thing = p[p.index("the "):]
+            c += [("phrase", f"{prep} {thing}") for prep in ("From", "Off", "Near", "By", "Along", "Across")]
+    for v in SCENE_VERBS:
+        for t in SCENE_THINGS:
+            c.append(("unrelated", f"{v} {t}"))
+    rng.shuffle(c)
+    return c
+
+
+def generate(seed: int = SEED, per_label: int = PER_LABEL, labels: tuple[str, ...] = LABELS,
+             none_rows: int = NONE_ROWS) -> list[tuple[str, str, str]]:
     """``(class, kind, text)`` rows, guarded as the module docstring says."""
     sents = load_sentences(with_frames=False)
     bags = load_bags("tabletop")
@@ -89,14 +118,27 @@ def generate(seed: int = SEED, per_label: int = PER_LABEL,
             n += 1
             if n == per_label:
                 break
+    by_kind: dict[str, list[str]] = {}
+    for kind, text in _frames_alone(rng):
+        by_kind.setdefault(kind, []).append(text)
+    kinds = sorted(by_kind)
+    for i in range(none_rows):  # a third of each kind, in turn
+        pool = by_kind[kinds[i % len(kinds)]]
+        while pool:
+            text = pool.pop()
+            key = normalise(text)
+            if key not in taken and not _trigrams(text) & ni_tri:
+                taken.add(key)
+                out.append(("none", kinds[i % len(kinds)], text))
+                break
     return out
 
 
 def main() -> None:
     print("# LaDyBot grounding sentences, frame review (train only; same columns as grounding.tsv).")
     print("# Known motions in other request verbs, object nouns and places, written once by")
-    print(f"# benchmarks/grounding_frames.py (seed {SEED}, {PER_LABEL} rows per label of {', '.join(LABELS)});")
-    print("# see its docstring.")
+    print(f"# benchmarks/grounding_frames.py (seed {SEED}, {PER_LABEL} rows per label of {', '.join(LABELS)},")
+    print(f"# {NONE_ROWS} none rows of frames without a motion); see its docstring.")
     for c, k, t in generate():
         print(f"train\t{c}\t{k}\t{t}")
 
