@@ -152,11 +152,12 @@ V7_OPTIONS = [("phrase", 0, (), 0, False), ("span", 0, (), 0, False), ("phrase",
     ("span", n, labels, 0, False) for labels in (grounding.BOX_CLASSES, (*grounding.BOX_CLASSES, "moving", "none"))
     for n in (60, 160)]
 """Grid ``v7``: (method, frame-review rows per label, labels augmented, none rows of frames alone,
-``grounding.OR_AMBIGUOUS``)."""
-V8_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n, False) for n in (0, 80, 160, 320)] + [
-    ("span", 160, grounding.BOX_CLASSES, 0, True)]
-"""Grid ``v8`` (val with test v7): the frame review's none rows of frames without a motion, and
-the "or" rule."""
+the "or" rule of commit 27001e1: always off here)."""
+V8_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n, False) for n in (0, 80, 160, 320)]
+"""Grid ``v8`` (val with test v7): the frame review's none rows of frames without a motion. (The
+fifth row of ``results_grounding_v8.json``, an "or" rule, ran at commit 27001e1: a sentence whose
+parts joined by "or" name two boxes refused as ambiguous; it gave the same val decisions and was
+removed.)"""
 
 
 def v7(a, val) -> None:
@@ -180,7 +181,7 @@ def v7(a, val) -> None:
     options = V7_OPTIONS if a.grid == "v7" else V8_OPTIONS
     keep = [int(i) for i in a.rows.split(",")] if a.rows else range(len(options))
     for method, n, labels, none_rows, either in [options[i] for i in keep]:
-        grounding.OR_AMBIGUOUS = either  # read at grounding time
+        assert not either, "the 'or' rule was removed after commit 27001e1"
         rows_ = grounding_frames.generate(per_label=n, labels=labels, none_rows=none_rows) if n else []
         frames = [grounding.Sentence("train", c, k, t) for c, k, t in rows_]
         t0 = time.perf_counter()

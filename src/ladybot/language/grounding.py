@@ -97,11 +97,6 @@ OBJECT = re.compile(
     r"brick|piece|unit|pudding)(?:e?s)?\b(?!\s*(?:that|which|who|whose|with|is|are)\b)", re.IGNORECASE)
 """Method ``span``: an object noun (the training frames' nouns and a thesaurus's for "box"), after
 which a motion phrase may start without a relative marker ("the box *gliding along the belt*")."""
-EITHER = re.compile(r"\b(?:either|or)\b", re.IGNORECASE)
-"""Method ``span``: a sentence without negation whose parts joined by "or" name two different
-boxes ("the one going straight or going round") names more than one box: refused as ambiguous."""
-OR_AMBIGUOUS = False
-"""Whether method ``span`` applies :data:`EITHER` (chosen on val, ``bench_grounding.py --grid v8``)."""
 NEGATE = {"linear": "circular", "circular": "linear", "moving": "rest", "rest": "moving", NONE: NONE}
 """What "not <label>" names among the three boxes."""
 
@@ -221,13 +216,6 @@ def motion_phrases(text: str) -> list[str]:
         tails = [motion_phrase(part), part[m.end():].strip(" ,;.?!-") if m else None]
         out += [t for t in tails if t]
     return [p for p in dict.fromkeys(out) if p != text]
-
-
-def either_parts(text: str) -> list[str]:
-    """The parts of ``text`` joined by "or" (:data:`EITHER`, "either" dropped), when it has two."""
-    parts = [" ".join(p.split()).strip(" ,;.?!-") for p in EITHER.split(text)]
-    parts = [p for p in parts if p]
-    return parts if len(parts) >= 2 else []
 
 
 def clauses_of(text: str) -> list[str]:
@@ -352,13 +340,11 @@ class Grounder:
         # parts read alone when the whole is refused: clauses (phrase), clauses and motion phrases (span)
         reread = {"phrase": clauses_of, "span": motion_phrases}.get(self.method)
         clauses = [reread(t) if reread and s is None else [] for t, s in zip(texts, splits)]
-        ors = [either_parts(t) if self.method == "span" and OR_AMBIGUOUS and s is None else [] for t, s in zip(texts, splits)]
         parts = list(dict.fromkeys([*texts, *(p for s in splits if s for p in s if p), *(t for t in tails if t),
-                                    *(p for a in alts if a for p in a), *(c for cs in clauses for c in cs),
-                                    *(p for o in ors for p in o)]))
+                                    *(p for a in alts if a for p in a), *(c for cs in clauses for c in cs)]))
         z = dict(zip(parts, self.logits(embed(parts)))) if parts else {}
         out = []
-        for t, s, tail, alt, cs, either in zip(texts, splits, tails, alts, clauses, ors):
+        for t, s, tail, alt, cs in zip(texts, splits, tails, alts, clauses):
             g = self._decide(t, z[t], None if s is None else (z.get(s[0]), z.get(s[1])),
                              None if alt is None else [z[p] for p in alt])
             if g.refused and tail is not None:  # the motion phrase alone ("... that whirls around")
@@ -370,9 +356,6 @@ class Grounder:
                 if len({r[0] for r, _ in reads}) == 1:  # parts naming two different boxes stay refused
                     (label, _, conf), c = max(reads, key=lambda rc: rc[0][2])
                     g = Grounding(t, label, conf, f"{'clause' if self.method == 'phrase' else 'words'} {c!r} ({label})")
-            named = {r[0] for p in either if self._names_box(r := self._read(z[p]))}
-            if len(named) >= 2:  # "going straight or going round": more than one box
-                g = Grounding(t, None, g.confidence, f"ambiguous: it names the {' or the '.join(sorted(named))} box")
             out.append(g)
         return out
 
