@@ -65,7 +65,7 @@ def main() -> None:
     ap.add_argument("--zipf", type=float, default=None)
     ap.add_argument("--rows", default="", help="grids v7/v8: only these option rows (comma-separated indices), "
                                                "appended to --out")
-    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3", "v7", "v8"), default="encoders",
+    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3", "v7", "v8", "v9"), default="encoders",
                     help="encoders: encoder x method x L2 on the earlier training set (no bare verbs, no "
                          "typo tolerance); improvements: method phrase, encoder x bare verbs x typo limits x L2; "
                          "lang3: the shipped grounder x shape rows x real-word guard x open-set score; "
@@ -78,7 +78,7 @@ def main() -> None:
     if a.grid == "lang3":
         lang3(a, sents, val)
         return
-    if a.grid in ("v7", "v8"):
+    if a.grid in ("v7", "v8", "v9"):
         v7(a, val)
         return
     rows = []
@@ -158,6 +158,8 @@ V8_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n, False) for n in (0, 80, 16
 fifth row of ``results_grounding_v8.json``, an "or" rule, ran at commit 27001e1: a sentence whose
 parts joined by "or" name two boxes refused as ambiguous; it gave the same val decisions and was
 removed.)"""
+V9_OPTIONS = [(*o[:4], False, participle) for o in V8_OPTIONS[:1] + V8_OPTIONS[2:3] for participle in (False, True)]
+"""Grid ``v9`` (val with test v8): none rows of frames alone (0, 160) x ``grounding.PARTICIPLE_ONLY``."""
 
 
 def v7(a, val) -> None:
@@ -178,10 +180,11 @@ def v7(a, val) -> None:
     rows = []
     import os
 
-    options = V7_OPTIONS if a.grid == "v7" else V8_OPTIONS
+    options = {"v7": V7_OPTIONS, "v8": V8_OPTIONS, "v9": V9_OPTIONS}[a.grid]
     keep = [int(i) for i in a.rows.split(",")] if a.rows else range(len(options))
-    for method, n, labels, none_rows, either in [options[i] for i in keep]:
+    for method, n, labels, none_rows, either, *participle in [options[i] for i in keep]:
         assert not either, "the 'or' rule was removed after commit 27001e1"
+        grounding.PARTICIPLE_ONLY = bool(participle and participle[0])  # read at grounding time
         rows_ = grounding_frames.generate(per_label=n, labels=labels, none_rows=none_rows) if n else []
         frames = [grounding.Sentence("train", c, k, t) for c, k, t in rows_]
         t0 = time.perf_counter()
@@ -189,7 +192,7 @@ def v7(a, val) -> None:
         g.threshold = calibrate_threshold(g, val, enc.encode)
         m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
         rows.append({"method": method, "frame_rows_per_label": n, "frame_labels": list(labels), "none_rows": none_rows,
-                     "or_ambiguous": either,
+                     "or_ambiguous": either, "participle_only": grounding.PARTICIPLE_ONLY,
                      "n_train": len(base) + len(frames), "threshold": g.threshold, **m, "fit_s": time.perf_counter() - t0})
         print(f"{method:6s} frames={n:3d} {','.join(labels) or '-':34s} none={none_rows:3d} or={either!s:5s} "
               f"thr={g.threshold:6.3f} " + " ".join(
