@@ -158,8 +158,10 @@ V8_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n, False) for n in (0, 80, 16
 fifth row of ``results_grounding_v8.json``, an "or" rule, ran at commit 27001e1: a sentence whose
 parts joined by "or" name two boxes refused as ambiguous; it gave the same val decisions and was
 removed.)"""
-V9_OPTIONS = [(*o[:4], False, participle) for o in V8_OPTIONS[:1] + V8_OPTIONS[2:3] for participle in (False, True)]
-"""Grid ``v9`` (val with test v8): none rows of frames alone (0, 160) x ``grounding.PARTICIPLE_ONLY``."""
+V9_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n, False) for n in (0, 160)]
+"""Grid ``v9`` (val with test v8): none rows of frames alone (0, 160). ``results_grounding_v9.json``
+also holds, from commit 22e5e5a, each with a participle rule (a noun's words read alone only when
+they start with a participle): it lost on val (0.982 against 0.984 with 160 rows) and was removed."""
 
 
 def v7(a, val) -> None:
@@ -182,9 +184,8 @@ def v7(a, val) -> None:
 
     options = {"v7": V7_OPTIONS, "v8": V8_OPTIONS, "v9": V9_OPTIONS}[a.grid]
     keep = [int(i) for i in a.rows.split(",")] if a.rows else range(len(options))
-    for method, n, labels, none_rows, either, *participle in [options[i] for i in keep]:
+    for method, n, labels, none_rows, either in [options[i] for i in keep]:
         assert not either, "the 'or' rule was removed after commit 27001e1"
-        grounding.PARTICIPLE_ONLY = bool(participle and participle[0])  # read at grounding time
         rows_ = grounding_frames.generate(per_label=n, labels=labels, none_rows=none_rows) if n else []
         frames = [grounding.Sentence("train", c, k, t) for c, k, t in rows_]
         t0 = time.perf_counter()
@@ -192,7 +193,7 @@ def v7(a, val) -> None:
         g.threshold = calibrate_threshold(g, val, enc.encode)
         m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
         rows.append({"method": method, "frame_rows_per_label": n, "frame_labels": list(labels), "none_rows": none_rows,
-                     "or_ambiguous": either, "participle_only": grounding.PARTICIPLE_ONLY,
+                     "or_ambiguous": either,
                      "n_train": len(base) + len(frames), "threshold": g.threshold, **m, "fit_s": time.perf_counter() - t0})
         print(f"{method:6s} frames={n:3d} {','.join(labels) or '-':34s} none={none_rows:3d} or={either!s:5s} "
               f"thr={g.threshold:6.3f} " + " ".join(

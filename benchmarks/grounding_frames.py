@@ -46,12 +46,13 @@ SCENE_VERBS = ("Stop", "Start", "Switch off", "Turn on", "Speed up", "Slow down"
                "Reset", "Move", "Look at", "Watch", "Inspect", "Empty", "Tidy up")
 SCENE_THINGS = ("the conveyor belt", "the belt", "the conveyor", "the table", "the arm", "the gripper",
                 "the robot", "the camera", "the workspace", "the tabletop")
-NONE_ROWS = 0
+NONE_ROWS = 160
 """None rows of frames without a motion: a request, an object and a place that name no box ("Take
 a box from the table": kind ambiguous, it fits all three), a bare place (kind phrase: what a
 motion-phrase reading may see alone), and a command about the scene ("Stop the conveyor belt":
-unrelated), a third of each. Compared on val (``bench_grounding.py --grid v8``: 0, 80, 160, 320):
-none beats 0 overall (they refuse more ``none`` sentences and fewer rest ones), so none ship."""
+unrelated), a third of each. Compared on val: with test v7 in it (``--grid v8``: 0, 80, 160, 320)
+none beat 0 overall; with test v8 in it as well (``--grid v9``), 160 rows win (overall 0.978 ->
+0.984, ``none`` refused 0.945 -> 0.971), so 160 ship."""
 LEAD = re.compile(r"^(?:" + "|".join(sorted((re.escape(r) for r in REQUESTS), key=len, reverse=True)) + r")\b",
                   re.IGNORECASE)
 NOUN = re.compile(r"\b(?:box|block|cube|object|item|thing|package|one)\b")

@@ -190,7 +190,8 @@ def test_span_reads_the_motion_phrase_after_an_object_noun_in_each_clause():
 
 def test_the_frame_review_is_reproducible_training_rows_of_the_boxes():
     """grounding_frames.tsv is what benchmarks/grounding_frames.py writes: training rows of the
-    three boxes only, none copying a held-out sentence or an NI trigram."""
+    three boxes in other frames, and none rows of frames without a motion, none copying a
+    held-out sentence."""
     import sys
 
     sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
@@ -198,8 +199,10 @@ def test_the_frame_review_is_reproducible_training_rows_of_the_boxes():
 
     base = load_sentences(with_frames=False)
     frames = [s for s in load_sentences(with_paper_bag=False) if s not in set(base)]
-    assert len(frames) == 3 * grounding_frames.PER_LABEL and {s.set for s in frames} == {"train"}
-    assert {s.cls for s in frames} == set(BOX_CLASSES)
+    assert {s.set for s in frames} == {"train"}
+    assert Counter(s.cls for s in frames) == {**{c: grounding_frames.PER_LABEL for c in BOX_CLASSES},
+                                              "none": grounding_frames.NONE_ROWS}
+    assert {s.kind for s in frames if s.cls == "none"} == {"ambiguous", "phrase", "unrelated"}
     assert [(s.cls, s.kind, s.text) for s in frames] == grounding_frames.generate()
     held = {normalise(s.text) for s in base if s.set != "train"}
     assert not [s for s in frames if normalise(s.text) in held]

@@ -97,11 +97,6 @@ OBJECT = re.compile(
     r"brick|piece|unit|pudding)(?:e?s)?\b(?!\s*(?:that|which|who|whose|with|is|are)\b)", re.IGNORECASE)
 """Method ``span``: an object noun (the training frames' nouns and a thesaurus's for "box"), after
 which a motion phrase may start without a relative marker ("the box *gliding along the belt*")."""
-PARTICIPLE = re.compile(r"\s*[A-Za-z]+(?:ing|ed)\b")
-PARTICIPLE_ONLY = False
-"""Method ``span``: whether the words after an object noun are read alone only when they start
-with a participle, as a reduced relative clause does ("the box *whirling* around"), not a place
-("a box *from the table*"); compared on val (``bench_grounding.py --grid v9``)."""
 NEGATE = {"linear": "circular", "circular": "linear", "moving": "rest", "rest": "moving", NONE: NONE}
 """What "not <label>" names among the three boxes."""
 
@@ -218,8 +213,7 @@ def motion_phrases(text: str) -> list[str]:
     out = list(cs)
     for part in [text, *cs]:
         m = OBJECT.search(part)
-        after = part[m.end():] if m else ""
-        tails = [motion_phrase(part), after.strip(" ,;.?!-") if m and (not PARTICIPLE_ONLY or PARTICIPLE.match(after)) else None]
+        tails = [motion_phrase(part), part[m.end():].strip(" ,;.?!-") if m else None]
         out += [t for t in tails if t]
     return [p for p in dict.fromkeys(out) if p != text]
 
