@@ -503,7 +503,7 @@ def calibrate_threshold(grounder: Grounder, val: Sequence[Sentence], embed: Embe
     best, best_score = cands[0], -1.0
     valid = np.array([s.cls != NONE for s in val])
     for t in cands:
-        gt = at(t)  # the whole decision at this threshold (method phrase reads refused sentences again)
+        gt = at(t)  # the whole decision at this threshold (methods phrase and span read refused sentences again)
         refused = np.array([g.cls is None for g in gt])
         ok = np.array([(g.cls is None) if s.cls == NONE else (g.cls == s.cls) for g, s in zip(gt, val)])
         # refusals caused by the threshold (the classifier's own refusals are not the threshold's)
