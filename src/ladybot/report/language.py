@@ -67,8 +67,9 @@ def language_section(out, cfg, outcomes: dict) -> str:
         "### Language: which box the words name, and what is refused",
         "",
         "Per sentence group: mean selection success over the sentences (its minimum in brackets) and the "
-        "share of sentences refused, on the fixed test windows. Our test sentences (the test set of `grounding.tsv`, test v9, written blind) "
-        "were written before any measurement with them and never used to tune; `none` rows count a refusal as "
+        "share of sentences refused, on the fixed test windows. Our test sentences (the test set of `grounding.tsv`, "
+        "test v9, written blind) were written before any measurement with them and never used to tune; `none` rows "
+        "count a refusal as "
         "success. The paper's variants cannot name the box at rest nor refuse.",
         "",
         language_table({v: _mean_summary(s) for v, s in by.items()}),
