@@ -1,13 +1,17 @@
 """Results unchanged: a fixed tiny run gives exactly the figures recorded in ``tests/fixtures/golden``.
 
 The golden files were written by the code before the architecture refactor, with the commands
-below (CPU, one thread, fixed seeds). A refactor must reproduce them to the last bit; a change
-that is meant to move a number regenerates the file in a commit that says why.
+below (CPU, one thread, fixed seeds). A refactor must reproduce them: counts, classes and every
+other value exactly, floats to :data:`REL` (another CPU's vector kernels move a float32 network's
+outputs in the ninth digit: a pose error of 0.17836788494655478 reads 0.17836788494487754 on this
+project's newer CI machine, with the same code). A change that is meant to move a number
+regenerates the file in a commit that says why.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -31,6 +35,33 @@ def _without(obj, drop: set[str]):
     return obj
 
 
+REL = 1e-6
+"""Relative tolerance of a float against its golden value (the CPU-kernel noise is ~1e-9)."""
+
+
+def _diff(got, want, where: str = "") -> str | None:
+    """Where ``got`` first differs from ``want`` (floats to :data:`REL`), or None."""
+    if isinstance(want, dict):
+        if not isinstance(got, dict) or set(got) != set(want):
+            return f"{where}: keys {sorted(got) if isinstance(got, dict) else got!r} != {sorted(want)}"
+        return next((d for k in want if (d := _diff(got[k], want[k], f"{where}.{k}"))), None)
+    if isinstance(want, list):
+        if not isinstance(got, list) or len(got) != len(want):
+            return f"{where}: {got!r} != {want!r}"
+        return next((d for i, (a, b) in enumerate(zip(got, want)) if (d := _diff(a, b, f"{where}[{i}]"))), None)
+    if isinstance(want, float) and isinstance(got, (int, float)) and not isinstance(got, bool):
+        return None if math.isclose(got, want, rel_tol=REL, abs_tol=1e-12) else f"{where}: {got!r} != {want!r}"
+    return None if got == want and type(got) is type(want) else f"{where}: {got!r} != {want!r}"
+
+
+def test_the_golden_comparison_fails_on_a_real_change():
+    want = {"rows": [{"success": 0.5, "n": 3, "pose_error_m": 0.1783678849}]}
+    assert _diff({"rows": [{"success": 0.5, "n": 3, "pose_error_m": 0.1783678851}]}, want) is None
+    assert _diff({"rows": [{"success": 0.5, "n": 3, "pose_error_m": 0.1784}]}, want) is not None
+    assert _diff({"rows": [{"success": 0.5, "n": 4, "pose_error_m": 0.1783678849}]}, want) is not None
+    assert _diff({"rows": [{"success": 0.5, "n": 3}]}, want) is not None
+
+
 def _numbers(obj):
     """The recorded figures only (no config, paths, versions, timings)."""
     return _without(obj, VOLATILE | ADDED)
@@ -49,10 +80,10 @@ def test_tabletop_eval_and_grasp_unchanged(tmp_path, capsys):
     assert main(["train", "tabletop", "--data", d, "--out", r, "--profile", "quick", "--epochs", "2", "--seed", "1",
                  "--device", "cpu", "--threads", "1", "--variant", "bag"]) == 0  # the paper's variant, as recorded
     ev = _run_json(capsys, ["eval", "tabletop", "--run", r, "--data", d, "--json", "--device", "cpu"])
-    assert _numbers(ev) == _numbers(json.loads((GOLDEN / "eval.json").read_text()))
+    assert _diff(_numbers(ev), _numbers(json.loads((GOLDEN / "eval.json").read_text()))) is None
     for mode, name in (("model", "grasp.json"), ("gt", "grasp_gt.json")):
         got = _run_json(capsys, ["grasp", "--run", r, "--data", d, "--sequences", "2", "--mode", mode, "--json"])
-        assert _numbers(got) == _numbers(json.loads((GOLDEN / name).read_text())), mode
+        assert _diff(_numbers(got), _numbers(json.loads((GOLDEN / name).read_text()))) is None, mode
 
 
 @pytest.mark.slow
@@ -62,7 +93,7 @@ def test_hands_eval_unchanged(tmp_path, capsys):
     assert main(["train", "hands", "--data", h, "--out", r, "--profile", "quick", "--epochs", "1", "--seed", "1",
                  "--device", "cpu", "--threads", "1"]) == 0
     got = _run_json(capsys, ["eval", "hands", "--run", r, "--data", h, "--json", "--device", "cpu"])
-    assert _numbers(got) == _numbers(json.loads((GOLDEN / "hands.json").read_text()))
+    assert _diff(_numbers(got), _numbers(json.loads((GOLDEN / "hands.json").read_text()))) is None
 
 
 TIMING_KEYS = {"median_ms", "p99_ms", "step_latency_median_s", "wall_s", "real_time_factor"}
