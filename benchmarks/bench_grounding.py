@@ -148,17 +148,17 @@ def lang3(a, sents, val) -> None:
         json.dump({"set": "val", "grid": "lang3", "n_val": len(val), "rows": old + rows}, f, indent=2)
 
 
-V7_OPTIONS = [("phrase", 0, (), 0, False), ("span", 0, (), 0, False), ("phrase", 160, grounding.BOX_CLASSES, 0, False)] + [
-    ("span", n, labels, 0, False) for labels in (grounding.BOX_CLASSES, (*grounding.BOX_CLASSES, "moving", "none"))
+V7_OPTIONS = [("phrase", 0, (), 0), ("span", 0, (), 0), ("phrase", 160, grounding.BOX_CLASSES, 0)] + [
+    ("span", n, labels, 0) for labels in (grounding.BOX_CLASSES, (*grounding.BOX_CLASSES, "moving", "none"))
     for n in (60, 160)]
-"""Grid ``v7``: (method, frame-review rows per label, labels augmented, none rows of frames alone,
-the "or" rule of commit 27001e1: always off here)."""
-V8_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n, False) for n in (0, 80, 160, 320)]
+"""Grid ``v7``: (method, frame-review rows per label, labels augmented, none rows of frames alone);
+each row records ``or_ambiguous`` False: the "or" rule (commit 27001e1) is not in this code."""
+V8_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n) for n in (0, 80, 160, 320)]
 """Grid ``v8`` (val with test v7): the frame review's none rows of frames without a motion. (The
 fifth row of ``results_grounding_v8.json``, an "or" rule, ran at commit 27001e1: a sentence whose
 parts joined by "or" name two boxes refused as ambiguous; it gave the same val decisions and was
 removed.)"""
-V9_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n, False) for n in (0, 160)]
+V9_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n) for n in (0, 160)]
 """Grid ``v9`` (val with test v8): none rows of frames alone (0, 160). ``results_grounding_v9.json``
 also holds, from commit 22e5e5a, each with a participle rule (a noun's words read alone only when
 they start with a participle): it lost on val (0.982 against 0.984 with 160 rows) and was removed."""
@@ -184,8 +184,7 @@ def v7(a, val) -> None:
 
     options = {"v7": V7_OPTIONS, "v8": V8_OPTIONS, "v9": V9_OPTIONS}[a.grid]
     keep = [int(i) for i in a.rows.split(",")] if a.rows else range(len(options))
-    for method, n, labels, none_rows, either in [options[i] for i in keep]:
-        assert not either, "the 'or' rule was removed after commit 27001e1"
+    for method, n, labels, none_rows in [options[i] for i in keep]:
         rows_ = grounding_frames.generate(per_label=n, labels=labels, none_rows=none_rows) if n else []
         frames = [grounding.Sentence("train", c, k, t) for c, k, t in rows_]
         t0 = time.perf_counter()
@@ -193,9 +192,9 @@ def v7(a, val) -> None:
         g.threshold = calibrate_threshold(g, val, enc.encode)
         m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
         rows.append({"method": method, "frame_rows_per_label": n, "frame_labels": list(labels), "none_rows": none_rows,
-                     "or_ambiguous": either,
+                     "or_ambiguous": False,
                      "n_train": len(base) + len(frames), "threshold": g.threshold, **m, "fit_s": time.perf_counter() - t0})
-        print(f"{method:6s} frames={n:3d} {','.join(labels) or '-':34s} none={none_rows:3d} or={either!s:5s} "
+        print(f"{method:6s} frames={n:3d} {','.join(labels) or '-':34s} none={none_rows:3d} "
               f"thr={g.threshold:6.3f} " + " ".join(
             f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")),
             flush=True)

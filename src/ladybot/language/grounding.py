@@ -86,7 +86,8 @@ moving cube"). Every ratio in [0.1, 0.9] gives the same validation decisions; 0.
 CLAUSE = re.compile(r"[,;:?]")
 """Clause breaks: a sentence refused as a whole is read clause by clause ("The box on the straight
 track, grab it"), each clause as a motion phrase is (:data:`PHRASE_MIN`, the threshold)."""
-RELATIVE = re.compile(r"\b(?:that|which|who|whose|with|is|are)\b", re.IGNORECASE)
+MARKERS = r"(?:that|which|who|whose|with|is|are)"
+RELATIVE = re.compile(rf"\b{MARKERS}\b", re.IGNORECASE)
 """Markers after which an instruction's motion phrase starts ("the box *that* whirls around")."""
 PHRASE_MIN = 0.5
 """Method ``phrase``: a sentence the whole-sentence reading refuses is grounded by its motion
@@ -94,7 +95,7 @@ phrase alone when that phrase reads as a box with at least this probability (and
 chosen on the validation sentences (``benchmarks/bench_grounding.py``)."""
 OBJECT = re.compile(
     r"\b(?:box|block|cube|object|item|thing|one|package|parcel|carton|crate|container|case|pack|"
-    r"brick|piece|unit|pudding)(?:e?s)?\b(?!\s*(?:that|which|who|whose|with|is|are)\b)", re.IGNORECASE)
+    rf"brick|piece|unit|pudding)(?:e?s)?\b(?!\s*{MARKERS}\b)", re.IGNORECASE)
 """Method ``span``: an object noun (the training frames' nouns and a thesaurus's for "box"), after
 which a motion phrase may start without a relative marker ("the box *gliding along the belt*")."""
 NEGATE = {"linear": "circular", "circular": "linear", "moving": "rest", "rest": "moving", NONE: NONE}
