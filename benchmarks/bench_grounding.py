@@ -65,11 +65,12 @@ def main() -> None:
     ap.add_argument("--zipf", type=float, default=None)
     ap.add_argument("--rows", default="", help="grids v7/v8: only these option rows (comma-separated indices), "
                                                "appended to --out")
-    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3", "v7", "v8", "v9"), default="encoders",
+    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3", "v7", "v8", "v9", "v10"), default="encoders",
                     help="encoders: encoder x method x L2 on the earlier training set (no bare verbs, no "
                          "typo tolerance); improvements: method phrase, encoder x bare verbs x typo limits x L2; "
                          "lang3: the shipped grounder x shape rows x real-word guard x open-set score; "
-                         "v7: method phrase or span x the frame review's rows; v8: its none rows")
+                         "v7: method phrase or span x the frame review's rows; v8, v9: its none rows; "
+                         "v10: near-miss motion rows x the 'or' rule")
     a = ap.parse_args()
     torch.set_num_threads(1)
     sents = load_sentences()
@@ -78,7 +79,7 @@ def main() -> None:
     if a.grid == "lang3":
         lang3(a, sents, val)
         return
-    if a.grid in ("v7", "v8", "v9"):
+    if a.grid in ("v7", "v8", "v9", "v10"):
         v7(a, val)
         return
     rows = []
@@ -164,6 +165,17 @@ also holds, from commit 22e5e5a, each with a participle rule (a noun's words rea
 they start with a participle): it lost on val (0.982 against 0.984 with 160 rows) and was removed."""
 
 
+V10_OPTIONS = [("span", 160, grounding.BOX_CLASSES, 160, n, dis) for n in (0, 100, 200, 400) for dis in (False, True)]
+"""Grid ``v10`` (val with test v9): near-miss motion rows (``grounding_frames.NEAR_MISS_ROWS``: 0,
+100, 200, 400) x the "or" rule (``grounding.DISJUNCTION``); thresholds on a 0.005 grid (``step``).
+Compared on the same val before it by a dev script (same 0.005 threshold grid), with code since
+removed: a part read alone stands for a refused sentence only when the whole sentence gives its box
+a probability >= 0.01 / 0.03 (the same decisions as without), 0.1 / 0.3 (overall 0.9813 -> 0.9806 /
+0.9782); each motion a negation's scope joins read in a frame, "That ..." / "the box that ..."
+(0.9763 / 0.9757); and the valid-refusal budget of the threshold, 0 / 0.25 / 0.5 / 0.75 / 1 / 1.5 %
+with the "or" rule (0.9757 / 0.9788 / 0.9813 / 0.9825 / 0.9825 / 0.9825: 1 % stays). All rejected."""
+
+
 def v7(a, val) -> None:
     """Grid ``v7`` (the shipped grounder otherwise: MPNet, L2 1e-5, typos, margin score): method
     ``phrase`` (lang3 and after) or ``span`` (motion phrases after an object noun, in each clause),
@@ -182,19 +194,28 @@ def v7(a, val) -> None:
     rows = []
     import os
 
-    options = {"v7": V7_OPTIONS, "v8": V8_OPTIONS, "v9": V9_OPTIONS}[a.grid]
+    options = {"v7": V7_OPTIONS, "v8": V8_OPTIONS, "v9": V9_OPTIONS, "v10": V10_OPTIONS}[a.grid]
     keep = [int(i) for i in a.rows.split(",")] if a.rows else range(len(options))
-    for method, n, labels, none_rows in [options[i] for i in keep]:
-        rows_ = grounding_frames.generate(per_label=n, labels=labels, none_rows=none_rows) if n else []
-        frames = [grounding.Sentence("train", c, k, t) for c, k, t in rows_]
+    fitted = {}
+    for method, n, labels, none_rows, *more in [options[i] for i in keep]:
+        near, disjunction = more or (0, False)
+        key = (method, n, labels, none_rows, near)
         t0 = time.perf_counter()
-        g = fit_grounder(base + frames, enc.encode, method, GROUNDING_L2, typos=True, score=GROUNDING_SCORE)
-        g.threshold = calibrate_threshold(g, val, enc.encode)
+        if key not in fitted:
+            rows_ = grounding_frames.generate(per_label=n, labels=labels, none_rows=none_rows,
+                                              near_miss_rows=near) if n else []
+            frames = [grounding.Sentence("train", c, k, t) for c, k, t in rows_]
+            fitted[key] = (fit_grounder(base + frames, enc.encode, method, GROUNDING_L2, typos=True,
+                                        score=GROUNDING_SCORE), len(frames))
+        g, n_frames = fitted[key]
+        grounding.DISJUNCTION = disjunction  # read at grounding time
+        g.threshold = calibrate_threshold(g, val, enc.encode, step=0.005 if a.grid == "v10" else None)
         m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
         rows.append({"method": method, "frame_rows_per_label": n, "frame_labels": list(labels), "none_rows": none_rows,
-                     "or_ambiguous": False,
-                     "n_train": len(base) + len(frames), "threshold": g.threshold, **m, "fit_s": time.perf_counter() - t0})
-        print(f"{method:6s} frames={n:3d} {','.join(labels) or '-':34s} none={none_rows:3d} "
+                     "near_miss_rows": near, "or_ambiguous": disjunction,
+                     "n_train": len(base) + n_frames, "threshold": g.threshold, **m, "fit_s": time.perf_counter() - t0})
+        print(f"{method:6s} frames={n:3d} {','.join(labels) or '-':34s} none={none_rows:3d} near={near:3d} "
+              f"or={disjunction!s:5s} "
               f"thr={g.threshold:6.3f} " + " ".join(
             f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")),
             flush=True)

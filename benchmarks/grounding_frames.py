@@ -53,6 +53,26 @@ motion-phrase reading may see alone), and a command about the scene ("Stop the c
 unrelated), a third of each. Compared on val: with test v7 in it (``--grid v8``: 0, 80, 160, 320)
 none beat 0 overall; with test v8 in it as well (``--grid v9``), 160 rows win (overall 0.978 ->
 0.984, ``none`` refused 0.945 -> 0.971), so 160 ship."""
+NEAR_MISS = (
+    "spiralling", "spiralling inwards", "spiralling outwards", "corkscrewing", "zigzagging", "weaving",
+    "snaking", "slithering", "meandering", "wandering", "wiggling", "swaying", "wobbling", "oscillating",
+    "vibrating", "shaking", "jittering", "bouncing", "hopping", "jumping", "tumbling", "rolling over",
+    "flipping", "somersaulting", "falling", "dropping", "sinking", "rising", "climbing", "floating",
+    "flying", "hovering", "swinging", "rocking", "lurching", "jerking", "stuttering", "drifting sideways",
+    "veering off", "accelerating", "speeding up", "slowing down", "decelerating",
+    "moving in a figure of eight", "moving in a wave", "moving in a wavy line", "moving in a spiral",
+    "moving in a zigzag", "moving along a parabola", "moving randomly", "moving erratically",
+    "moving up and down", "moving in fits and starts", "tracing a helix")
+"""Near-miss motions: the kinds of motion a kinematics textbook names besides straight-line
+translation, motion on a circle and rest (spirals and helices, zigzags and waves, wandering paths,
+oscillation and vibration, bouncing and tumbling, free fall and flight, changes of speed). None of
+the three boxes moves so, so a sentence naming one of them names no box. Written from that
+taxonomy, not read from a test set; the test v10 writer's prompt gave a few examples of unknown
+motions too (bouncing, zigzag, falling, flying, wobbling, spiralling, shaking, tumbling,
+accelerating), which overlap this list."""
+NEAR_MISS_ROWS = 0
+"""None rows naming a near-miss motion (kind ``unknown``), in the training frames; compared on val
+(``bench_grounding.py --grid v10``)."""
 LEAD = re.compile(r"^(?:" + "|".join(sorted((re.escape(r) for r in REQUESTS), key=len, reverse=True)) + r")\b",
                   re.IGNORECASE)
 NOUN = re.compile(r"\b(?:box|block|cube|object|item|thing|package|one)\b")
@@ -94,8 +114,21 @@ def _frames_alone(rng: random.Random) -> list[tuple[str, str]]:
     return c
 
 
+def _near_misses(rng: random.Random) -> list[str]:
+    """Candidate sentences naming a :data:`NEAR_MISS` motion, in the training frames: a request and
+    an object with the motion after "that is" or right after the noun, or the motion alone."""
+    c = []
+    for motion in NEAR_MISS:
+        for _ in range(3):
+            r, n = rng.choice(REQUESTS), rng.choice(NOUNS)
+            c += [f"{r} the {n} that is {motion}", f"{r} the {n} {motion}"]
+        c += [motion.capitalize(), f"The {rng.choice(NOUNS)} {motion}, {rng.choice(REQUESTS).lower()} it"]
+    rng.shuffle(c)
+    return c
+
+
 def generate(seed: int = SEED, per_label: int = PER_LABEL, labels: tuple[str, ...] = LABELS,
-             none_rows: int = NONE_ROWS) -> list[tuple[str, str, str]]:
+             none_rows: int = NONE_ROWS, near_miss_rows: int | None = None) -> list[tuple[str, str, str]]:
     """``(class, kind, text)`` rows, guarded as the module docstring says."""
     sents = load_sentences(with_frames=False)
     bags = load_bags("tabletop")
@@ -132,6 +165,16 @@ def generate(seed: int = SEED, per_label: int = PER_LABEL, labels: tuple[str, ..
             if key not in taken and not _trigrams(text) & ni_tri:
                 taken.add(key)
                 out.append(("none", kinds[i % len(kinds)], text))
+                break
+    n_near = NEAR_MISS_ROWS if near_miss_rows is None else near_miss_rows
+    if n_near:  # drawn after the rows above, so those stay exactly as they were without near misses
+        for text in _near_misses(rng):
+            key = normalise(text)
+            if key in taken or _trigrams(text) & ni_tri:
+                continue
+            taken.add(key)
+            out.append(("none", "unknown", text))
+            if (n_near := n_near - 1) == 0:
                 break
     return out
 

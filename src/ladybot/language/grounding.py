@@ -17,7 +17,9 @@ The grounder works on sentence embeddings only (the grounded variant: MPNet), on
    ambiguous); when the scope names no motion, the words before the cue decide;
 3. refusal: ``moving`` and ``none`` are refused, and so is any decision whose open-set score
    (``score``: by default the decided label's probability, :data:`SCORES`) is below
-   ``threshold``, chosen on the validation set (:func:`calibrate_threshold`).
+   ``threshold``, chosen on the validation set (:func:`calibrate_threshold`);
+4. disjunction (:data:`DISJUNCTION`, since test v10): a grounded sentence without negation whose
+   sides around "or" name different boxes ("straight or round") is refused as ambiguous.
 
 Methods compared on the validation set (``benchmarks/bench_grounding.py``): ``prototype``
 (cosine to each class's mean training embedding, refuse below a similarity threshold, no
@@ -98,6 +100,12 @@ OBJECT = re.compile(
     rf"brick|piece|unit|pudding)(?:e?s)?\b(?!\s*{MARKERS}\b)", re.IGNORECASE)
 """Method ``span``: an object noun (the training frames' nouns and a thesaurus's for "box"), after
 which a motion phrase may start without a relative marker ("the box *gliding along the belt*")."""
+DISJUNCTION = True
+"""A grounded sentence without negation whose sides around "or" (:data:`OR`) name different boxes,
+or one a box and the other the moving boxes, is refused as ambiguous ("the one that goes straight
+or round"). Chosen on val with test v9 in it (``bench_grounding.py --grid v10``): overall 0.9813 ->
+0.9825, none refused 0.965 -> 0.970, no valid sentence lost; False reads such sentences as test v9 did."""
+OR = re.compile(r"\bor\b(?!\s+so\b)", re.IGNORECASE)
 NEGATE = {"linear": "circular", "circular": "linear", "moving": "rest", "rest": "moving", NONE: NONE}
 """What "not <label>" names among the three boxes."""
 
@@ -358,6 +366,26 @@ class Grounder:
                     (label, _, conf), c = max(reads, key=lambda rc: rc[0][2])
                     g = Grounding(t, label, conf, f"{'clause' if self.method == 'phrase' else 'words'} {c!r} ({label})")
             out.append(g)
+        if DISJUNCTION:
+            out = self._disjunctions(out, splits, embed)
+        return out
+
+    def _disjunctions(self, out: list[Grounding], splits: list, embed: Embed) -> list[Grounding]:
+        """:data:`DISJUNCTION`: a grounded sentence without negation whose sides around "or" name
+        different things (two boxes, or a box and the moving boxes) is refused as ambiguous."""
+        cands = [(i, sides) for i, (g, s) in enumerate(zip(out, splits)) if not g.refused and s is None
+                 and len(sides := [p.strip(" ,;.?!-") for p in OR.split(g.text)]) >= 2 and all(sides)]
+        if not cands:
+            return out
+        flat = [p for _, sides in cands for p in sides]
+        reads = dict(zip(flat, self._ground(flat, embed)))
+        out = list(out)
+        for i, sides in cands:
+            named = {reads[p].cls or "moving" for p in sides
+                     if not reads[p].refused or reads[p].reason.startswith("ambiguous")}
+            if len(named) >= 2:
+                out[i] = Grounding(out[i].text, None, out[i].confidence,
+                                   "ambiguous: its sides around 'or' name " + " and ".join(sorted(named)))
         return out
 
     def _names_box(self, read: tuple[str, float, float]) -> bool:
@@ -482,9 +510,12 @@ def grounding_metrics(groundings: Sequence[Grounding], sentences: Sequence[Sente
     return out
 
 
-def calibrate_threshold(grounder: Grounder, val: Sequence[Sentence], embed: Embed, max_valid_refused: float = 0.01) -> float:
+def calibrate_threshold(grounder: Grounder, val: Sequence[Sentence], embed: Embed, max_valid_refused: float = 0.01,
+                        step: float | None = None) -> float:
     """The threshold that makes the most validation decisions right, among those refusing at
-    most ``max_valid_refused`` of the valid validation sentences; the lowest such on ties."""
+    most ``max_valid_refused`` of the valid validation sentences; the lowest such on ties.
+    Candidates: every validation score (exact), or with ``step`` a grid in those steps from 0 (or
+    the lowest score) to the highest (fast, for comparing options; a run's grounder is exact)."""
     memo: dict[str, np.ndarray] = {}
 
     def cached(texts: list[str]) -> np.ndarray:
@@ -500,7 +531,10 @@ def calibrate_threshold(grounder: Grounder, val: Sequence[Sentence], embed: Embe
     gs = at(-np.inf)
     conf = np.array([g.confidence for g in gs])
     lowest = 0.0 if grounder.method != "prototype" and grounder.score == "confidence" else -np.inf
-    cands = np.unique(np.concatenate([[lowest], conf]))
+    if step is None:
+        cands = np.unique(np.concatenate([[lowest], conf]))
+    else:
+        cands = np.arange(min(0.0, conf.min()), conf.max() + step, step)
     best, best_score = cands[0], -1.0
     valid = np.array([s.cls != NONE for s in val])
     for t in cands:
