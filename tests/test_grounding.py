@@ -208,6 +208,24 @@ def test_the_frame_review_is_reproducible_training_rows_of_the_boxes():
     assert not [s for s in frames if normalise(s.text) in held]
 
 
+def test_near_miss_rows_come_after_the_shipped_frames_and_copy_no_held_out_sentence():
+    """grounding_frames.generate(near_miss_rows=N), compared on val (grid v10) and not shipped, adds
+    N none rows naming a motion none of the boxes makes, leaving the shipped rows as they are."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    import grounding_frames
+
+    shipped = grounding_frames.generate()
+    more = grounding_frames.generate(near_miss_rows=40)
+    assert more[: len(shipped)] == shipped and len(more) == len(shipped) + 40
+    extra = more[len(shipped):]
+    assert {(c, k) for c, k, _ in extra} == {("none", "unknown")}
+    assert all(any(m in normalise(t) for m in grounding_frames.NEAR_MISS) for _, _, t in extra)
+    taken = {normalise(s.text) for s in load_sentences()}
+    assert not [t for _, _, t in extra if normalise(t) in taken]
+
+
 WORDS = {"straight": 0, "line": 0, "circle": 1, "round": 1, "still": 2, "rest": 2, "moving": 3, "moves": 3}
 
 
@@ -238,6 +256,20 @@ def test_negation_among_the_moving_boxes_names_the_other_one():
     assert got == ["linear", "circular", "rest", "circular", None, None]
     r = g.ground(["the box that is not at rest"], _keyword_embed)[0]
     assert r.refused and "ambiguous" in r.reason
+
+
+def test_sides_around_or_naming_different_boxes_are_refused_as_ambiguous(monkeypatch):
+    from ladybot.language import grounding
+
+    g = fit_grounder(TRAIN, _keyword_embed, "span", 1e-4)
+    texts = ["the box going in a straight line or round in a circle", "the box going round or the box that moves",
+             "the box going round in a circle or round", "the box at rest"]
+    got = g.ground(texts, _keyword_embed)
+    assert [r.cls for r in got] == [None, None, "circular", "rest"]
+    assert got[0].reason == "ambiguous: its sides around 'or' name circular and linear"
+    assert got[1].reason == "ambiguous: its sides around 'or' name circular and moving"
+    monkeypatch.setattr(grounding, "DISJUNCTION", False)  # as test v9 read them: the whole sentence decides
+    assert g.ground(texts[:1], _keyword_embed)[0].cls is not None
 
 
 def test_a_plain_classifier_does_not_read_negation():
