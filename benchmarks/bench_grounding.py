@@ -65,12 +65,13 @@ def main() -> None:
     ap.add_argument("--zipf", type=float, default=None)
     ap.add_argument("--rows", default="", help="grids v7/v8: only these option rows (comma-separated indices), "
                                                "appended to --out")
-    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3", "v7", "v8", "v9", "v10"), default="encoders",
+    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3", "v7", "v8", "v9", "v10", "v11"),
+                    default="encoders",
                     help="encoders: encoder x method x L2 on the earlier training set (no bare verbs, no "
                          "typo tolerance); improvements: method phrase, encoder x bare verbs x typo limits x L2; "
                          "lang3: the shipped grounder x shape rows x real-word guard x open-set score; "
                          "v7: method phrase or span x the frame review's rows; v8, v9: its none rows; "
-                         "v10: near-miss motion rows x the 'or' rule")
+                         "v10: near-miss motion rows x the 'or' rule; v11: the v11 readings")
     a = ap.parse_args()
     torch.set_num_threads(1)
     sents = load_sentences()
@@ -78,6 +79,9 @@ def main() -> None:
     bare = block_texts()
     if a.grid == "lang3":
         lang3(a, sents, val)
+        return
+    if a.grid == "v11":
+        v11(a, val)
         return
     if a.grid in ("v7", "v8", "v9", "v10"):
         v7(a, val)
@@ -174,6 +178,55 @@ a probability >= 0.01 / 0.03 (the same decisions as without), 0.1 / 0.3 (overall
 0.9782); each motion a negation's scope joins read in a frame, "That ..." / "the box that ..."
 (0.9763 / 0.9757); and the valid-refusal budget of the threshold, 0 / 0.25 / 0.5 / 0.75 / 1 / 1.5 %
 with the "or" rule (0.9757 / 0.9788 / 0.9813 / 0.9825 / 0.9825 / 0.9825: 1 % stays). All rejected."""
+
+
+V11_RULES = ("non", "aint", "clause_scope", "moving_head")
+"""Grid ``v11`` (val with test v10): the v11 readings, each left out in turn, all, none. ``non``: the
+prefix as a negation cue ("the non-moving box"); ``aint``: "aint" read as "ain't"; ``clause_scope``:
+a negation's scope ends at the next clause break; ``moving_head``: ``grounding.MOVING_HEAD`` (a
+negated motion names the other moving box only when the words before the cue name the moving boxes),
+0.05 / 0.1 / 0.2. Thresholds on a 0.005 grid."""
+V11_OPTIONS = [(), *[tuple(r for r in V11_RULES if r != x) for x in V11_RULES], V11_RULES] + [
+    (*V11_RULES[:3], f"moving_head={t}") for t in (0.1, 0.2)]
+
+
+def v11(a, val) -> None:
+    """Grid ``v11``: the shipped grounder (fitted once) read with and without each v11 reading; the
+    readings left out are the v10 ones, re-created here (cue and contraction patterns, scope to
+    the end of the sentence, MOVING_HEAD None)."""
+    import re
+
+    from ladybot.tasks.grounded import GROUNDING_L2, GROUNDING_METHOD, GROUNDING_SCORE
+
+    enc = make_encoder("mpnet")
+    sents = load_sentences()
+    g = fit_grounder([s for s in sents if s.set == "train"], enc.encode, GROUNDING_METHOD, GROUNDING_L2, typos=True,
+                     score=GROUNDING_SCORE)
+    shipped = (grounding.NEGATION, grounding.CONTRACTION, grounding.split_negation, grounding.MOVING_HEAD)
+    v10_negation = re.compile(shipped[0].pattern.split("|\\bnon")[0], re.IGNORECASE)
+    v10_contraction = re.compile(shipped[1].pattern.replace("|ai)nt", ")nt"), re.IGNORECASE)
+
+    def v10_split(text):
+        m = grounding.NEGATION.search(text)
+        return None if m is None else (text[: m.start()].strip(" ,;.-"), text[m.end():].strip(" ,;.?!-"))
+
+    rows = []
+    for rules in V11_OPTIONS:
+        head = next((float(r.split("=")[1]) for r in rules if r.startswith("moving_head=")), shipped[3])
+        grounding.NEGATION = shipped[0] if "non" in rules else v10_negation
+        grounding.CONTRACTION = shipped[1] if "aint" in rules else v10_contraction
+        grounding.split_negation = shipped[2] if "clause_scope" in rules else v10_split
+        grounding.MOVING_HEAD = head if any(r.startswith("moving_head") for r in rules) else None
+        t0 = time.perf_counter()
+        g.threshold = calibrate_threshold(g, val, enc.encode, step=0.005)
+        m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
+        rows.append({"rules": list(rules), "moving_head": grounding.MOVING_HEAD, "threshold": g.threshold, **m,
+                     "fit_s": time.perf_counter() - t0})
+        print(f"{'+'.join(rules) or 'v10 readings':50s} thr={g.threshold:6.3f} " + " ".join(
+            f"{k}={m[k]:.4f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")),
+            flush=True)
+    with open(a.out, "w") as f:
+        json.dump({"set": "val", "grid": "v11", "n_val": len(val), "rows": rows}, f, indent=2)
 
 
 def v7(a, val) -> None:

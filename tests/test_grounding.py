@@ -150,6 +150,29 @@ def test_negation_cues_without_apostrophes_and_scopes_naming_two_motions():
     assert split_negation("the box that is neither straight nor round") == ("the box that is", "straight nor round")
 
 
+def test_v11_readings_non_aint_and_a_scope_that_ends_at_the_clause():
+    from ladybot.language.grounding import NEGATION
+
+    assert split_negation("The moving box, not the straight one, grab it") == ("The moving box", "the straight one")
+    assert split_negation("Grab the non-moving box") == ("Grab the", "moving box")
+    assert NEGATION.search("the box going round non-stop") is None and NEGATION.search("a nonsense") is None
+    assert restore_apostrophes("the one that aint moving") == "the one that ain't moving"
+    assert split_negation(restore_apostrophes("the one that aint moving")) == ("the one that ai", "moving")
+
+
+def test_one_negated_motion_names_the_other_box_only_among_the_moving_ones(monkeypatch):
+    """'the box that is not going round' fits the linear box and the box at rest: refused."""
+    from ladybot.language import grounding
+
+    g = fit_grounder(TRAIN, _keyword_embed, "negation-rule", 1e-4)
+    texts = ["the box that is not going round", "the moving box that is not going round", "the box that is not moving"]
+    got = g.ground(texts, _keyword_embed)
+    assert [r.cls for r in got] == [None, "linear", "rest"]
+    assert got[0].reason.startswith("ambiguous: not circular fits the linear box and the box at rest")
+    monkeypatch.setattr(grounding, "MOVING_HEAD", None)  # up to test v10: any words before the cue
+    assert g.ground(texts[:1], _keyword_embed)[0].cls == "linear"
+
+
 def test_both_motions_negated_name_the_box_at_rest_and_apostrophes_are_optional():
     g = fit_grounder(TRAIN, _keyword_embed, "negation-rule", 1e-4)
     texts = ["the moving one that doesnt go straight", "the box that is not going straight or round",

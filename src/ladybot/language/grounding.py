@@ -70,13 +70,16 @@ VOCAB_FILE = "grounding_vocab.tsv"
 FRAMES_FILE = "grounding_frames.tsv"
 
 NEGATION = re.compile(
-    r"\b(?:not|never|neither|without|no|nor|except|rather than|instead of|other than|no longer)\b|n't\b",
+    r"\b(?:not|never|neither|without|no|nor|except|rather than|instead of|other than|no longer)\b|n't\b"
+    r"|\bnon\b(?!-?\s*stop)",
     re.IGNORECASE,
 )
-"""Negation cues; the scope is the rest of the sentence after the first cue."""
-CONTRACTION = re.compile(r"\b(do|does|did|is|are|was|were|has|have|had|wo|would|should|could|ca)nt\b", re.IGNORECASE)
-"""A negated auxiliary written without its apostrophe ("doesnt", "isnt", "wont"): read as "n't"
-before anything else (val probes of the lead's session after lang3: 18 of 20 wrong without it)."""
+"""Negation cues; the scope is the rest of the clause after the first cue (:func:`split_negation`).
+"non" as a prefix ("the non-moving box", not "non-stop") since v11."""
+CONTRACTION = re.compile(r"\b(do|does|did|is|are|was|were|has|have|had|wo|would|should|could|ca|ai)nt\b", re.IGNORECASE)
+"""A negated auxiliary written without its apostrophe ("doesnt", "isnt", "wont", since v11 "aint"):
+read as "n't" before anything else (val probes of the lead's session after lang3: 18 of 20 wrong
+without it)."""
 ALTERNATIVE = re.compile(r"\b(?:or|nor)\b|\band\b(?=\s+(?:not|never|no|doesn't|isn't|don't|won't)\b)", re.IGNORECASE)
 """Where a negation's scope names two motions, both negated: "not straight or around", "neither
 sliding nor spinning", "not rotating and not sliding" (an "and" only before another cue: "not
@@ -106,6 +109,13 @@ or one a box and the other the moving boxes, is refused as ambiguous ("the one t
 or round"). Chosen on val with test v9 in it (``bench_grounding.py --grid v10``): overall 0.9813 ->
 0.9825, none refused 0.965 -> 0.970, no valid sentence lost; False reads such sentences as test v9 did."""
 OR = re.compile(r"\bor\b(?!\s+so\b)", re.IGNORECASE)
+MOVING_HEAD: float | None = 0.05
+"""Negation of one motion ("the box that is not circling") names the other moving box only when the
+words before the cue name the moving boxes ("the *moving* one that is not circling"): their
+probability of a motion label (:data:`MOTION_LABELS`) is at least this; otherwise it fits that
+box and the box at rest, and is refused as ambiguous. None: any words before the cue will do (as
+up to test v10). Chosen on val with test v10 in it (``bench_grounding.py --grid v11``)."""
+MOTION_LABELS = ("linear", "circular", "moving")
 NEGATE = {"linear": "circular", "circular": "linear", "moving": "rest", "rest": "moving", NONE: NONE}
 """What "not <label>" names among the three boxes."""
 
@@ -235,14 +245,14 @@ def clauses_of(text: str) -> list[str]:
 
 
 def split_negation(text: str) -> tuple[str, str] | None:
-    """``(head, scope)`` around the first negation cue, or None without one."""
+    """``(head, scope)`` around the first negation cue, or None without one. The scope ends at the
+    next clause break (:data:`CLAUSE`, since v11): "The moving box, not the straight one, grab it"
+    negates "the straight one"."""
     m = NEGATION.search(text)
     if m is None:
         return None
-    head = text[: m.start()]
-    if m.group(0).lower() == "n't":  # "doesn't" -> head "does"
-        head = text[: m.start()]
-    return head.strip(" ,;.-"), text[m.end():].strip(" ,;.?!-")
+    scope = CLAUSE.split(text[m.end():])[0]
+    return text[: m.start()].strip(" ,;.-"), scope.strip(" ,;.?!-")
 
 
 @dataclass(frozen=True)
@@ -420,10 +430,15 @@ class Grounder:
             s_top = int(np.argmax(scope)) if scope is not None else LABELS.index(NONE)
             s_label = LABELS[s_top]
             negated = NEGATE[s_label]
+            h_read = self._read(head) if head is not None else (NONE, 0.0, 0.0)
+            if MOVING_HEAD is not None and negated in ("linear", "circular") and (
+                    head is None or _softmax(head)[[LABELS.index(x) for x in MOTION_LABELS]].sum() < MOVING_HEAD):
+                return Grounding(text, None, self._score(scope, s_top), f"ambiguous: not {s_label} fits the {negated} "
+                                 "box and the box at rest (say 'the moving one that ...')")
             if negated in BOX_CLASSES:
                 label, conf, how = negated, self._score(scope, s_top), f"negation of {s_label}"
             else:
-                h_label, _, h_conf = self._read(head) if head is not None else (NONE, 0.0, 0.0)
+                h_label, _, h_conf = h_read
                 if h_label in BOX_CLASSES:
                     label, conf, how = h_label, h_conf, f"words before the negation ({h_label})"
                 else:
