@@ -28,7 +28,10 @@ def _start(out: Path) -> subprocess.Popen:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 
 
-def _kill_when(proc: subprocess.Popen, ready, timeout_s: float = 300) -> None:
+def _kill_when(proc: subprocess.Popen, ready, timeout_s: float = 900) -> None:
+    """Kill ``proc`` once ``ready()``; ``timeout_s`` only bounds a hung run. A run resumed after the
+    first kill refits the grounded variant's grounder (MPNet, the threshold calibrated on every val
+    sentence), minutes on a loaded 2-core machine before evaluation starts."""
     t0 = time.monotonic()
     while not ready():
         assert proc.poll() is None, "finished before the chosen moment"

@@ -49,6 +49,7 @@ import numpy as np
 import torch
 
 from ladybot.errors import LadybotError
+from ladybot.language import typos
 from ladybot.language.instructions import load_bags
 from ladybot.language.typos import correct_text, vocabulary
 
@@ -311,6 +312,7 @@ class Grounder:
     vocab: dict = field(default_factory=dict)  # training word counts; empty: no typo correction
     score: str = "confidence"  # the open-set score the threshold is on (SCORES)
     encoder: object = field(default=None, repr=False, compare=False)  # set when loaded for a run; not saved
+    corrected: dict = field(default_factory=dict, repr=False, compare=False)  # typo corrections memo; not saved
 
     def logits(self, emb: np.ndarray) -> np.ndarray:
         """``(N, E)`` -> ``(N, L)`` label logits (``prototype``: cosine similarities)."""
@@ -336,7 +338,11 @@ class Grounder:
         texts = [" ".join(t.split()) for t in texts]
         if not self.vocab:
             return [replace(g, text=t) for t, g in zip(texts, self._ground([restore_apostrophes(t) for t in texts], embed))]
-        fixed = [correct_text(restore_apostrophes(t), self.vocab) for t in texts]
+        limits = (typos.MIN_LEN_1, typos.MIN_LEN_2, typos.REAL_WORD_ZIPF)  # module settings a grid may change
+        for t in texts:  # calibration grounds the same texts at every candidate threshold: correct each once
+            if (t, limits) not in self.corrected:
+                self.corrected[t, limits] = correct_text(restore_apostrophes(t), self.vocab)
+        fixed = [self.corrected[t, limits] for t in texts]
         out = []
         for t, (_, made), g in zip(texts, fixed, self._ground([c for c, _ in fixed], embed)):
             note = ", ".join(f"{a!r} read as {b!r}" for a, b in made)
