@@ -65,13 +65,13 @@ def main() -> None:
     ap.add_argument("--zipf", type=float, default=None)
     ap.add_argument("--rows", default="", help="grids v7/v8: only these option rows (comma-separated indices), "
                                                "appended to --out")
-    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3", "v7", "v8", "v9", "v10", "v11"),
+    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3", "v7", "v8", "v9", "v10", "v11", "v12"),
                     default="encoders",
                     help="encoders: encoder x method x L2 on the earlier training set (no bare verbs, no "
                          "typo tolerance); improvements: method phrase, encoder x bare verbs x typo limits x L2; "
                          "lang3: the shipped grounder x shape rows x real-word guard x open-set score; "
                          "v7: method phrase or span x the frame review's rows; v8, v9: its none rows; "
-                         "v10: near-miss motion rows x the 'or' rule; v11: the v11 readings")
+                         "v10: near-miss motion rows x the 'or' rule; v11: the v11 readings; v12: the v12 rules")
     a = ap.parse_args()
     torch.set_num_threads(1)
     sents = load_sentences()
@@ -80,8 +80,8 @@ def main() -> None:
     if a.grid == "lang3":
         lang3(a, sents, val)
         return
-    if a.grid == "v11":
-        v11(a, val)
+    if a.grid in ("v11", "v12"):
+        {"v11": v11, "v12": v12}[a.grid](a, val)
         return
     if a.grid in ("v7", "v8", "v9", "v10"):
         v7(a, val)
@@ -227,6 +227,44 @@ def v11(a, val) -> None:
             flush=True)
     with open(a.out, "w") as f:
         json.dump({"set": "val", "grid": "v11", "n_val": len(val), "rows": rows}, f, indent=2)
+
+
+V12_RULES = ("unknown_motion", "double_negation", "min_len_1=4")
+V12_OPTIONS = [(), *[(x,) for x in V12_RULES], *[tuple(r for r in V12_RULES if r != x) for x in V12_RULES], V12_RULES,
+               *[(*V12_RULES, f"moving_head={t}") for t in (0.1, 0.15, 0.2)]]
+
+
+def v12(a, val) -> None:
+    """Grid ``v12``: the shipped grounder (fitted once) with and without each v12 rule: the words of
+    motions no box makes (``grounding.UNKNOWN_MOTION``), a negated stop read as "keeps"
+    (``grounding.DOUBLE_NEGATION``) and one-edit typo correction from four letters on
+    (``typos.MIN_LEN_1`` 4, was 5), and with all three a higher ``grounding.MOVING_HEAD``; the module
+    settings are restored afterwards."""
+    from ladybot.tasks.grounded import GROUNDING_L2, GROUNDING_METHOD, GROUNDING_SCORE
+
+    enc = make_encoder("mpnet")
+    g = fit_grounder([s for s in load_sentences() if s.set == "train"], enc.encode, GROUNDING_METHOD, GROUNDING_L2,
+                     typos=True, score=GROUNDING_SCORE)
+    shipped = (grounding.UNKNOWN_MOTION, grounding.DOUBLE_NEGATION, typos.MIN_LEN_1, grounding.MOVING_HEAD)
+    rows = []
+    try:
+        for rules in V12_OPTIONS:
+            grounding.UNKNOWN_MOTION = shipped[0] if "unknown_motion" in rules else None
+            grounding.DOUBLE_NEGATION = "double_negation" in rules
+            typos.MIN_LEN_1 = 4 if "min_len_1=4" in rules else 5
+            grounding.MOVING_HEAD = next((float(r.split("=")[1]) for r in rules if r.startswith("moving_head=")), 0.05)
+            t0 = time.perf_counter()
+            g.threshold = calibrate_threshold(g, val, enc.encode, step=0.005)
+            m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
+            rows.append({"rules": list(rules), "moving_head": grounding.MOVING_HEAD, "threshold": g.threshold, **m,
+                         "fit_s": time.perf_counter() - t0})
+            print(f"{'+'.join(rules) or 'v11 readings':50s} thr={g.threshold:6.3f} " + " ".join(
+                f"{k}={m[k]:.4f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused",
+                                            "overall")), flush=True)
+    finally:
+        grounding.UNKNOWN_MOTION, grounding.DOUBLE_NEGATION, typos.MIN_LEN_1, grounding.MOVING_HEAD = shipped
+    with open(a.out, "w") as f:
+        json.dump({"set": "val", "grid": "v12", "n_val": len(val), "rows": rows}, f, indent=2)
 
 
 def v7(a, val) -> None:

@@ -160,6 +160,24 @@ def test_v11_readings_non_aint_and_a_scope_that_ends_at_the_clause():
     assert split_negation(restore_apostrophes("the one that aint moving")) == ("the one that ai", "moving")
 
 
+def test_v12_rules_refuse_motions_no_box_makes_and_read_a_negated_stop_as_keeps(monkeypatch):
+    from ladybot.language import grounding
+
+    g = fit_grounder(TRAIN, _keyword_embed, "span", 1e-4)
+    texts = ["the box zigzagging round in a circle", "the box going round in a circle",
+             "the moving box that is not wobbling round", "the box that never stops going round",
+             "the box that doesnt stop moving", "before it falls off, the box going round"]
+    got = g.ground(texts, _keyword_embed)
+    assert [r.cls for r in got] == [None, "circular", "linear", "circular", None, "circular"]
+    assert got[0].reason == "it names a motion no box makes ('zigzagging')"
+    assert got[4].reason.startswith("ambiguous: it fits both moving boxes")  # "keeps moving"
+    assert restore_apostrophes("the one that won't stop, it never ceases") == "the one that keeps, it keeps"
+    monkeypatch.setattr(grounding, "UNKNOWN_MOTION", None)  # up to test v11: the embedding alone decides
+    assert g.ground(texts[:1], _keyword_embed)[0].cls == "circular"
+    monkeypatch.setattr(grounding, "DOUBLE_NEGATION", False)  # "never" negates "stops going round"
+    assert g.ground(texts[3:4], _keyword_embed)[0].refused
+
+
 def test_one_negated_motion_names_the_other_box_only_among_the_moving_ones(monkeypatch):
     """'the box that is not going round' fits the linear box and the box at rest: refused."""
     from ladybot.language import grounding

@@ -25,7 +25,7 @@ def test_unknown_words_are_read_as_the_nearest_training_word(monkeypatch):
     monkeypatch.setattr(typos, "REAL_WORD_ZIPF", None)  # the edit rule alone (the guard: below)
     assert correct_word("striaght", VOCAB) == "straight"
     assert correct_word("stationery", VOCAB) == "stationary"
-    assert correct_word("stil", VOCAB, min_len_1=4) == "still" and correct_word("stil", VOCAB) is None  # 4 letters
+    assert correct_word("stil", VOCAB) == "still" and correct_word("stil", VOCAB, min_len_1=5) is None  # 4 letters (v12)
     assert correct_word("straight", VOCAB) is None  # a training word stays
     assert correct_word("teh", VOCAB) is None  # short words are never changed
     assert correct_word("teleporting", VOCAB) is None  # nothing close: kept as it is

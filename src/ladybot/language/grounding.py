@@ -110,12 +110,38 @@ or one a box and the other the moving boxes, is refused as ambiguous ("the one t
 or round"). Chosen on val with test v9 in it (``bench_grounding.py --grid v10``): overall 0.9813 ->
 0.9825, none refused 0.965 -> 0.970, no valid sentence lost; False reads such sentences as test v9 did."""
 OR = re.compile(r"\bor\b(?!\s+so\b)", re.IGNORECASE)
-MOVING_HEAD: float | None = 0.05
+MOVING_HEAD: float | None = 0.15
 """Negation of one motion ("the box that is not circling") names the other moving box only when the
 words before the cue name the moving boxes ("the *moving* one that is not circling"): their
 probability of a motion label (:data:`MOTION_LABELS`) is at least this; otherwise it fits that
 box and the box at rest, and is refused as ambiguous. None: any words before the cue will do (as
-up to test v10). Chosen on val with test v10 in it (``bench_grounding.py --grid v11``)."""
+up to test v10). 0.05 chosen on val with test v10 in it (``bench_grounding.py --grid v11``); 0.15 since
+v12 (``--grid v12``, val 2,002 with the other v12 rules: overall 0.9885 at 0.05, 0.9895 at 0.1, 0.9900
+at 0.15, 0.9895 at 0.2)."""
+UNKNOWN_MOTION: re.Pattern | None = re.compile(
+    r"\b(?:fl(?:y|ies|ying|ew|own)|float(?:s|ing)?|hover(?:s|ing)?|levitat\w*|soar(?:s|ing)?"  # airborne
+    r"|fall(?:s|ing|en)?(?!\s+off)|fell|sink(?:s|ing)|sank|sunk|plummet\w*|ris(?:e|es|ing)|ascend\w*|descend\w*"
+    r"|bounc\w*|jump\w*|hop(?:s|ping|ped)?|leap\w*"  # vertical, jumps
+    r"|oscillat\w*|vibrat\w*|shak(?:es|ing|y)|jiggl\w*|wiggl\w*|wobbl\w*|jitter\w*|trembl\w*|quiver\w*"
+    r"|shiver\w*|shudder\w*|rattl\w*|pendul\w*|swing(?:s|ing)?|swung|sway(?:s|ing|ed)?|rock(?:s|ing)"  # to and fro
+    r"|zig-?zag\w*|spiral\w*|heli(?:x|cal\w*)|corkscrew\w*|wav(?:y|es|ing)|sinus\w*|serpentin\w*|snak(?:es|ing)"
+    r"|slither\w*|meander\w*|swerv\w*|weav(?:es|ing)|erratic\w*|random\w*|wander\w*|stray(?:s|ing)"  # other paths
+    r"|tumbl\w*|somersault\w*|cartwheel\w*|accelerat\w*|decelerat\w*|teleport\w*"  # turning over, speed
+    r"|up\s+and\s+down|figure[-\s]+(?:eight|8)"
+    r"|(?:speed|slow)(?:s|ing)?\s+(?:up|down))\b", re.IGNORECASE)
+"""Words of a motion no box makes (since v12): a grounded sentence using one outside a negation's
+scope ("the box zigzagging across the belt", "the one moving along a spiral") is refused, since the
+embedding reads such near misses as the nearest known motion. Written as a list of motion kinds
+(airborne, vertical, to-and-fro, irregular paths, turning over, changes of speed) before test v12
+was read; kept on val (``bench_grounding.py --grid v12``: none refused 0.962 -> 0.981, overall 0.9820
+-> 0.9875 alone), where "back and forth", "to and fro" and "side to side" were dropped from it: val
+has three linear sentences "back and forth along a line". None: no such rule (as up to test v11)."""
+KEEPS = re.compile(r"\b(?:\w+n't|not|never|no\s+longer)\s+(?:stop|stops|stopped|cease|ceases|quit|quits)\b",
+                   re.IGNORECASE)
+DOUBLE_NEGATION = True
+"""A negated stop is read as "keeps" before anything else (since v12): "the box that never stops
+going round" is the circular box, "the one that doesn't stop moving" the moving boxes (ambiguous).
+Kept on val (``bench_grounding.py --grid v12``)."""
 MOTION_LABELS = ("linear", "circular", "moving")
 NEGATE = {"linear": "circular", "circular": "linear", "moving": "rest", "rest": "moving", NONE: NONE}
 """What "not <label>" names among the three boxes."""
@@ -213,8 +239,10 @@ def motion_phrase(text: str) -> str | None:
 
 
 def restore_apostrophes(text: str) -> str:
-    """``text`` with each :data:`CONTRACTION` written as the "n't" form ("doesnt" -> "doesn't")."""
-    return CONTRACTION.sub(lambda m: m.group(1) + "n't", text)
+    """``text`` with each :data:`CONTRACTION` written as the "n't" form ("doesnt" -> "doesn't"), and
+    with :data:`DOUBLE_NEGATION` a negated stop as "keeps" ("never stops" -> "keeps")."""
+    text = CONTRACTION.sub(lambda m: m.group(1) + "n't", text)
+    return KEEPS.sub("keeps", text) if DOUBLE_NEGATION else text
 
 
 def scope_alternatives(scope: str) -> list[str] | None:
@@ -298,6 +326,21 @@ def _fit_softmax(x: np.ndarray, y: np.ndarray, n_labels: int, l2: float) -> tupl
     return w.detach().numpy().copy(), b.detach().numpy().copy()
 
 
+def rule_settings() -> dict:
+    """The module-level reading rules in force, as a grounder's record says what ran."""
+    return {"moving_head": MOVING_HEAD, "disjunction": DISJUNCTION, "unknown_motion": UNKNOWN_MOTION is not None,
+            "double_negation": DOUBLE_NEGATION, "typo_min_len": [typos.MIN_LEN_1, typos.MIN_LEN_2]}
+
+
+def _unknown_motion(g: Grounding, split: tuple[str, str] | None) -> Grounding:
+    """:data:`UNKNOWN_MOTION`: ``g`` refused when its words outside a negation's scope name a motion
+    no box makes."""
+    m = None if g.refused else UNKNOWN_MOTION.search(g.text if split is None else split[0])
+    if m is None:
+        return g
+    return Grounding(g.text, None, g.confidence, f"it names a motion no box makes ({m.group(0)!r})")
+
+
 @dataclass
 class Grounder:
     """A fitted grounder (see the module docstring); ``weight (L, E)``, ``bias (L,)`` over
@@ -338,7 +381,7 @@ class Grounder:
         texts = [" ".join(t.split()) for t in texts]
         if not self.vocab:
             return [replace(g, text=t) for t, g in zip(texts, self._ground([restore_apostrophes(t) for t in texts], embed))]
-        limits = (typos.MIN_LEN_1, typos.MIN_LEN_2, typos.REAL_WORD_ZIPF)  # module settings a grid may change
+        limits = (typos.MIN_LEN_1, typos.MIN_LEN_2, typos.REAL_WORD_ZIPF, DOUBLE_NEGATION)  # settings a grid may change
         for t in texts:  # calibration grounds the same texts at every candidate threshold: correct each once
             if (t, limits) not in self.corrected:
                 self.corrected[t, limits] = correct_text(restore_apostrophes(t), self.vocab)
@@ -382,6 +425,8 @@ class Grounder:
                     (label, _, conf), c = max(reads, key=lambda rc: rc[0][2])
                     g = Grounding(t, label, conf, f"{'clause' if self.method == 'phrase' else 'words'} {c!r} ({label})")
             out.append(g)
+        if UNKNOWN_MOTION is not None:
+            out = [_unknown_motion(g, s) for g, s in zip(out, splits)]
         if DISJUNCTION:
             out = self._disjunctions(out, splits, embed)
         return out

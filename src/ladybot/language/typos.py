@@ -3,7 +3,7 @@ word it is one (long words: two) edits away from, before the sentence is embedde
 
 An edit is an insertion, deletion, substitution or swap of two adjacent letters (optimal string
 alignment, the restricted Damerau-Levenshtein distance): "striaght" -> "straight" (a swap),
-"cirlce" -> "circle", "stationery" -> "stationary". Short words are never changed (too many
+"cirlce" -> "circle", "rset" -> "rest". Short words are never changed (too many
 real words are one edit apart), and a word with no training word close enough stays as it is.
 A real English word is never "corrected" either ("swaying" is not a typo of "staying"): a word
 whose Zipf frequency in English (``wordfreq``, offline data shipped in the package; 3 = once per
@@ -19,9 +19,11 @@ from collections import Counter
 from collections.abc import Iterable
 
 WORD = re.compile(r"[A-Za-z]+")
-MIN_LEN_1 = 5
-"""Words of at least this many letters may be corrected by one edit (val: 5 gives overall 0.998
-with MPNet against 0.995 for 4, which also "corrects" four-letter words into other ones)."""
+MIN_LEN_1 = 4
+"""Words of at least this many letters may be corrected by one edit. 4 since v12 (``bench_grounding.py
+--grid v12`` on val 2,002: "rset" and "stil" read as "rest" and "still", no val sentence lost; overall
+0.9880 -> 0.9885 with the other v12 rules); it was 5 before the real-word guard (then 5 gave 0.998 with
+MPNet against 0.995 for 4, which also "corrected" four-letter real words into other ones)."""
 MIN_LEN_2 = 8
 """Words of at least this many letters may be corrected by two edits (val: ties with never)."""
 REAL_WORD_ZIPF: float | None = 2.0

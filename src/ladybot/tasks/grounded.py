@@ -37,6 +37,7 @@ from ladybot.language.grounding import (
     grounding_metrics,
     load_grounder,
     load_sentences,
+    rule_settings,
     save_grounder,
 )
 from ladybot.language.instructions import Instruction, InstructionBags, load_bags, read_instruction_file
@@ -80,7 +81,7 @@ def fit_run_grounder(encoder, sentences: Sequence[Sentence] | None = None) -> Gr
                      score=GROUNDING_SCORE)
     g.threshold = calibrate_threshold(g, val, encoder.encode)
     g.info = {"encoder": encoder.key, "encoder_name": encoder.name, "train_sentences": len(train),
-              "real_word_zipf": typos.REAL_WORD_ZIPF if GROUNDING_TYPOS else None,
+              "real_word_zipf": typos.REAL_WORD_ZIPF if GROUNDING_TYPOS else None, "rules": rule_settings(),
               "val_sentences": len(val), "val": grounding_metrics(g.ground([s.text for s in val], encoder.encode), val)}
     g.encoder = encoder
     return g
