@@ -29,7 +29,7 @@ from ladybot.training.config import LanguageConfig
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--encoder", default=LanguageConfig().grounding_encoder)
-    ap.add_argument("--out", default="benchmarks/results_grounding_test_v11.json")
+    ap.add_argument("--out", default="benchmarks/results_grounding_test_v12.json")
     a = ap.parse_args()
     torch.set_num_threads(1)
     enc = make_encoder(a.encoder)
@@ -45,7 +45,7 @@ def main() -> None:
           for c in bags.classes for i, (t, d) in enumerate(zip(bags.test[c], g.ground(list(bags.test[c]), enc.encode)))]
     wrong = [{"class": s.cls, "kind": s.kind, "text": s.text, "grounded_as": d.cls, "reason": d.reason}
              for s, d in zip(test, gs) if d.cls != (None if s.cls == "none" else s.cls)]
-    out = {"set": "test v11", "encoder": enc.key, "method": GROUNDING_METHOD, "l2": GROUNDING_L2, "typos": GROUNDING_TYPOS,
+    out = {"set": "test v12", "encoder": enc.key, "method": GROUNDING_METHOD, "l2": GROUNDING_L2, "typos": GROUNDING_TYPOS,
            "real_word_zipf": g.info["real_word_zipf"], "score": GROUNDING_SCORE, "threshold": g.threshold,
            "val": g.info["val"], "test": m, "paper_ni": ni, "wrong": wrong, "fit_s": fit_s,
            "load_avg_1min": load}
