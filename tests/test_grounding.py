@@ -171,6 +171,7 @@ def test_v12_rules_refuse_motions_no_box_makes_and_read_a_negated_stop_as_keeps(
     assert [r.cls for r in got] == [None, "circular", "linear", "circular", None, "circular"]
     assert got[0].reason == "it names a motion no box makes ('zigzagging')"
     assert got[4].reason.startswith("ambiguous: it fits both moving boxes")  # "keeps moving"
+    assert got[3].reason.endswith("('never stops' read as 'keeps')") and got[3].text == texts[3]
     assert restore_apostrophes("the one that won't stop, it never ceases") == "the one that keeps, it keeps"
     monkeypatch.setattr(grounding, "UNKNOWN_MOTION", None)  # up to test v11: the embedding alone decides
     assert g.ground(texts[:1], _keyword_embed)[0].cls == "circular"

@@ -376,15 +376,17 @@ class Grounder:
         return float(p[label])
 
     def ground(self, texts: Sequence[str], embed: Embed) -> list[Grounding]:
-        """Ground each text; ``embed`` is the (cached) encoder's ``encode``. With a vocabulary,
-        unknown words are corrected first (the reason says so; ``text`` stays the user's)."""
+        """Ground each text; ``embed`` is the (cached) encoder's ``encode``. A negated stop is read
+        as "keeps" (:data:`DOUBLE_NEGATION`) and, with a vocabulary, unknown words are corrected
+        first; the reason says so (``text`` stays the user's)."""
         texts = [" ".join(t.split()) for t in texts]
-        if not self.vocab:
-            return [replace(g, text=t) for t, g in zip(texts, self._ground([restore_apostrophes(t) for t in texts], embed))]
         limits = (typos.MIN_LEN_1, typos.MIN_LEN_2, typos.REAL_WORD_ZIPF, DOUBLE_NEGATION)  # settings a grid may change
         for t in texts:  # calibration grounds the same texts at every candidate threshold: correct each once
             if (t, limits) not in self.corrected:
-                self.corrected[t, limits] = correct_text(restore_apostrophes(t), self.vocab)
+                restored = CONTRACTION.sub(lambda m: m.group(1) + "n't", t)
+                made = [(m.group(0), "keeps") for m in KEEPS.finditer(restored)] if DOUBLE_NEGATION else []
+                fixed, typo_made = correct_text(restore_apostrophes(t), self.vocab)
+                self.corrected[t, limits] = fixed, made + typo_made
         fixed = [self.corrected[t, limits] for t in texts]
         out = []
         for t, (_, made), g in zip(texts, fixed, self._ground([c for c, _ in fixed], embed)):
