@@ -190,18 +190,34 @@ V11_OPTIONS = [(), *[tuple(r for r in V11_RULES if r != x) for x in V11_RULES], 
     (*V11_RULES[:3], f"moving_head={t}") for t in (0.1, 0.2)]
 
 
+def _shipped_grounder(enc):
+    """The grounded variant's grounder fitted on the training sentences (threshold 0), for the rule grids."""
+    from ladybot.tasks.grounded import GROUNDING_L2, GROUNDING_METHOD, GROUNDING_SCORE
+
+    return fit_grounder([s for s in load_sentences() if s.set == "train"], enc.encode, GROUNDING_METHOD,
+                        GROUNDING_L2, typos=True, score=GROUNDING_SCORE)
+
+
+def _rules_row(g, val, enc, rules, base: str) -> dict:
+    """One row of a rule grid (v11, v12): the threshold on a 0.005 grid, the val metrics, printed."""
+    t0 = time.perf_counter()
+    g.threshold = calibrate_threshold(g, val, enc.encode, step=0.005)
+    m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
+    print(f"{'+'.join(rules) or base:50s} thr={g.threshold:6.3f} " + " ".join(
+        f"{k}={m[k]:.4f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")),
+        flush=True)
+    return {"rules": list(rules), "moving_head": grounding.MOVING_HEAD, "threshold": g.threshold, **m,
+            "fit_s": time.perf_counter() - t0}
+
+
 def v11(a, val) -> None:
     """Grid ``v11``: the shipped grounder (fitted once) read with and without each v11 reading; the
     readings left out are the v10 ones, re-created here (cue and contraction patterns, scope to
     the end of the sentence, MOVING_HEAD None)."""
     import re
 
-    from ladybot.tasks.grounded import GROUNDING_L2, GROUNDING_METHOD, GROUNDING_SCORE
-
     enc = make_encoder("mpnet")
-    sents = load_sentences()
-    g = fit_grounder([s for s in sents if s.set == "train"], enc.encode, GROUNDING_METHOD, GROUNDING_L2, typos=True,
-                     score=GROUNDING_SCORE)
+    g = _shipped_grounder(enc)
     shipped = (grounding.NEGATION, grounding.CONTRACTION, grounding.split_negation, grounding.MOVING_HEAD)
     v10_negation = re.compile(shipped[0].pattern.split("|\\bnon")[0], re.IGNORECASE)
     v10_contraction = re.compile(shipped[1].pattern.replace("|ai)nt", ")nt"), re.IGNORECASE)
@@ -217,14 +233,7 @@ def v11(a, val) -> None:
         grounding.CONTRACTION = shipped[1] if "aint" in rules else v10_contraction
         grounding.split_negation = shipped[2] if "clause_scope" in rules else v10_split
         grounding.MOVING_HEAD = head if any(r.startswith("moving_head") for r in rules) else None
-        t0 = time.perf_counter()
-        g.threshold = calibrate_threshold(g, val, enc.encode, step=0.005)
-        m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
-        rows.append({"rules": list(rules), "moving_head": grounding.MOVING_HEAD, "threshold": g.threshold, **m,
-                     "fit_s": time.perf_counter() - t0})
-        print(f"{'+'.join(rules) or 'v10 readings':50s} thr={g.threshold:6.3f} " + " ".join(
-            f"{k}={m[k]:.4f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")),
-            flush=True)
+        rows.append(_rules_row(g, val, enc, rules, "v10 readings"))
     with open(a.out, "w") as f:
         json.dump({"set": "val", "grid": "v11", "n_val": len(val), "rows": rows}, f, indent=2)
 
@@ -240,11 +249,8 @@ def v12(a, val) -> None:
     (``grounding.DOUBLE_NEGATION``) and one-edit typo correction from four letters on
     (``typos.MIN_LEN_1`` 4, was 5), and with all three a higher ``grounding.MOVING_HEAD``; the module
     settings are restored afterwards."""
-    from ladybot.tasks.grounded import GROUNDING_L2, GROUNDING_METHOD, GROUNDING_SCORE
-
     enc = make_encoder("mpnet")
-    g = fit_grounder([s for s in load_sentences() if s.set == "train"], enc.encode, GROUNDING_METHOD, GROUNDING_L2,
-                     typos=True, score=GROUNDING_SCORE)
+    g = _shipped_grounder(enc)
     shipped = (grounding.UNKNOWN_MOTION, grounding.DOUBLE_NEGATION, typos.MIN_LEN_1, grounding.MOVING_HEAD)
     rows = []
     try:
@@ -253,14 +259,7 @@ def v12(a, val) -> None:
             grounding.DOUBLE_NEGATION = "double_negation" in rules
             typos.MIN_LEN_1 = 4 if "min_len_1=4" in rules else 5
             grounding.MOVING_HEAD = next((float(r.split("=")[1]) for r in rules if r.startswith("moving_head=")), 0.05)
-            t0 = time.perf_counter()
-            g.threshold = calibrate_threshold(g, val, enc.encode, step=0.005)
-            m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
-            rows.append({"rules": list(rules), "moving_head": grounding.MOVING_HEAD, "threshold": g.threshold, **m,
-                         "fit_s": time.perf_counter() - t0})
-            print(f"{'+'.join(rules) or 'v11 readings':50s} thr={g.threshold:6.3f} " + " ".join(
-                f"{k}={m[k]:.4f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused",
-                                            "overall")), flush=True)
+            rows.append(_rules_row(g, val, enc, rules, "v11 readings"))
     finally:
         grounding.UNKNOWN_MOTION, grounding.DOUBLE_NEGATION, typos.MIN_LEN_1, grounding.MOVING_HEAD = shipped
     with open(a.out, "w") as f:

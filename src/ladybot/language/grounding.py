@@ -238,11 +238,20 @@ def motion_phrase(text: str) -> str | None:
     return tail or None
 
 
+def _contractions(text: str) -> str:
+    return CONTRACTION.sub(lambda m: m.group(1) + "n't", text)
+
+
 def restore_apostrophes(text: str) -> str:
     """``text`` with each :data:`CONTRACTION` written as the "n't" form ("doesnt" -> "doesn't"), and
     with :data:`DOUBLE_NEGATION` a negated stop as "keeps" ("never stops" -> "keeps")."""
-    text = CONTRACTION.sub(lambda m: m.group(1) + "n't", text)
+    text = _contractions(text)
     return KEEPS.sub("keeps", text) if DOUBLE_NEGATION else text
+
+
+def negated_stops(text: str) -> list[tuple[str, str]]:
+    """The ``(words, "keeps")`` readings :func:`restore_apostrophes` makes of ``text``."""
+    return [(m.group(0), "keeps") for m in KEEPS.finditer(_contractions(text))] if DOUBLE_NEGATION else []
 
 
 def scope_alternatives(scope: str) -> list[str] | None:
@@ -383,10 +392,8 @@ class Grounder:
         limits = (typos.MIN_LEN_1, typos.MIN_LEN_2, typos.REAL_WORD_ZIPF, DOUBLE_NEGATION)  # settings a grid may change
         for t in texts:  # calibration grounds the same texts at every candidate threshold: correct each once
             if (t, limits) not in self.corrected:
-                restored = CONTRACTION.sub(lambda m: m.group(1) + "n't", t)
-                made = [(m.group(0), "keeps") for m in KEEPS.finditer(restored)] if DOUBLE_NEGATION else []
                 fixed, typo_made = correct_text(restore_apostrophes(t), self.vocab)
-                self.corrected[t, limits] = fixed, made + typo_made
+                self.corrected[t, limits] = fixed, negated_stops(t) + typo_made
         fixed = [self.corrected[t, limits] for t in texts]
         out = []
         for t, (_, made), g in zip(texts, fixed, self._ground([c for c, _ in fixed], embed)):
