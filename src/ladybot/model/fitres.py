@@ -1,4 +1,5 @@
-"""``fitres``: LaDyNet's trunk and selection head, with a pose head on top of motion fits.
+"""``fitres`` (*fit* + *residual*): LaDyNet's trunk and selection head, with a pose head that
+blends two motion fits of the window and adds a small learnt residual.
 
 For every input slot (box) the network first computes, without learning, two least-squares
 fits of the observed window (positions relative to the current frame, summed from the
@@ -29,7 +30,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from ladybot.model.ladynet import LaDyNetMLP, ModelSpec
+from ladybot.model.mlp import LaDyNetMLP, ModelSpec
 
 FPS = 240.0  # table-top frame rate (ladybot.data.episodes.TabletopDataConfig.fps)
 OMEGA_RANGE = (10.0, 11.0)  # rad/s, as the class-aware reference fit
