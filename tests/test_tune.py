@@ -12,7 +12,7 @@ from ladybot.errors import LadybotError
 from ladybot.experiments.tune import choose, tune_grasp
 from ladybot.sim.controller import ControllerConfig
 
-RESULTS = Path(__file__).parents[1] / "benchmarks" / "results_tune_grasp.json"
+RESULTS = Path(__file__).parents[1] / "results" / "tune_grasp.json"
 
 
 def test_choice_rule_prefers_successes_then_a_plateau_then_early_grasps() -> None:
