@@ -30,7 +30,7 @@ lint: install
 	$(VENV)/bin/ruff check src tests benchmarks
 
 bench: install
-	$(PY) benchmarks/bench_core.py --out benchmarks/results.json
+	$(PY) benchmarks/bench_core.py --out results/core_speed.json
 
 clean:
 	rm -rf $(VENV) out

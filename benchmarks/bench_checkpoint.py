@@ -1,7 +1,7 @@
 """Cost of a checksummed checkpoint per epoch, against the two plain atomic writes it replaced.
 
 Model: the paper's table-top LaDyNet (MLP 2 x 256, 384-D MiniLM embeddings). Usage:
-``python benchmarks/bench_checkpoint.py [--repeats 20] [--out benchmarks/results_checkpoint.json]``.
+``python benchmarks/bench_checkpoint.py [--repeats 20] [--out results/checkpoint_cost.json]``.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import torch
+from record import write_result
 from safetensors.torch import save_file
 
 from ladybot.io import atomic_write
@@ -25,7 +26,7 @@ from ladybot.training.checkpoint import read_checkpoint, write_checkpoint
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=20)
-    ap.add_argument("--out", default="benchmarks/results_checkpoint.json")
+    ap.add_argument("--out", default="results/checkpoint_cost.json")
     a = ap.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -62,7 +63,7 @@ def main() -> None:
         "checksummed_checkpoint_ms_median": 1e3 * statistics.median(manifest),
         "verify_on_load_ms_median": 1e3 * statistics.median(verify),
     }
-    Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
+    write_result(a.out, res)
     print(json.dumps(res, indent=2))
 
 

@@ -6,7 +6,7 @@ microseconds) and the wall time of the quick profile (and the paper profile with
 otherwise the paper profile is extrapolated from its measured per-epoch time, and labelled
 so). Writes JSON (--out) and prints a table.
 
-    python benchmarks/bench_core.py --out benchmarks/results.json [--paper] [--threads N]
+    python benchmarks/bench_core.py --out results/core_speed.json [--paper] [--threads N]
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from record import write_result
 
 import ladybot
 from ladybot.data.episodes import TabletopDataConfig, generate_episodes, write_dataset
@@ -39,7 +40,7 @@ def timed(fn, repeat: int = 1) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--out", default="benchmarks/results.json")
+    ap.add_argument("--out", default="results/core_speed.json")
     ap.add_argument("--paper", action="store_true", help="run the full paper profile (minutes)")
     ap.add_argument("--threads", type=int, default=0)
     a = ap.parse_args()
@@ -97,7 +98,7 @@ def main() -> None:
         res["forward_us"] = {"median": float(np.median(raw)), "p99": float(np.percentile(raw, 99))}
 
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
+    write_result(a.out, res)
     print(f"{'figure':38s} value")
     print(f"{'episode generation (episodes/s)':38s} {res['episodes_per_s']:.1f}")
     print(f"{'window building (windows/s)':38s} {res['windows_per_s']:.0f}")

@@ -19,7 +19,7 @@ alternating, so a load change hits both paths alike):
   on generated seeds 0..S-1 (even: linear target, odd: circular) at noise none and high,
   outcome counts per class, Wilson interval and the reasons of the failures.
 
-    python benchmarks/bench_env.py --episodes 20 --repeats 3 --evaluate 100 --out benchmarks/results_env.json
+    python benchmarks/bench_env.py --episodes 20 --repeats 3 --evaluate 100 --out results/env_overhead.json
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from record import write_result
 
 import ladybot
 import ladybot.envs
@@ -50,7 +51,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--evaluate", type=int, default=0, help="GT-policy seeds to score through the env")
-    ap.add_argument("--out", default=None)
+    ap.add_argument("--out", default=None, help="JSON to write, e.g. results/env_overhead.json")
     ap.add_argument("--repeats", type=int, default=1, help="runs of every episode per path (interleaved)")
     a = ap.parse_args()
     import torch
@@ -153,7 +154,7 @@ def main() -> None:
         res["gt_policy_eval"] = _evaluate(a.evaluate)
     print(json.dumps(res, indent=2))
     if a.out:
-        Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
+        write_result(a.out, res)
 
 
 def _evaluate(seeds: int) -> dict:

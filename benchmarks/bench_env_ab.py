@@ -3,10 +3,11 @@
     python benchmarks/bench_env_ab.py DATA RUN   # prints one JSON line
 
 Model mode (RUN) and gt mode, 3 sequences per class, noise low, one thread, after a one-episode
-warm-up. ``benchmarks/results_env_experiments_ab.json`` holds 5 rounds alternating
-``PYTHONPATH=<tree>/src`` between the code before the experiments ran through the env (commit
-1ace33e, ``run_episode``) and after, on the golden test's tiny data and run (``ladybot data
-tabletop --episodes 10 --seed 3``; ``train ... --profile quick --epochs 2 --seed 1 --variant bag``).
+warm-up. Alternate ``PYTHONPATH=<tree>/src`` between two source trees, e.g. on the golden
+test's tiny data and run (``ladybot data tabletop --episodes 10 --seed 3``; ``train ... --profile
+quick --epochs 2 --seed 1 --variant bag``); commit 4024feb's
+``benchmarks/results_env_experiments_ab.json`` holds 5 such rounds (before and after the
+experiments ran through the env: the same outcomes, no slowdown beyond the rounds' spread).
 """
 
 from __future__ import annotations

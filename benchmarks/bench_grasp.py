@@ -6,7 +6,7 @@
     # + model mode for each run (bag = the paper's mlp, grounded = the recommended fitres),
     # each also through the torch module (--torch) as the baseline of the folded numpy path
     python benchmarks/bench_grasp.py --run runs/bag --run runs/grounded --torch --noise 0 --noise 0.01 \
-        --repeat 3 --out benchmarks/results_grasp.json
+        --repeat 3 --out results/grasp_speed.json
 
 Latency is one control step of the loop (window build + prediction + eq. 6/7 controller + IK),
 measured inside ``run_episode`` with the ground-truth predictor and, with ``--run``, LaDyNet
@@ -27,7 +27,6 @@ process's CPU time instead (less sensitive to other processes on a shared machin
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -35,6 +34,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from record import write_result
 
 from ladybot.sim.controller import (
     ControllerConfig,
@@ -299,7 +299,7 @@ def main() -> None:
                "headline_from": "the run of lowest starting load average", **best,
                "per_round": {"load_average_1min": [r["load_average_1min"] for r in runs], **summary}, "runs": runs}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(res, indent=2))
+    write_result(args.out, res)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Grasp success rates over many unseen sequences per cell, with every failure's reason.
 
     python benchmarks/bench_grasp_rates.py --run runs/bag --data data/tt --sequences 100 \
-        --gt --out benchmarks/results_grasp_bag100.json
+        --gt --out results/grasp_rates_bag.json
 
 One cell is (mode, noise, class) with the class's canonical instruction: GT mode (``--gt``, noise
 none) and model mode at noise none / low / high (``--noises``). Each cell is
@@ -21,14 +21,14 @@ the true future position, per horizontal axis: its std and its step-to-step part
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
 import sys
 import time
 from collections import Counter
 from dataclasses import asdict, fields
-from pathlib import Path
+
+from record import write_result
 
 from ladybot.experiments.grasp import grasp_experiment
 from ladybot.sim.arm import JOINT_SPEED_LIMIT
@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
            "command": cmd, "run": a.run, "data": a.data, "sequences": a.sequences, "seed": a.seed,
            "controller": asdict(config), "overrides": over, "cells": cells, "training_jitter": jit,
            "wall_s": time.perf_counter() - t0, "load_avg": list(os.getloadavg())}
-    Path(a.out).write_text(json.dumps(out, indent=2) + "\n")
+    write_result(a.out, out)
     for x in cells:
         lo, hi = x["success_ci"]
         print(f"{x['mode']:<5} {x['noise']:<5} {x['class']:<8} {x['successes']}/{x['n']} [{lo:.3f}, {hi:.3f}] "

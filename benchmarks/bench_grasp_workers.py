@@ -1,7 +1,7 @@
 """Grasp throughput with parallel workers: ``ladybot grasp --workers N`` against one process.
 
     python benchmarks/bench_grasp_workers.py --data DATA --run RUN [--run RUN2] --sequences 50 \\
-        --out benchmarks/results_grasp_workers.json
+        --out results/grasp_workers.json
 
 For each mode (GT, and the paper's controller with each run) and each worker count, one
 ``grasp_experiment`` at noise high over ``--sequences`` unseen sequences per class (the test
@@ -25,7 +25,8 @@ import json
 import os
 import platform
 import time
-from pathlib import Path
+
+from record import write_result
 
 from ladybot.experiments.grasp import grasp_experiment
 from ladybot.sim.world import DT
@@ -56,7 +57,7 @@ def main() -> None:
     ap.add_argument("--run", action="append", default=[], help="a table-top run (model mode); repeat for several")
     ap.add_argument("--sequences", type=int, default=50, help="sequences per class")
     ap.add_argument("--workers", type=int, action="append", help="worker counts (default 1 and 2)")
-    ap.add_argument("--out", default="benchmarks/results_grasp_workers.json")
+    ap.add_argument("--out", default="results/grasp_workers.json")
     a = ap.parse_args()
     counts = a.workers or [1, 2]
     modes = [("gt", None)] + [("model", r) for r in a.run]
@@ -73,7 +74,7 @@ def main() -> None:
                [f"--data {a.data}"] + [f"--run {r}" for r in a.run] + [f"--sequences {a.sequences}"]),
            "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "processor": platform.processor()},
            "noise": "high", "results": results}
-    Path(a.out).write_text(json.dumps(out, indent=1) + "\n")
+    write_result(a.out, out, indent=1)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,9 @@ on the training set, choose the refusal threshold on the
 validation set (at most 1 % of valid sentences refused by it), report validation accuracy per
 class, on negations, the share of ``none`` refused and of valid sentences refused.
 
-    PYTHONPATH=src python benchmarks/bench_grounding.py [--out benchmarks/results_grounding.json]
+    python benchmarks/bench_grounding.py --grid rules     # the shipped rules, each left out in turn
+                                                          # -> results/grounding_rules_val.json
+    python benchmarks/bench_grounding.py [--out FILE]     # encoder x method x L2
     PYTHONPATH=src python benchmarks/bench_grounding.py --grid lang3 --stage rows \
         --out benchmarks/results_grounding_lang3.json    # then --stage scores --shapes 1 --zipf Z
 """
@@ -17,6 +19,7 @@ import json
 import time
 
 import torch
+from record import write_result
 
 from ladybot.language import grounding, typos
 from ladybot.language.encoders import make_encoder
@@ -56,7 +59,8 @@ def block_texts(comment: str = "# bare verbs") -> set[str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--out", default="benchmarks/results_grounding.json")
+    ap.add_argument("--out", default=None, help="JSON to write (default: results/grounding_rules_val.json "
+                                                 "for --grid rules, results/grounding_<grid>.json otherwise)")
     ap.add_argument("--encoders", nargs="+", default=list(ENCODER_NAMES))
     ap.add_argument("--stage", choices=("rows", "scores"), default="rows",
                     help="grid lang3: rows = shape rows x real-word guard (confidence score); scores = "
@@ -65,7 +69,8 @@ def main() -> None:
     ap.add_argument("--zipf", type=float, default=None)
     ap.add_argument("--rows", default="", help="grids v7/v8: only these option rows (comma-separated indices), "
                                                "appended to --out")
-    ap.add_argument("--grid", choices=("encoders", "improvements", "lang3", "v7", "v8", "v9", "v10", "v11", "v12"),
+    ap.add_argument("--grid", choices=("rules", "encoders", "improvements", "lang3", "v7", "v8", "v9", "v10", "v11",
+                                       "v12"),
                     default="encoders",
                     help="encoders: encoder x method x L2 on the earlier training set (no bare verbs, no "
                          "typo tolerance); improvements: method phrase, encoder x bare verbs x typo limits x L2; "
@@ -73,6 +78,10 @@ def main() -> None:
                          "v7: method phrase or span x the frame review's rows; v8, v9: its none rows; "
                          "v10: near-miss motion rows x the 'or' rule; v11: the v11 readings; v12: the v12 rules")
     a = ap.parse_args()
+    if a.grid == "rules":  # the grid of the shipped rules (each left out in turn) under its plain name
+        a.grid = "v12"
+        a.out = a.out or "results/grounding_rules_val.json"
+    a.out = a.out or f"results/grounding_{a.grid}.json"
     torch.set_num_threads(1)
     sents = load_sentences()
     val = [s for s in sents if s.set == "val"]
@@ -111,8 +120,7 @@ def main() -> None:
         print(f"{name:6s} verbs={verbs!s:5s} typo={typo!s:8s} {method:14s} l2={l2:<7g} min={phrase_min!s:4s} "
               f"thr={g.threshold:6.3f} " + " ".join(
             f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")))
-    with open(a.out, "w") as f:
-        json.dump({"set": "val", "grid": a.grid, "n_val": len(val), "rows": rows}, f, indent=2)
+    write_result(a.out, {"set": "val", "grid": a.grid, "n_val": len(val), "rows": rows})
 
 
 def lang3(a, sents, val) -> None:
@@ -149,8 +157,7 @@ def lang3(a, sents, val) -> None:
             f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused",
                                         "probes", "overall")), flush=True)
     old = json.load(open(a.out))["rows"] if os.path.exists(a.out) else []
-    with open(a.out, "w") as f:
-        json.dump({"set": "val", "grid": "lang3", "n_val": len(val), "rows": old + rows}, f, indent=2)
+    write_result(a.out, {"set": "val", "grid": "lang3", "n_val": len(val), "rows": old + rows})
 
 
 V7_OPTIONS = [("phrase", 0, (), 0), ("span", 0, (), 0), ("phrase", 160, grounding.BOX_CLASSES, 0)] + [
@@ -234,8 +241,7 @@ def v11(a, val) -> None:
         grounding.split_negation = shipped[2] if "clause_scope" in rules else v10_split
         grounding.MOVING_HEAD = head if any(r.startswith("moving_head") for r in rules) else None
         rows.append(_rules_row(g, val, enc, rules, "v10 readings"))
-    with open(a.out, "w") as f:
-        json.dump({"set": "val", "grid": "v11", "n_val": len(val), "rows": rows}, f, indent=2)
+    write_result(a.out, {"set": "val", "grid": "v11", "n_val": len(val), "rows": rows})
 
 
 V12_RULES = ("unknown_motion", "double_negation", "min_len_1=4")
@@ -262,8 +268,7 @@ def v12(a, val) -> None:
             rows.append(_rules_row(g, val, enc, rules, "v11 readings"))
     finally:
         grounding.UNKNOWN_MOTION, grounding.DOUBLE_NEGATION, typos.MIN_LEN_1, grounding.MOVING_HEAD = shipped
-    with open(a.out, "w") as f:
-        json.dump({"set": "val", "grid": "v12", "n_val": len(val), "rows": rows}, f, indent=2)
+    write_result(a.out, {"set": "val", "grid": "v12", "n_val": len(val), "rows": rows})
 
 
 def v7(a, val) -> None:
@@ -310,8 +315,7 @@ def v7(a, val) -> None:
             f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused", "overall")),
             flush=True)
     old = json.load(open(a.out))["rows"] if a.rows and os.path.exists(a.out) else []
-    with open(a.out, "w") as f:
-        json.dump({"set": "val", "grid": a.grid, "n_val": len(val), "rows": old + rows}, f, indent=2)
+    write_result(a.out, {"set": "val", "grid": a.grid, "n_val": len(val), "rows": old + rows})
 
 
 if __name__ == "__main__":

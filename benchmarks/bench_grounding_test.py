@@ -18,6 +18,7 @@ import os
 import time
 
 import torch
+from record import write_result
 
 from ladybot.language.encoders import make_encoder
 from ladybot.language.grounding import grounding_metrics, load_sentences
@@ -29,7 +30,7 @@ from ladybot.training.config import LanguageConfig
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--encoder", default=LanguageConfig().grounding_encoder)
-    ap.add_argument("--out", default="benchmarks/results_grounding_test_v12.json")
+    ap.add_argument("--out", default="results/grounding_test.json")
     a = ap.parse_args()
     torch.set_num_threads(1)
     enc = make_encoder(a.encoder)
@@ -49,8 +50,7 @@ def main() -> None:
            "real_word_zipf": g.info["real_word_zipf"], "score": GROUNDING_SCORE, "threshold": g.threshold,
            "val": g.info["val"], "test": m, "paper_ni": ni, "wrong": wrong, "fit_s": fit_s,
            "load_avg_1min": load}
-    with open(a.out, "w") as f:
-        json.dump(out, f, indent=2)
+    write_result(a.out, out)
     print(json.dumps({"test": m, "ni": [(x["class"], x["n"], x["grounded_as"], round(x["score"], 2)) for x in ni]}))
     for w in wrong:
         print(w)

@@ -21,7 +21,7 @@ Also records the solutions' errors and how often PyBullet ends in the same confi
 the load average (p99 figures on a shared machine include other processes' preemptions).
 Writes JSON (--out) and prints a table.
 
-    python benchmarks/bench_ik.py --out benchmarks/results_ik.json
+    python benchmarks/bench_ik.py --out results/ik_speed.json
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ import time
 
 import numpy as np
 import pybullet as pb
+from record import write_result
 
 import ladybot
 from ladybot.sim.arm import HOME, TOOL_DOWN, UR5Arm
@@ -75,7 +76,7 @@ def stats(t: np.ndarray) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--out", default="benchmarks/results_ik.json")
+    ap.add_argument("--out", default="results/ik_speed.json")
     ap.add_argument("--n", type=int, default=2000)
     a = ap.parse_args()
     arm = UR5Kinematics.default()
@@ -184,8 +185,7 @@ def main() -> None:
                                                  "median_joint_diff_rad": float(np.median(diff))}
     res["machine"]["load_average_1m_at_end"] = os.getloadavg()[0]
     res["speedup_median_vs_solve_ik"] = res["pybullet_solve_ik"]["median_us"] / res["closed_form_ik"]["median_us"]
-    with open(a.out, "w") as f:
-        json.dump(res, f, indent=2)
+    write_result(a.out, res)
     for k in ("closed_form_ik", "closed_form_dh", "closed_form_vectorised", "scene_arm_solve_ik", "pybullet_solve_ik",
               "pybullet_one_call"):
         print(f"{k:26s} median {res[k]['median_us']:8.1f} us   p99 {res[k]['p99_us']:8.1f} us")

@@ -19,13 +19,12 @@ Paths, each timed on the same observed window (3 boxes x 51 frames) and look-ahe
 Weights are random at the paper's sizes (latency does not depend on their values) unless
 ``--run RUN`` is given. One torch thread. Writes JSON (``--out``) and prints a table.
 
-    python benchmarks/bench_inference.py --out benchmarks/results_inference.json [--run RUN]
+    python benchmarks/bench_inference.py --out results/inference_speed.json [--run RUN]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import tempfile
 import time
@@ -33,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from record import write_result
 
 import ladybot
 from ladybot.model.ladynet import ModelSpec, build_model
@@ -67,7 +67,7 @@ def _model(arch: str, run: str | None):
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--out", default="benchmarks/results_inference.json")
+    ap.add_argument("--out", default="results/inference_speed.json")
     ap.add_argument("--run", help="a trained mlp run (default: random weights at the paper's sizes)")
     a = ap.parse_args()
     torch.set_num_threads(1)
@@ -181,7 +181,7 @@ def main() -> None:
     res["train_step_512"] = {a: {"median_ms": v["median_us"], "p99_ms": v["p99_us"], "n": v["n"]}
                              for a, v in train_ms.items()}
     res["target_us"] = 50.0
-    Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
+    write_result(a.out, res)
     for k, v in paths.items():
         print(f"{k:<24} " + (f"median {v['median_us']:8.1f} us   p99 {v['p99_us']:8.1f} us" if isinstance(v, dict) else v))
     for k, v in res["train_step_512"].items():

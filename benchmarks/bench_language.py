@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import torch
+from record import write_result
 
 from ladybot.evaluation.evaluate import evaluate
 from ladybot.report.language import language_table
@@ -31,7 +32,7 @@ def main() -> None:
     ap.add_argument("--runs", required=True)
     ap.add_argument("--profile", default="quick")
     ap.add_argument("--variants", default="bag,no-bag,grounded")
-    ap.add_argument("--out", default="benchmarks/results_language.json")
+    ap.add_argument("--out", default="results/language_quick.json")
     a = ap.parse_args()
     torch.set_num_threads(1)
     res = {"profile": a.profile, "data": a.data, "variants": {}}
@@ -47,7 +48,7 @@ def main() -> None:
         res["variants"][v] = {"arch": arch or "mlp", "train_s": t1 - t0, "rows": ev["rows"], "switch_rate": ev["switch_rate"],
                               "language": lang}
         print(v, json.dumps(lang["summary"]), flush=True)
-    Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
+    write_result(a.out, res)
     print(language_table({v: r["language"]["summary"] for v, r in res["variants"].items()}))
 
 

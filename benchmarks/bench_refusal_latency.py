@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from record import write_result
 
 from ladybot.predictors.ladynet import LaDyNetPredictor
 from ladybot.predictors.network import open_run
@@ -24,7 +25,7 @@ def main() -> None:
     ap.add_argument("--runs", required=True)
     ap.add_argument("--profile", default="quick")
     ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--out", default="benchmarks/results_refusal_latency.json")
+    ap.add_argument("--out", default="results/refusal_latency.json")
     a = ap.parse_args()
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
@@ -48,7 +49,7 @@ def main() -> None:
         steps = out[v].pop("steps")
         out[v].update(step_median_ms=1e3 * float(np.median(steps)), step_p99_ms=1e3 * float(np.percentile(steps, 99)))
         print(v, json.dumps(out[v]))
-    Path(a.out).write_text(json.dumps(out, indent=2) + "\n")
+    write_result(a.out, out)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Wall time of ``ladybot reproduce`` per stage, with 1 and 2 workers: figures, not assertions.
 
-    python benchmarks/bench_reproduce.py --out benchmarks/reproduce.json [--profile quick|paper] [--workers 1 2]
+    python benchmarks/bench_reproduce.py --out results/reproduce_timing.json [--profile quick|paper] [--workers 1 2]
 
 Each configuration runs in a fresh temporary folder (nothing cached but the embedding cache),
 then once more in the same folder to time the no-op re-run.
@@ -14,13 +14,15 @@ import tempfile
 import time
 from pathlib import Path
 
+from record import write_result
+
 from ladybot.pipeline.backends import LocalBackend
 from ladybot.pipeline.stages import ReproduceConfig, reproduce
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--out", default="benchmarks/reproduce.json")
+    ap.add_argument("--out", default="results/reproduce_timing.json")
     ap.add_argument("--profile", default="quick", choices=("quick", "paper"))
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     a = ap.parse_args()
@@ -43,7 +45,7 @@ def main() -> None:
     for n in names:
         print(f"{n:34s}" + "".join(f"{r['stages_s'][n] or 0:14.1f}" for r in res["runs"].values()))
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
+    write_result(a.out, res)
 
 
 if __name__ == "__main__":

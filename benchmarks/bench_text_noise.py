@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from record import write_result
 
 from ladybot.language.grounding import load_sentences
 from ladybot.language.instructions import Instruction
@@ -33,7 +34,7 @@ def main() -> None:
     ap.add_argument("--val-data", required=True, help="a data set of other episodes (ladybot data --seed N)")
     ap.add_argument("--runs", required=True)
     ap.add_argument("--levels", default="0,0.02,0.05")
-    ap.add_argument("--out", default="benchmarks/results_text_noise.json")
+    ap.add_argument("--out", default="results/text_noise_bag.json")
     a = ap.parse_args()
     torch.set_num_threads(1)
     val = [Instruction(s.cls, s.text, f"val:{s.kind}") for s in load_sentences(with_paper_bag=False)
@@ -55,8 +56,7 @@ def main() -> None:
         out["plain mean"] = (out["linear plain"] + out["circular plain"]) / 2
         rows.append(out)
         print(json.dumps(out))
-    Path(a.out).write_text(json.dumps({"profile": "quick", "set": "val", "val_data": a.val_data, "rows": rows},
-                                      indent=2) + "\n")
+    write_result(a.out, {"profile": "quick", "set": "val", "val_data": a.val_data, "rows": rows})
 
 
 if __name__ == "__main__":

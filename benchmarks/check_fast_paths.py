@@ -1,7 +1,7 @@
 """The folded numpy paths against the torch module: per-window differences and closed-loop outcomes.
 
     python benchmarks/check_fast_paths.py --run runs/bag --run runs/grounded --data data/tt \\
-        --sequences 20 --out benchmarks/results_fast_paths.json
+        --sequences 20 --out results/fast_paths.json
 
 For each run (canonical linear and circular instructions):
 
@@ -16,7 +16,6 @@ For each run (canonical linear and circular instructions):
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_grasp import _episode  # noqa: E402
+from record import write_result  # noqa: E402
 
 from ladybot.experiments.grasp import _run_rows, suite_setup  # noqa: E402
 from ladybot.predictors.ladynet import LaDyNetPredictor  # noqa: E402
@@ -106,7 +106,7 @@ def main() -> None:
         for noise, c in r["closed_loop"].items():
             print(f"  closed loop noise {noise}: numpy {c['numpy']['success']}, torch {c['torch']['success']}, "
                   f"same outcome {c['same_outcome']}/{c['episodes']}")
-    args.out.write_text(json.dumps(res, indent=2) + "\n")
+    write_result(args.out, res)
 
 
 if __name__ == "__main__":
