@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 OUT ?= out/quick
 PROFILE ?= quick
 
-.PHONY: install demo test test-fast lint bench clean
+.PHONY: install demo test test-fast lint bench results-doc clean
 
 install: $(VENV)/.installed
 
@@ -31,6 +31,10 @@ lint: install
 
 bench: install
 	$(PY) benchmarks/bench_core.py --out results/core_speed.json
+
+# docs/results.md from results/*.json (tests/test_results_doc.py checks it is current)
+results-doc: install
+	$(PY) tools/results_doc.py
 
 clean:
 	rm -rf $(VENV) out

@@ -1,0 +1,380 @@
+"""Write ``docs/results.md`` from the committed measurements in ``results/*.json``.
+
+One section per file: what it measures, its figures as tables (the paper's figure beside ours
+where the paper reports one), the command that made it and the commit it ran at. Nothing in
+``docs/results.md`` is typed by hand, so a figure there always equals its JSON.
+
+    python tools/results_doc.py            # rewrite docs/results.md  (make results-doc)
+    python tools/results_doc.py --check    # exit 1 when docs/results.md is not what this writes
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results"
+DOC = ROOT / "docs" / "results.md"
+
+# The paper's figures (ladybot/report/paper.py holds the same, for the reproduction's report).
+# Tables 2 and 4: (selection, pose error in m); Tables 3 and 5: grasp success.
+PAPER_SELECTION = {
+    "bag": {"linear": {"canonical": (0.9583, 0.0429), "NI1": (0.9578, 0.0453), "NI2": (0.9351, 0.0501),
+                       "NI3": (0.9221, 0.0541), "NI4": (0.9065, 0.0607)},
+            "circular": {"canonical": (0.9659, 0.0386), "NI1": (0.4565, 0.0953), "NI2": (0.9336, 0.0475),
+                         "NI3": (0.3804, 0.1040), "NI4": (0.2122, 0.1155)}},
+    "no-bag": {"linear": {"canonical": (0.9628, 0.0422), "NI1": (0.5152, 0.1437), "NI2": (0.5486, 0.1345),
+                          "NI3": (0.8049, 0.0871), "NI4": (0.8384, 0.0842)},
+               "circular": {"canonical": (0.9624, 0.0375), "NI1": (0.4757, 0.0847), "NI2": (0.9161, 0.0488),
+                            "NI3": (0.2370, 0.1190), "NI4": (0.4470, 0.0967)}},
+}
+PAPER_GRASP = {
+    "grasp_rates_bag": {"linear": {"gt": 1.0, "none": 0.9, "low": 0.9, "high": 0.9},
+                        "circular": {"gt": 1.0, "none": 1.0, "low": 1.0, "high": 1.0}},
+    "grasp_rates_nobag": {"linear": {"none": 0.9, "low": 1.0, "high": 0.8},
+                          "circular": {"none": 0.9, "low": 1.0, "high": 0.9}},
+}
+GROUNDING_TARGETS = (("linear", "linear", 0.97), ("circular", "circular", 0.97), ("rest", "rest", 0.97),
+                     ("negation", "negations", 0.95), ("none", "`none` refused", 0.95))
+RULE_NAMES = {"unknown_motion": "unknown motions", "double_negation": "negated stop", "min_len_1=4": "4-letter typos"}
+
+
+def f3(x: float | None) -> str:
+    """Three decimals, or a dash."""
+    return "–" if x is None else f"{x:.3f}"
+
+
+def pct(x: float) -> str:
+    """A share as a percentage with one decimal."""
+    return f"{100 * x:.1f} %"
+
+
+def table(headers: list[str], rows: list[list[str]]) -> str:
+    """A Markdown table."""
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def span(values: list[float], fmt: str = "{:.3f}", unit: str = "") -> str:
+    """``lo–hi`` of some values (one value when they agree)."""
+    lo, hi = fmt.format(min(values)), fmt.format(max(values))
+    return (lo if lo == hi else f"{lo}–{hi}") + unit
+
+
+# --- one renderer per result file: (title, what is measured, tables) -----------------------------
+
+def language(d: dict) -> tuple[str, str, str]:
+    """bench_language: the language table per sentence group, then Tables 2/4's rows per variant."""
+    variants = d["variants"]
+    groups = list(next(iter(variants.values()))["language"]["summary"])
+    order = ["paper NI linear", "paper NI circular", "test linear", "test circular", "test rest",
+             "test negation", "test none", "test valid (all)"]
+    groups = [g for g in order if g in groups] + [g for g in groups if g not in order]
+    heads = ["sentences", "n"] + [f"{v} selection" for v in variants] + [f"{v} refused" for v in variants
+                                                                      if v == "grounded"]
+    rows = []
+    for g in groups:
+        cells = [variants[v]["language"]["summary"][g] for v in variants]
+        row = [g.replace("test none", "test none (success = refused)"), str(cells[0]["sentences"])]
+        row += [f3(c["selection"]) for c in cells]
+        row += [f3(variants[v]["language"]["summary"][g]["refused"]) for v in variants if v == "grounded"]
+        rows.append(row)
+    out = [table(heads, rows), "",
+           "The network's own rows (Tables 2 and 4 layout; selection and pose error at σ = 1 cm on the "
+           "fixed test windows; the paper's figure beside ours):", ""]
+    rows = []
+    for v, res in variants.items():
+        for r in res["rows"]:
+            paper = PAPER_SELECTION.get(v, {}).get(r["class"], {}).get(r["instruction_id"])
+            rows.append([f"{v} ({res['arch']})", r["class"], r["instruction_id"], f3(r["success"]),
+                         f3(paper[0]) if paper else "–", f"{r['pose_error_m']:.4f}",
+                         f"{paper[1]:.4f}" if paper else "–"])
+    out.append(table(["variant", "class", "instruction", "selection", "paper", "pose error (m)", "paper (m)"],
+                     rows))
+    profile = d["profile"]
+    what = (f"Selection of the named box on the fixed test windows ({profile} profile, σ = 1 cm), for the "
+            "paper's non-canonical (NI) sentences and the held-out blind test sentences, with the share "
+            "refused. A grounded figure is the grounder's decision times the network's canonical "
+            "selection; bag and no-bag never refuse and cannot name the box at rest.")
+    return f"Language table, {profile} profile", what, "\n".join(out)
+
+
+def grounding_test(d: dict) -> tuple[str, str, str]:
+    """bench_grounding_test: the shipped grounder, once, on the blind test sentences."""
+    rows = [[name, f3(d["test"][k]), f3(d["val"][k]), f"≥ {t}", "yes" if d["test"][k] >= t else "no"]
+            for k, name, t in GROUNDING_TARGETS]
+    vr = d["test"]["valid_refused"]
+    rows.append(["valid refused", pct(vr), pct(d["val"]["valid_refused"]), "≤ 1 %", "yes" if vr <= 0.01 else "no"])
+    rows.append(["overall", f3(d["test"]["overall"]), f3(d["val"]["overall"]), "", ""])
+    out = [table([f"on the test set ({d['test']['n']} sentences)", "test", f"val ({d['val']['n']})", "target",
+                  "met"], rows), "",
+           f"Grounder: encoder `{d['encoder']}`, method `{d['method']}`, L2 {d['l2']:g}, score `{d['score']}`, "
+           f"threshold {d['threshold']:.3f} (chosen on val); fit {d['fit_s']:.0f} s.", "",
+           "The paper's NI sentences:", "",
+           table(["class", "sentence", "grounded as", "margin", "read from"],
+                 [[x["class"], x["text"], str(x["grounded_as"]), f"{x['score']:.2f}", x["reason"]]
+                  for x in d["paper_ni"]]), "",
+           "Every wrong test decision:", "",
+           table(["class", "kind", "sentence", "grounded as", "reason"],
+                 [[x["class"], x["kind"], x["text"], str(x["grounded_as"]), x["reason"]] for x in d["wrong"]])]
+    what = ("The text side alone: which box the shipped grounder names for each sentence of the blind test "
+            "set (written before any measurement with it, measured once), against the targets.")
+    return "Grounding on the blind test set", what, "\n".join(out)
+
+
+def grounding_rules(d: dict) -> tuple[str, str, str]:
+    """bench_grounding --grid rules: each shipped rule left out in turn, on val."""
+    rows = []
+    best = max(r["overall"] for r in d["rows"])
+    for r in d["rows"]:
+        names = [RULE_NAMES.get(x, x) for x in r["rules"] if not x.startswith("moving_head=")]
+        label = " + ".join(names) or "none of the three"
+        cells = [label, f"{r['moving_head']:g}", f3(r["threshold"])] + [
+            f3(r[k]) for k in ("linear", "circular", "rest", "negation", "none")] + [
+            pct(r["valid_refused"]), f"{r['overall']:.4f}"]
+        rows.append([f"**{c}**" for c in cells] if r["overall"] == best else cells)
+    what = (f"The rules outside the classifier, each left out in turn, on the {d['n_val']} validation "
+            "sentences (the threshold calibrated for each row). Bold: the best row, the shipped one. "
+            "Unknown motions: words of a motion no box makes refuse a sentence; negated stop: \"never stops\" "
+            "reads as \"keeps\"; 4-letter typos: one-edit corrections from four letters on; `MOVING_HEAD`: the "
+            "probability of a moving class the words before a negation need to name the moving boxes.")
+    heads = ["rules", "`MOVING_HEAD`", "threshold", "linear", "circular", "rest", "negation", "none refused",
+             "valid refused", "overall"]
+    return "Grounding rules on validation", what, table(heads, rows)
+
+
+def grasp_rates(stem: str) -> Callable[[dict], tuple[str, str, str]]:
+    """bench_grasp_rates: success per cell, 100 unseen sequences, with the paper's figure."""
+    def render(d: dict) -> tuple[str, str, str]:
+        rows = []
+        for c in d["cells"]:
+            key = "gt" if c["mode"] == "gt" else c["noise"]
+            paper = PAPER_GRASP.get(stem, {}).get(c["class"], {}).get(key)
+            fails = ", ".join(f"{k} ×{n}" for k, n in c["reasons"].items()) or "–"
+            lo, hi = c["success_ci"]
+            rows.append(["GT poses" if c["mode"] == "gt" else d["run"], c["class"], c["noise"],
+                         f"{c['successes']}/{c['n']}", f"{lo:.3f}–{hi:.3f}", f3(paper) if paper is not None else "–",
+                         fails])
+        what = (f"Closed-loop grasp success of the quick `{d['run']}` run over {d['sequences']} unseen sequences "
+                "per cell (canonical instructions), with a Wilson 95 % interval and every failure's reason; the "
+                "paper's figure (10 sequences per cell) beside it.")
+        heads = ["model", "class", "noise", "success", "Wilson 95 %", "paper", "failures"]
+        name = {"grasp_rates_bag": "bag model", "grasp_rates_nobag": "no-bag model"}.get(stem, d["run"])
+        return f"Grasp rates, {name}", what, table(heads, rows)
+    return render
+
+
+def grasp_grounded(d: dict) -> tuple[str, str, str]:
+    """grounded_grasp_suite: the grounded run in the closed loop, refusal included."""
+    rows = [[r["instruction"], r["class"], r["noise"], f"{r['counts']['success']}/{r['sequences']}",
+             f"{r['counts']['refused']}/{r['sequences']}", str(r["arm_moved"])] for r in d["rows"]]
+    what = (f"The paper-profile grounded run in the closed loop, {d['config']['sequences_per_row']} unseen sequences "
+            "per row: the canonical instructions, a circular box named by negation, and a sentence that must be "
+            "refused (success = refused, with the arm never leaving home).")
+    return "Grounded closed loop, paper profile", what, table(
+        ["instruction", "class", "noise", "grasped", "refused", "arm left home"], rows)
+
+
+def grasp_speed(d: dict) -> tuple[str, str, str]:
+    """bench_grasp rounds: control-step latency and real-time factor per mode."""
+    rows = []
+    for mode, name in (("gt", "GT"), ("model:bag/mlp", "bag `mlp`"), ("model:grounded/fitres", "grounded `fitres`")):
+        def vals(side: str, key: Callable[[dict], float], mode: str = mode) -> list[float]:
+            return [key(r[side][m]) for r in d["rounds"] for m in (mode, mode + "@0.01")]
+        rows.append([name, span(vals("before", lambda x: x["real_time_factor"]), "{:.1f}", "×"),
+                     span(vals("after", lambda x: x["real_time_factor"]), "{:.1f}", "×"),
+                     span(vals("after", lambda x: x["control_step"]["median_ms"]))])
+    what = ("Speed of the closed loop, one process, headless: the real-time factor (simulated over wall time, "
+            "reset included) and the control step (window, prediction, controller, IK), ranges over "
+            f"{len(d['rounds'])} rounds and noise 0 / 1 cm, interleaved with the previous version (`before`).")
+    return "Closed-loop speed", what, table(["mode", "RTF before", "RTF", "control step median (ms)"], rows)
+
+
+def grasp_workers(d: dict) -> tuple[str, str, str]:
+    """bench_grasp_workers: throughput with 1 and 2 worker processes."""
+    rows = [[r["mode"] + (f" ({Path(r['run']).name})" if r["run"] else ""), str(r["workers"]), str(r["episodes"]),
+             f"{r['throughput_rtf']:.1f}×", f"{r['episode_rtf']:.1f}×", f3(r["success"]),
+             "yes" if r["same_records"] else "no"] for r in d["results"]]
+    n = d["results"][0]["episodes"] // 2
+    what = (f"`ladybot grasp --workers N` on the 2-core machine: {n} unseen sequences per class at noise "
+            f"{d['noise']}, timed end to end (worker start-up included); whether the records equal one process's.")
+    return f"Throughput with workers, {n} sequences per class", what, table(
+        ["mode", "workers", "episodes", "throughput (RTF)", "episode RTF", "success", "records equal"], rows)
+
+
+def tune_grasp(d: dict) -> tuple[str, str, str]:
+    """ladybot tune grasp: the grid's best points and the choice."""
+    c = d["choice"]
+    chosen = next(r for r in d["grid"] if all(r[k] == c[k] for k in c))
+    top = sorted(d["grid"], key=lambda r: (-r["successes"], r["order"]))[:5]
+    keys = ("alpha", "beta", "descend_radius", "funnel_radius", "aim_smoothing")
+    rows = [[("**chosen**" if r is chosen else "")] + [f"{r[k]:g}" for k in keys] +
+            [f"{r['successes']}/{r['episodes']}", f"{r['neighbour_mean']:.2f}", f"{r['grasp_frame_median']:.0f}"]
+            for r in top + ([] if chosen in top else [chosen])]
+    cfg = d["config"]
+    what = (f"Controller gains chosen on the training split only ({cfg['episodes_per_class']} episodes per class, "
+            f"ground truth plus {cfg['prediction_noise_m']} m prediction noise), over a grid of {len(d['grid'])} "
+            f"points. Rule: {cfg['rule']}. The five best points and the choice:")
+    return "Controller tuning", what, table(
+        ["", "α (s/m)", "β (s)", "descent radius (m)", "funnel radius (m)", "aim smoothing", "grasped",
+         "neighbour mean", "median grasp frame"], rows)
+
+
+def fast_paths(d: dict) -> tuple[str, str, str]:
+    """check_fast_paths: the folded numpy predictors against the torch module."""
+    rows, loop = [], []
+    for res in d["runs"].values():
+        for sigma, w in res["windows"].items():
+            rows.append([res["arch"], f"{float(sigma) * 100:g} cm", str(w["windows"]), str(w["top_box_differs"]),
+                         f"{w['logits_max']:.1e}", f"{w['offset_max_m'] * 1e3:.4f}", f"{w['offset_p99_m'] * 1e3:.4f}"])
+        for noise, paths in res["closed_loop"].items():
+            a, b = paths["numpy"]["outcomes"], paths["torch"]["outcomes"]
+            loop.append([res["arch"], noise, f"{sum(x == y for x, y in zip(a, b))}/{len(a)}",
+                         f3(sum(x == 'success' for x in a) / len(a)), f3(sum(x == 'success' for x in b) / len(b))])
+    what = ("The folded float32 numpy predictors (the closed loop's path) against the torch module: on fixed "
+            "windows per noise level, then the same unseen sequences through each path.")
+    body = "\n".join([table(["network", "noise σ", "windows", "top box differs", "max logit diff",
+                             "max offset diff (mm)", "p99 offset diff (mm)"], rows), "",
+                      table(["network", "noise", "same outcome", "success numpy", "success torch"], loop)])
+    return "Fast inference paths", what, body
+
+
+def inference(d: dict) -> tuple[str, str, str]:
+    """bench_inference: batch-1 latency per path, training step."""
+    rows = [[k.replace("_", " "), f"{v['median_us']:.1f}", f"{v['p99_us']:.1f}"] for k, v in d["batch1"].items()]
+    rows += [[f"training step, 512 windows, {k}", f"{v['median_ms'] * 1e3:.0f}", f"{v['p99_ms'] * 1e3:.0f}"]
+             for k, v in d["train_step_512"].items()]
+    what = f"Latency of one prediction (batch 1, instruction cached, one thread; weights: {d['weights']})."
+    return "Inference latency", what, table(["path", "median (µs)", "p99 (µs)"], rows)
+
+
+def env_overhead(d: dict) -> tuple[str, str, str]:
+    """bench_env: the Gymnasium env's cost per frame, rendering, and the GT policy's rates."""
+    a, b = d["run_episode"], d["env"]
+    rows = [["CPU per simulated frame (ms)", f"{b['cpu_per_frame_median_ms']:.3f}", f"{a['cpu_per_frame_median_ms']:.3f}"],
+            ["control step median (ms)", f"{b['step_latency_median_ms']:.3f}", f"{a['step_latency_median_ms']:.3f}"],
+            ["real-time factor (wall)", f"{b['real_time_factor']:.1f}", f"{a['real_time_factor']:.1f}"]]
+    r = d["env_over_run_episode_cpu_per_frame"]
+    ev = [[noise, f"{e['counts']['success']}/{e['n']}", f"{e['success_ci'][0]:.3f}–{e['success_ci'][1]:.3f}",
+           "; ".join(f["reason"] for f in e["failures"]) or "–"] for noise, e in d["gt_policy_eval"].items()]
+    what = (f"The Gymnasium environment against a bare loop on the same {d['episodes']} ground-truth episodes "
+            f"(×{d['repeats']}, interleaved; 1-min load {d['loadavg_before'][0]:.1f}): paired CPU-time ratio median "
+            f"{r['median']:.2f} (p10 {r['p10']:.2f}, p90 {r['p90']:.2f}); every outcome equal: "
+            f"{'yes' if d['outcomes_agree'] else 'no'}. A 10 s MP4 takes {d['mp4_10s']['wall_s']:.1f} s. Then the GT "
+            "policy through the env on generated seeds:")
+    body = "\n".join([table(["figure", "env", "bare loop"], rows), "",
+                      table(["noise", "success", "Wilson 95 %", "failures"], ev)])
+    return "Cost of the Gymnasium environment", what, body
+
+
+def refusal_latency(d: dict) -> tuple[str, str, str]:
+    """bench_refusal_latency: grounding once per instruction, nothing per step."""
+    rows = [[v, f"{x['construct_ms']:.2f}", f"{x['step_median_ms']:.3f}", f"{x['step_p99_ms']:.2f}"]
+            for v, x in d.items() if isinstance(x, dict) and "construct_ms" in x]
+    what = ("What grounding and refusal cost: building the closed-loop predictor (embedding; for grounded also the "
+            "grounding, once per instruction) and one control step's network call, one thread.")
+    return "Cost of grounding in the closed loop", what, table(
+        ["variant", "build (ms)", "step median (ms)", "step p99 (ms)"], rows)
+
+
+def text_noise(d: dict) -> tuple[str, str, str]:
+    """bench_text_noise: the bag variant's text_noise on validation sentences."""
+    keys = ("linear plain", "circular plain", "plain mean", "linear negation", "circular negation")
+    rows = [[f"{r['text_noise']:g}"] + [f3(r[k]) for k in keys] for r in d["rows"]]
+    what = ("The bag variant's embedding noise `text_noise`, chosen on validation sentences and the windows of a "
+            "separate data set (neither test sentences nor test episodes read): selection per sentence kind.")
+    return "The bag variant's text noise", what, table(["text_noise"] + list(keys), rows)
+
+
+SKIP = ("command", "commit", "note", "machine", "load_average_1m_at_start", "load_average_1m_at_end")
+
+
+def scalars(title: str, what: str) -> Callable[[dict], tuple[str, str, str]]:
+    """A file of plain figures: every number at the top level or one level down."""
+    def flat(prefix: str, v: object, depth: int) -> list[list[str]]:
+        if isinstance(v, dict) and depth < 3:
+            return [row for k, x in v.items() if k not in SKIP for row in flat(f"{prefix} {k}", x, depth + 1)]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return []
+        return [[prefix.strip().replace("_", " "), f"{v:.4g}"]]
+
+    def render(d: dict) -> tuple[str, str, str]:
+        return title, what, table(["figure", "value"], flat("", d, 0))
+    return render
+
+
+RENDERERS: dict[str, Callable[[dict], tuple[str, str, str]]] = {
+    "language_quick": language,
+    "language_paper": language,
+    "grounding_test": grounding_test,
+    "grounding_rules_val": grounding_rules,
+    "grasp_rates_bag": grasp_rates("grasp_rates_bag"),
+    "grasp_rates_nobag": grasp_rates("grasp_rates_nobag"),
+    "grasp_grounded_paper": grasp_grounded,
+    "grasp_speed": grasp_speed,
+    "grasp_workers": grasp_workers,
+    "grasp_workers_50": grasp_workers,
+    "tune_grasp": tune_grasp,
+    "fast_paths": fast_paths,
+    "inference_speed": inference,
+    "env_overhead": env_overhead,
+    "refusal_latency": refusal_latency,
+    "text_noise_bag": text_noise,
+    "checkpoint_cost": scalars("Cost of a checksummed checkpoint",
+                               "Milliseconds per epoch for the checksummed checkpoint against two plain atomic "
+                               "writes, and for verifying it on load."),
+    "ik_speed": scalars("Inverse kinematics", "The closed-form UR5 IK against PyBullet's: time per call (µs) and "
+                                               "error on 2,000 cup-tip targets along a path."),
+    "core_speed": scalars("Core throughput (`make bench`)",
+                          "Episode generation, window building, training throughput, batch-1 inference and the "
+                          "profiles' training wall time on this machine."),
+}
+
+
+def render(stem: str, d: dict) -> str:
+    """One section of docs/results.md."""
+    fn = RENDERERS.get(stem) or scalars(stem.replace("_", " ").capitalize(), "Figures as recorded.")
+    title, what, body = fn(d)
+    lines = [f'<a id="{stem}"></a>', f"## {title}", "", what, "", body, ""]
+    if d.get("note"):
+        lines += [f"Inputs: {d['note']}.", ""]
+    lines += [f"Command: `{d.get('command', 'not recorded')}`", "",
+              f"Commit: `{d.get('commit', 'not recorded')}` · file: [`results/{stem}.json`](../results/{stem}.json)", ""]
+    return "\n".join(lines)
+
+
+def generate(results: Path = RESULTS) -> str:
+    """The whole of docs/results.md for the JSON files in ``results``."""
+    files = sorted(results.glob("*.json"))
+    order = list(RENDERERS)
+    files.sort(key=lambda p: (order.index(p.stem) if p.stem in order else len(order), p.stem))
+    head = ["# Results", "",
+            "Every current measurement, one section per file in `results/`. This page is generated by "
+            "`make results-doc` (`tools/results_doc.py`); do not edit it by hand. Each section gives the "
+            "command that made the file and the commit it ran at. Machine: the project's 2-core CPU machine "
+            "unless a section says otherwise.", "",
+            "Contents: " + " · ".join(f"[{p.stem}](#{p.stem})" for p in files), ""]
+    return "\n".join(head + [render(p.stem, json.loads(p.read_text())) for p in files]).rstrip() + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true", help="only compare docs/results.md with what would be written")
+    a = ap.parse_args(argv)
+    text = generate()
+    if a.check:
+        if not DOC.exists() or DOC.read_text() != text:
+            print("docs/results.md is out of date: run make results-doc", file=sys.stderr)
+            return 1
+        return 0
+    DOC.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
