@@ -25,6 +25,7 @@ from record import write_result
 import ladybot
 from ladybot.data.episodes import TabletopDataConfig, generate_episodes, write_dataset
 from ladybot.predictors.network import open_run, predict
+from ladybot.tasks import get_task
 from ladybot.training.config import resolve_config
 from ladybot.training.loop import train
 from ladybot.windows.base import TABLETOP_WINDOW
@@ -63,11 +64,11 @@ def main() -> None:
         walls = {}
         for profile in ("quick", "paper"):
             epochs = None if (profile == "quick" or a.paper) else 3
-            tc = resolve_config("tabletop", profile, epochs=epochs, device="cpu")
+            tc = resolve_config(get_task("tabletop"), profile, epochs=epochs, device="cpu")
             t0 = time.perf_counter()
-            train("tabletop", data, Path(tmp) / profile, tc, progress=False)
+            train(get_task("tabletop"), data, Path(tmp) / profile, tc, progress=False)
             wall = time.perf_counter() - t0
-            full = resolve_config("tabletop", profile).epochs
+            full = resolve_config(get_task("tabletop"), profile).epochs
             walls[profile] = {"epochs_run": tc.epochs, "wall_s": wall,
                               "wall_s_full_profile": wall if tc.epochs == full else wall / tc.epochs * full,
                               "extrapolated": tc.epochs != full}

@@ -20,7 +20,7 @@ from record import write_result
 
 from ladybot.evaluation.evaluate import evaluate
 from ladybot.report.language import language_table
-from ladybot.tasks import TASKS
+from ladybot.tasks import TASKS, get_task
 from ladybot.tasks.grounded import evaluate_language
 from ladybot.training.config import resolve_config
 from ladybot.training.loop import train
@@ -40,10 +40,11 @@ def main() -> None:
         run = Path(a.runs) / f"{v}-{a.profile}"
         t0 = time.perf_counter()
         arch = TASKS["tabletop"].recommended_arch.get(v)  # what `ladybot train tabletop --variant v` trains
-        train("tabletop", a.data, run, resolve_config("tabletop", a.profile, variant=v, arch=arch, threads=1,
-                                                      device="cpu"), progress=False)
+        tabletop = get_task("tabletop")
+        train(tabletop, a.data, run, resolve_config(tabletop, a.profile, variant=v, arch=arch, threads=1, device="cpu"),
+              progress=False)
         t1 = time.perf_counter()
-        ev = evaluate("tabletop", run, a.data, device="cpu")
+        ev = evaluate(tabletop, run, a.data, device="cpu")
         lang = evaluate_language(run, a.data, device="cpu")
         res["variants"][v] = {"arch": arch or "mlp", "train_s": t1 - t0, "rows": ev["rows"], "switch_rate": ev["switch_rate"],
                               "language": lang}

@@ -21,6 +21,7 @@ from record import write_result
 from ladybot.language.grounding import load_sentences
 from ladybot.language.instructions import Instruction
 from ladybot.predictors.network import open_run
+from ladybot.tasks import get_task
 from ladybot.tasks.base import Fold
 from ladybot.tasks.grounded import language_rows
 from ladybot.tasks.tabletop import TabletopTask
@@ -42,8 +43,9 @@ def main() -> None:
     rows = []
     for level in (float(x) for x in a.levels.split(",")):
         run = Path(a.runs) / f"bag-noise-{level:g}"
-        train("tabletop", a.data, run, resolve_config("tabletop", "quick", variant="bag", text_noise=level, threads=1,
-                                                      device="cpu"), progress=False)
+        tabletop = get_task("tabletop")
+        cfg = resolve_config(tabletop, "quick", variant="bag", text_noise=level, threads=1, device="cpu")
+        train(tabletop, a.data, run, cfg, progress=False)
         lr = open_run(run, "tabletop", "cpu")
         task = TabletopTask()
         w, _ = task.eval_windows(task.load(a.val_data), Fold(None), lr.spec, lr.spec.noise_sigma)

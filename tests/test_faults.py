@@ -47,7 +47,7 @@ def _setup(data_dir: Path, epochs: int, variant: str = "bag"):
     def make(rng):
         return tabletop_windows(eps.positions, eps.classes, rng, TABLETOP_WINDOW)
 
-    cfg = resolve_config("tabletop", "quick", epochs=epochs, batch_size=512, device="cpu", threads=1, variant=variant)
+    cfg = resolve_config(get_task("tabletop"), "quick", epochs=epochs, batch_size=512, device="cpu", threads=1, variant=variant)
     return make, cfg
 
 

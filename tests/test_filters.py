@@ -176,7 +176,7 @@ def test_fit_on_training_uses_the_training_split_and_caches_on_disk(small_data, 
 
 def test_filters_are_registered_closed_loop_predictors():
     import ladybot.predictors.tabletop_filters  # noqa: F401
-    from ladybot.predictors.base import PREDICTORS, make_predictor
+    from ladybot.predictors import PREDICTORS, make_predictor
     from ladybot.predictors.tabletop_filters import FilterPredictor
 
     with pytest.raises(Exception, match="unknown predictor"):

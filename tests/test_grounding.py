@@ -34,6 +34,7 @@ from ladybot.language.grounding import (
 from ladybot.language.instructions import load_bags, read_instruction_file
 from ladybot.model.ladynet import ModelSpec, build_model
 from ladybot.predictors.network import LoadedRun
+from ladybot.tasks import get_task
 from ladybot.tasks.grounded import decide, grounded_bags, score_decision
 from ladybot.training.config import resolve_config
 from ladybot.training.loop import train
@@ -480,15 +481,15 @@ def test_the_grounded_grasp_suite_reports_every_instruction_and_a_refusal_keeps_
 
 def test_only_the_bag_variant_records_augmentation(tmp_path, fake_encoder, small_data):
     for v in ("bag", "no-bag", "no-language"):
-        cfg = resolve_config("tabletop", "quick", variant=v, epochs=1, batch_size=4096, device="cpu", threads=1)
-        train("tabletop", small_data[0], tmp_path / v, cfg, encoder=fake_encoder, progress=False)
+        cfg = resolve_config(get_task("tabletop"), "quick", variant=v, epochs=1, batch_size=4096, device="cpu", threads=1)
+        train(get_task("tabletop"), small_data[0], tmp_path / v, cfg, encoder=fake_encoder, progress=False)
         rec = json.loads((tmp_path / v / "config.json").read_text())["train"]["language"]
         assert ("text_noise" in rec and "text_mix" in rec) == (v == "bag")
         assert "grounding_encoder" not in rec  # recorded by the grounded variant only
     with pytest.raises(LadybotError, match="bag variant only"):
-        resolve_config("tabletop", "quick", variant="no-bag", text_noise=0.1)
+        resolve_config(get_task("tabletop"), "quick", variant="no-bag", text_noise=0.1)
     with pytest.raises(LadybotError, match="unknown variant"):
-        resolve_config("hands", "quick", variant="grounded")
+        resolve_config(get_task("hands"), "quick", variant="grounded")
 
 
 # ------------------------------------------------------------------------------------- encoders

@@ -14,6 +14,7 @@ from ladybot.data.handgen import HandGenConfig, generate_hands
 from ladybot.errors import LadybotError
 from ladybot.evaluation.evaluate import evaluate
 from ladybot.report.hands import figure4, hands_report
+from ladybot.tasks import get_task
 from ladybot.training.config import resolve_config
 from ladybot.training.loop import train
 from ladybot.windows.base import HANDS_WINDOW
@@ -21,15 +22,15 @@ from ladybot.windows.hands import hand_windows, usable_sequences, window_pairs
 
 
 def hand_config(profile: str, **overrides):
-    return resolve_config("hands", profile, **overrides)
+    return resolve_config(get_task("hands"), profile, **overrides)
 
 
 def train_hands(data, run, cfg, **kw):
-    return train("hands", data, run, cfg, **kw)
+    return train(get_task("hands"), data, run, cfg, **kw)
 
 
 def evaluate_hands(run, data, **kw):
-    return evaluate("hands", run, data, **kw)
+    return evaluate(get_task("hands"), run, data, **kw)
 
 
 def fold_dir(run, s):

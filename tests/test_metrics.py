@@ -101,6 +101,7 @@ def test_predict_batches_softmaxes_and_picks_the_argmax():
 
 def test_fixed_test_windows_are_identical_across_variants_and_runs(small_data, tmp_path, fake_encoder):
     from ladybot.predictors.network import open_run
+    from ladybot.tasks import get_task
     from ladybot.tasks.base import Fold
     from ladybot.tasks.tabletop import TabletopTask
     from ladybot.training.config import resolve_config
@@ -110,7 +111,7 @@ def test_fixed_test_windows_are_identical_across_variants_and_runs(small_data, t
     task = TabletopTask()
     windows = []
     for variant in ("bag", "no-language"):
-        cfg = resolve_config("tabletop", "quick", variant=variant, epochs=1, device="cpu", threads=1)
+        cfg = resolve_config(get_task("tabletop"), "quick", variant=variant, epochs=1, device="cpu", threads=1)
         train(task, d, tmp_path / variant, cfg, encoder=fake_encoder, progress=False)
         lr = open_run(tmp_path / variant, "tabletop", "cpu", encoder=fake_encoder)
         for _ in range(2):  # two evaluations of the same run, each from a fresh load of the data

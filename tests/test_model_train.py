@@ -88,17 +88,17 @@ def test_expand_classes_uses_each_window_with_each_class():
 
 
 def test_profiles_and_bad_options():
-    assert resolve_config("tabletop", "paper") == resolve_config("tabletop")
-    paper = resolve_config("tabletop", "paper")
+    assert resolve_config(get_task("tabletop"), "paper") == resolve_config(get_task("tabletop"))
+    paper = resolve_config(get_task("tabletop"), "paper")
     assert (paper.optim.lr, paper.optim.batch_size, paper.epochs, paper.model.lam) == (1e-4, 512, 200, 50.0)
-    hands = resolve_config("hands", "paper")
+    hands = resolve_config(get_task("hands"), "paper")
     assert (hands.optim.lr, hands.epochs, hands.model.lam) == (1e-5, 100, 20.0)
     assert hands.model.input_transform == "none" and paper.model.input_transform == "integrate"
-    assert resolve_config("tabletop", "quick", epochs=3).epochs == 3
+    assert resolve_config(get_task("tabletop"), "quick", epochs=3).epochs == 3
     with pytest.raises(LadybotError, match="variant"):
-        resolve_config("tabletop", variant="no-words")
+        resolve_config(get_task("tabletop"), variant="no-words")
     with pytest.raises(LadybotError, match="profile"):
-        resolve_config("tabletop", "fast")
+        resolve_config(get_task("tabletop"), "fast")
 
 
 def _tiny_setup(tmp_path, fake_encoder, epochs):
@@ -109,7 +109,7 @@ def _tiny_setup(tmp_path, fake_encoder, epochs):
     def make(rng):
         return tabletop_windows(eps.positions, eps.classes, rng, TABLETOP_WINDOW)
 
-    cfg = resolve_config("tabletop", "quick", epochs=epochs, batch_size=256, device="cpu", threads=1)
+    cfg = resolve_config(get_task("tabletop"), "quick", epochs=epochs, batch_size=256, device="cpu", threads=1)
     return make, cfg
 
 

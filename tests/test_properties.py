@@ -109,10 +109,11 @@ def test_check_args_accepts_only_what_the_rules_allow(values):
 @given(lr=st.floats(allow_nan=True, allow_infinity=True), mix=st.floats(allow_nan=True, allow_infinity=True),
        seed=st.integers(-5, 2**40), threads=st.integers(-3, 10))
 def test_resolve_config_never_lets_a_bad_number_through(lr, mix, seed, threads):
+    from ladybot.tasks import get_task
     from ladybot.training.config import resolve_config
 
     try:
-        cfg = resolve_config("tabletop", "quick", lr=lr, text_mix=mix, seed=seed, threads=threads)
+        cfg = resolve_config(get_task("tabletop"), "quick", lr=lr, text_mix=mix, seed=seed, threads=threads)
     except LadybotError:
         return
     assert 0 < cfg.optim.lr <= 10 and 0 <= cfg.language.text_mix <= 1 and 0 <= cfg.seed < 2**31 and cfg.runtime.threads >= 0

@@ -53,7 +53,7 @@ def test_html_is_self_contained(tmp_path):
 def test_the_grasp_section_shows_the_grounded_closed_loop_alone_or_beside_the_paper_tables():
     from types import SimpleNamespace
 
-    from ladybot.report.full import grasp_section
+    from ladybot.pipeline.report import grasp_section
 
     row = {"class": "none", "instruction_id": "refused", "noise": "none", "instruction": "What is the weather like today",
            "sequences": 10, "success": 1.0, "success_ci": [0.72, 1.0], "wrong_pick": 0.0, "fail_pick": 0.0,

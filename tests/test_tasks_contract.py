@@ -74,7 +74,7 @@ def test_windows_have_consistent_shapes_and_fixed_evaluation(name, tiny):
 @pytest.mark.parametrize("name", BUILTIN)
 def test_one_epoch_save_load_and_evaluation_schema(name, tiny, tmp_path, fake_encoder):
     task = get_task(name)
-    cfg = resolve_config(name, "quick", epochs=1, hidden=(16,), batch_size=256, variant="no-bag", device="cpu",
+    cfg = resolve_config(task, "quick", epochs=1, hidden=(16,), batch_size=256, variant="no-bag", device="cpu",
                          threads=1)
     index = train(task, tiny[name], tmp_path / "run", cfg, encoder=fake_encoder, progress=False)
     ds = task.load(tiny[name])

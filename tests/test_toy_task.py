@@ -98,9 +98,9 @@ def toy(monkeypatch, tmp_path):
 
 def test_toy_task_trains_and_evaluates_through_the_shared_stages(toy, tmp_path):
     task, data = toy
-    cfg = resolve_config(task.name, "quick", hidden=(32,), batch_size=16, device="cpu", epochs=40, variant="no-bag")
-    train(task.name, data, tmp_path / "run", cfg, encoder=CountingEncoder(), progress=False)
-    res = evaluate(task.name, tmp_path / "run", data, device="cpu", encoder=CountingEncoder())
+    cfg = resolve_config(task, "quick", hidden=(32,), batch_size=16, device="cpu", epochs=40, variant="no-bag")
+    train(task, data, tmp_path / "run", cfg, encoder=CountingEncoder(), progress=False)
+    res = evaluate(task, tmp_path / "run", data, device="cpu", encoder=CountingEncoder())
     assert [r["class"] for r in res["rows"]] == ["up", "down"]
     assert all(r["success"] > 0.9 for r in res["rows"])  # it reads the words: the two dots differ only by them
 

@@ -153,7 +153,7 @@ def cmd_train(a: argparse.Namespace) -> int:
     task = get_task(a.task)
     if a.arch is None:
         a.arch = getattr(task, "recommended_arch", {}).get(a.variant)
-    cfg = resolve_config(task.name, a.profile, **_train_overrides(a))
+    cfg = resolve_config(task, a.profile, **_train_overrides(a))
     check_run_folder(Path(a.out), "any")  # before any data or encoder is loaded
     index = train(task, a.data, a.out, cfg, **task.cli_train_options(a))
     folds = f"; folds {', '.join(index['folds'])}" if index["folds"] else ""

@@ -70,10 +70,6 @@ def check_train_config(cfg) -> None:
     check_float("--lam", m.lam, 0.0, 1e6)
     check_float("--text-mix", lang.text_mix, 0.0, 1.0)
     check_float("--text-noise", lang.text_noise, 0.0, 10.0)
-    from ladybot.language.encoders import ENCODERS
-
-    if lang.grounding_encoder not in ENCODERS:
-        raise LadybotError(f"unknown grounding encoder {lang.grounding_encoder!r} (choose from {', '.join(ENCODERS)})")
     check_int("--seed", r.seed, 0, SEED_MAX)
     check_int("--threads", r.threads, 0, THREADS_MAX)
     hidden = tuple(m.hidden)

@@ -8,18 +8,37 @@ means ± std over leave-one-subject-out folds for hands).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from ladybot import __version__
+from ladybot.data.folds import Fold
 from ladybot.errors import LadybotError
-from ladybot.language.grounding import NONE
+from ladybot.evaluation.metrics import score_decision
+from ladybot.language.decisions import decide
+from ladybot.language.grounding import BOX_CLASSES, NONE
 from ladybot.language.instructions import Instruction
 from ladybot.predictors.network import LoadedRun, open_run
-from ladybot.tasks.base import Fold, FoldEval, Task, get_task
-from ladybot.tasks.grounded import decide, score_decision
+from ladybot.training.config import check_task
 from ladybot.training.loop import epochs_done
 from ladybot.training.runs import CONFIG, RUN_INDEX, read_config
-from ladybot.windows.base import WindowSpec, parse_noise
+from ladybot.windows.base import Windows, WindowSpec, parse_noise
+
+if TYPE_CHECKING:  # the protocol only types the argument: tasks sit above evaluation
+    from ladybot.tasks.base import Task
+
+
+@dataclass
+class FoldEval:
+    """One fold's evaluation: its windows, per-instruction scores and predictions, references."""
+
+    fold: Fold
+    windows: Windows
+    rows: list[dict]  # one per instruction: class, instruction_id, instruction, success, pose_error_m, n
+    predictions: dict[tuple[str, str], Any]  # (instruction id, class) -> Prediction
+    references: dict
+    meta: dict  # e.g. test windows, skipped sequences, epochs trained
 
 
 def run_index(task: Task, run_dir: str | Path) -> dict:
@@ -54,13 +73,11 @@ def _class_index(task: Task, w, cls: str) -> int | None:
         return None
     if cls in task.classes:
         return task.classes.index(cls)
-    from ladybot.language.grounding import BOX_CLASSES
-
     return BOX_CLASSES.index(cls)
 
 
 def evaluate(
-    task: str | Task,
+    task: Task,
     run_dir: str | Path,
     data: str | Path,
     instructions: str | Path | list[Instruction] | None = None,
@@ -76,7 +93,7 @@ def evaluate(
     task's evaluation set; noise: ``none``/``low``/``high`` or a sigma in metres (default: the
     training noise); options: task-specific (hands: ``paraphrases``).
     """
-    task = get_task(task)
+    check_task(task)
     run_dir = Path(run_dir)
     index = run_index(task, run_dir)
     task = task.for_variant((index.get("train") or {}).get("language", {}).get("variant", "bag"))

@@ -6,7 +6,8 @@
   predicted absolute pose (anchor of the chosen slot + predicted offset) and the true future
   pose of the named thing (metres; one joint for a box, 21 for a hand);
 - switch rate: share of windows whose pick follows the words for a pair of instructions, i.e.
-  each instruction's pick is its own class's slot.
+  each instruction's pick is its own class's slot;
+- :func:`score_decision`: one instruction's row, a refusal included (grounded runs).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ladybot.language.decisions import Decision
 from ladybot.predictors.network import Prediction
 from ladybot.windows.base import Windows
 
@@ -47,3 +49,22 @@ def mean_std(values: Sequence[float]) -> tuple[float, float]:
     """Mean and sample standard deviation (0 for a single value) of per-fold or per-seed figures."""
     v = np.asarray(values, float)
     return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else 0.0
+
+
+def score_decision(lr, w: Windows, ci: int | None, d: Decision) -> tuple[dict, Prediction | None]:
+    """One evaluation row for an instruction naming class index ``ci`` of ``w`` (None: ``none``).
+
+    A refused valid instruction fails every window (``success`` 0, no pose); a ``none``
+    instruction succeeds exactly when refused. Returns ``(row, prediction or None)``.
+    """
+    n = int(len(w)) if ci is None else int(w.valid[:, ci].sum())
+    if d.refused:
+        return {"success": float(ci is None), "pose_error_m": None, "n": n, "refused": 1.0,
+                "refusal_reason": d.reason}, None
+    p = lr.predict(w, d.embedding)
+    if ci is None:
+        return {"success": 0.0, "pose_error_m": None, "n": n, "refused": 0.0}, p
+    row = {**score(w, ci, p), "refused": 0.0}
+    if d.grounded_as is not None:
+        row["grounded_as"] = d.grounded_as
+    return row, p

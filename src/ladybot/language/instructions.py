@@ -34,7 +34,8 @@ class InstructionBags:
     test: dict[str, tuple[str, ...]]
 
     def evaluation_set(self) -> list[Instruction]:
-        """Canonical then NI 1..n, class by class (the columns of Tables 2, 4, 7)."""
+        """Canonical then NI 1..n, class by class (the columns of Tables 2, 4, 7); "NI" is the
+        paper's name for a held-out *noncanonical instruction* (role ``test``, id ``NI<i>``)."""
         out = []
         for c in self.classes:
             out.append(Instruction(c, self.canonical[c], "canonical"))

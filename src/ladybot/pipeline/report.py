@@ -1,4 +1,8 @@
-"""The whole reproduction's report: every task's section, the grasp tables, the environment."""
+"""The whole reproduction's report: every task's section, the grasp tables, the environment.
+
+It lives in the pipeline because it composes: it iterates the registered tasks and renders the
+experiments' tables from the stages' manifests.
+"""
 
 from __future__ import annotations
 

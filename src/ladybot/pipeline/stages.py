@@ -101,8 +101,9 @@ def train(out: Path, d: Path, config: dict) -> dict:
     from ladybot.training.loop import train as train_task
 
     cfg = TrainStage(**config)
-    tc = resolve_config(cfg.task, cfg.profile, **cfg.train)
-    train_task(get_task(cfg.task), _data_path(out, cfg), d, tc, progress=False)
+    task = get_task(cfg.task)
+    tc = resolve_config(task, cfg.profile, **cfg.train)
+    train_task(task, _data_path(out, cfg), d, tc, progress=False)
     return {"epochs": tc.epochs}
 
 
@@ -236,7 +237,7 @@ def reproduce(out: str | Path, cfg: ReproduceConfig, backend, log=print, on_even
     The folder is locked for the whole run (a second ``reproduce`` on it is refused). Which
     stages failed is in ``OUT/stages.json`` (see :func:`ladybot.pipeline.engine.failed_stages`).
     """
-    from ladybot.report.full import write_full_report
+    from ladybot.pipeline.report import write_full_report
 
     out = Path(out)
     check_out(out)

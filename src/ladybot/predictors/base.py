@@ -7,17 +7,16 @@ Two protocols with distinct names live in this package's neighbourhood:
 - the *closed-loop predictor* (:class:`ClosedLoopPredictor`, here): what the grasp loop asks at
   every control step, ``predict(observed, lookahead_s) -> (scores, position)`` on one observed
   window, with ``reset()`` between episodes. A network run, a filter or a scripted oracle can
-  each be one; register a factory in :data:`PREDICTORS` to make it selectable by name.
+  each be one; register a factory in :data:`PREDICTORS` to make it selectable by name
+(:func:`ladybot.predictors.make_predictor` builds one).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
-
-from ladybot.errors import LadybotError
 
 
 @runtime_checkable
@@ -44,13 +43,3 @@ def register_predictor(name: str, factory: PredictorFactory) -> PredictorFactory
         raise ValueError(f"predictor {name!r} is already registered")
     PREDICTORS[name] = factory
     return factory
-
-
-def make_predictor(name: str, loaded_run: Any, instruction: Any, **options) -> ClosedLoopPredictor:
-    """The registered predictor ``name`` for a run and one instruction."""
-    import ladybot.predictors.ladynet  # noqa: F401  (registers the built-in predictors)
-    import ladybot.predictors.tabletop_filters  # noqa: F401  (kalman_cv, imm, imm_language)
-
-    if name not in PREDICTORS:
-        raise LadybotError(f"unknown predictor {name!r} (choose from {', '.join(PREDICTORS)})")
-    return PREDICTORS[name](loaded_run, instruction, **options)

@@ -17,16 +17,19 @@ import torch
 
 from ladybot.data.episodes import TARGET_CLASSES
 from ladybot.errors import LadybotError
+from ladybot.language.decisions import decide
 from ladybot.language.instructions import Instruction
 from ladybot.predictors.base import register_predictor
 from ladybot.predictors.fast import FastMLP
 from ladybot.predictors.fast_fitres import FastFitRes
 from ladybot.predictors.network import LoadedRun, check_finite_output
-from ladybot.sim.episode import WINDOW
+from ladybot.windows.base import TABLETOP_WINDOW
 from ladybot.windows.tabletop import observed_to_input
 
 N_BOXES = 3
 """Boxes in the scene (one linear, one circular, one at rest)."""
+WINDOW = TABLETOP_WINDOW.window
+"""Frames of motion in the grasp loop's observed window (it holds WINDOW + 1 positions)."""
 FOLDED = {"mlp": FastMLP, "fitres": FastFitRes}
 """Architectures with a folded numpy batch-1 path."""
 
@@ -62,8 +65,6 @@ class LaDyNetPredictor:
         self.embedding: torch.Tensor | None = None  # (1, E) cached instruction embedding
         self.refused, self.refusal_reason = False, ""
         if loaded_run.run.spec.embed_dim:
-            from ladybot.tasks.grounded import decide
-
             d = decide(loaded_run, [self.instruction])[0]
             self.embed_calls += 1
             self.refused, self.refusal_reason = d.refused, d.reason

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from ladybot.errors import LadybotError
+from ladybot.language.decisions import decide, run_grounder
 from ladybot.training.runs import Run, load_run
 from ladybot.windows.base import Windows, WindowSpec
 
@@ -88,7 +89,7 @@ class LoadedRun:
     encoder: object | None
     classes: tuple[str, ...]
     task: str
-    grounder: object | None = None  # the grounded variant's text-side grounder (ladybot.language.grounding)
+    grounder: object | None = None  # the grounded variant's text-side grounder (ladybot.language.decisions)
 
     @property
     def path(self) -> Path:
@@ -143,8 +144,6 @@ class LoadedRun:
             future=np.zeros((1, 1, 3)), anchor=observed[None, :, -1], episode=np.zeros(1, np.int64),
             frame=np.zeros(1, np.int64), lookahead=np.zeros(1, np.int64),
         )
-        from ladybot.tasks.grounded import decide
-
         d = decide(self, [instruction])[0]
         if d.refused:
             return {"instruction": instruction, "refused": True, "reason": d.reason, "choice": None,
@@ -179,7 +178,5 @@ def open_run(
     except (KeyError, TypeError) as e:
         raise LadybotError(f"{run_dir}: config has no valid window spec ({e})") from None
     enc = run_encoder(run, encoder_path, encoder)
-    from ladybot.tasks.grounded import run_grounder
-
     return LoadedRun(run, spec, enc, tuple(run.config["classes"]), tcfg.get("name", ""),
                      run_grounder(run.path, run.config, enc))

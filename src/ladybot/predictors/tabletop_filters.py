@@ -4,8 +4,6 @@
   the noise level they will be used at), never on test windows;
 - :func:`ground_class`: the class an instruction is grounded to (the nearest class centroid
   of the training bag's embeddings, cosine), which primes the language IMM in the grasp loop;
-- :func:`filter_references` / :func:`evaluate_filters`: each filter's pose error on the true
-  target of the fixed test windows (there the language IMM is primed with the named class);
 - :class:`FilterPredictor`: a filter in the closed grasp loop (selection: the run's LaDyNet
   scores; position: the filter on the box LaDyNet picks; the language IMM's prior: the
   grounded class of the instruction).
@@ -21,7 +19,6 @@ from pathlib import Path
 import numpy as np
 
 from ladybot.data.episodes import TARGET_CLASSES, load_split, read_meta
-from ladybot.evaluation.metrics import pose_errors
 from ladybot.language.instructions import InstructionBags
 from ladybot.predictors.base import register_predictor
 from ladybot.predictors.filters import (
@@ -29,11 +26,10 @@ from ladybot.predictors.filters import (
     IMM,
     FilterParams,
     filter_modes,
-    filter_predict,
     fit_filter_params,
     language_prior,
 )
-from ladybot.windows.base import Windows, WindowSpec
+from ladybot.windows.base import WindowSpec
 from ladybot.windows.tabletop import tabletop_windows
 
 FIT_SEED = 20_251_101  # training windows the filter parameters are fitted on
@@ -102,26 +98,6 @@ def ground_class(encoder, text: str, bags: InstructionBags) -> str:
     return best
 
 
-def filter_references(
-    w: Windows, params: FilterParams, classes: tuple[str, ...], grounded: dict[str, str],
-) -> dict[str, dict[str, float]]:
-    """Mean pose error (m) of every filter on the named box of each class, ``{cls: {f"{name}_m"}}``.
-
-    ``grounded[c]``: the class the language IMM is primed with when class ``c`` is named.
-    """
-    out: dict[str, dict[str, float]] = {}
-    rows = np.arange(len(w))
-    for ci, c in enumerate(classes):
-        m = w.valid[:, ci]
-        obs = w.observed[rows[m], w.label[m, ci]]
-        out[c] = {
-            f"{name}_m": float(pose_errors(filter_predict(name, obs, w.lookahead[m], params, grounded.get(c)),
-                                           w.future[m, ci]).mean())
-            for name in FILTERS
-        }
-    return out
-
-
 class FilterPredictor:
     """The grasp loop's predictor: LaDyNet picks the box, a filter predicts where it will be.
 
@@ -186,21 +162,6 @@ class FilterPredictor:
         look = float(np.clip(lookahead_s, self.ladynet.min_s, self.ladynet.max_s))
         xy = self.state.extrapolate(np.full(obs.shape[0], look * self.fps))[choice]
         return scores, np.r_[xy, obs[choice, :, 2].mean()]
-
-
-def evaluate_filters(
-    data_dir: str | Path, w: Windows, spec: WindowSpec, noise_sigma: float, classes: tuple[str, ...],
-) -> dict:
-    """Fit the filters on the training split and measure them on the test windows ``w`` (the
-    named box, like the other references). The language IMM is primed with the class each
-    row names (the evaluation set gives it; in the grasp loop it is grounded from the words).
-
-    Returns ``{"reference": {cls: {f"{name}_m"}}, "params": {...}, "fit": {...}, "grounded": {cls: cls}}``.
-    """
-    params, record = fit_on_training(data_dir, spec, noise_sigma)
-    grounded = {c: c for c in classes}
-    return {"reference": filter_references(w, params, classes, grounded), "params": params.to_dict(),
-            "fit": record, "grounded": grounded}
 
 
 def _factory(name: str):

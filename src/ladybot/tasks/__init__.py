@@ -3,6 +3,7 @@
 ``TASKS`` maps a name to a task object; the CLI, the pipeline and the report go through it.
 """
 
+from ladybot.tasks import grounded  # noqa: F401  (the table-top task's grounded variant)
 from ladybot.tasks.base import TASKS, Fold, FoldEval, Task, TaskBase, get_task, register_task
 from ladybot.tasks.hands import HandsTask
 from ladybot.tasks.tabletop import TabletopTask

@@ -10,40 +10,18 @@ inference, metrics, the job graph) is shared. Adding a task is one module with a
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from ladybot.data.folds import Fold
 from ladybot.errors import LadybotError
+from ladybot.evaluation.evaluate import FoldEval
 from ladybot.language.instructions import Instruction, InstructionBags, load_bags, read_instruction_file
 from ladybot.windows.base import Windows, WindowSpec
 
-
-@dataclass(frozen=True)
-class Fold:
-    """One train/test split of a data set.
-
-    name: ``None`` for a task with a single split (its run folder is the run itself), else the
-    fold's name (its run lives in ``RUN/fold-<name>/``); record: what the fold's run stores in
-    its config and what evaluation checks (e.g. the held-out subject).
-    """
-
-    name: str | None
-    record: dict = field(default_factory=dict)
-
-
-@dataclass
-class FoldEval:
-    """One fold's evaluation: its windows, per-instruction scores and predictions, references."""
-
-    fold: Fold
-    windows: Windows
-    rows: list[dict]  # one per instruction: class, instruction_id, instruction, success, pose_error_m, n
-    predictions: dict[tuple[str, str], Any]  # (instruction id, class) -> Prediction
-    references: dict
-    meta: dict  # e.g. test windows, skipped sequences, epochs trained
+__all__ = ["TASKS", "Fold", "FoldEval", "Task", "TaskBase", "get_task", "register_task"]
 
 
 @runtime_checkable

@@ -11,88 +11,60 @@ reaches the network as its class's canonical embedding, so a paraphrase never fa
 the region the network was trained on; a refused one never reaches it. Control steps run the
 network alone, exactly as for the other variants.
 
-:func:`decide` is the one place every consumer (eval, predict, the closed loop) asks what an
-instruction means; for the paper's variants it only embeds the text and never refuses.
+:func:`ladybot.language.decisions.decide` is the one place every consumer (eval, predict, the
+closed loop) asks what an instruction means; this module holds the task's side: its bags, the
+grounder's fit before training, and the language table (selection and refusal per sentence).
+Table 1's "NI" sentences are the paper's held-out *noncanonical instructions* (NI 1..4 per class).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ladybot.errors import LadybotError
-from ladybot.evaluation.metrics import score
-from ladybot.language import typos
-from ladybot.language.grounding import (
-    BOX_CLASSES,
-    NONE,
-    Grounder,
-    Sentence,
-    calibrate_threshold,
-    canonical_texts,
-    fit_grounder,
-    grounding_metrics,
-    load_grounder,
-    load_sentences,
-    rule_settings,
-    save_grounder,
+from ladybot.evaluation.metrics import score_decision
+from ladybot.language.decisions import (
+    GROUNDER_FILE,
+    GROUNDING_L2,
+    GROUNDING_METHOD,
+    GROUNDING_SCORE,
+    GROUNDING_TYPOS,
+    VARIANT,
+    Decision,
+    decide,
+    fit_run_grounder,
+    grounding_encoder,
+    run_grounder,
 )
+from ladybot.language.grounding import BOX_CLASSES, NONE, canonical_texts, load_sentences, save_grounder
 from ladybot.language.instructions import Instruction, InstructionBags, load_bags, read_instruction_file
 from ladybot.tasks.tabletop import TabletopTask
 from ladybot.windows.base import NOISE_LEVELS, TABLETOP_WINDOW, Windows
 
-VARIANT = "grounded"
-GROUNDER_FILE = "grounder.json"
+__all__ = ["GROUNDER_FILE", "GROUNDING_L2", "GROUNDING_METHOD", "GROUNDING_SCORE", "GROUNDING_TYPOS", "VARIANT",
+           "Decision", "GroundedTabletopTask", "decide", "evaluate_language", "fit_run_grounder", "grounded_bags",
+           "grounding_encoder", "language_rows", "language_sentences", "language_summary", "prepare_run",
+           "run_grounder", "score_decision"]
+
 TRAIN_NOISE_LEVELS = tuple(NOISE_LEVELS.values())
 """The grounded variant trains on windows at every noise condition of the paper (none, low,
 high: 0, 1 mm, 1 cm, one drawn per window), so the recommended model is not tied to the 1 cm it
 would otherwise see only; the paper's variants train at 1 cm as the paper does."""
-GROUNDING_METHOD = "span"
-GROUNDING_L2 = 1e-5
-GROUNDING_TYPOS = True
-GROUNDING_SCORE = "margin"
-"""Method (v7: ``span`` against ``phrase``, ``--grid v7``), L2 weight, typo tolerance and open-set
-score (lang3: the margin of the decided label's probability over the next one, against the plain
-probability and the max-logit) chosen on the validation sentences
-(``benchmarks/bench_grounding.py``, ``benchmarks/results_grounding*.json``); the encoder is
-``LanguageConfig.grounding_encoder``."""
 
 
 def grounded_bags() -> InstructionBags:
     """The grounded variant's bags: three classes, canonical instruction only; Table 1's NI
-    sentences stay the test sentences of linear and circular."""
+    (held-out noncanonical) sentences stay the test sentences of linear and circular."""
     paper = load_bags("tabletop")
     canon = canonical_texts()
     return InstructionBags(
         task="tabletop", classes=BOX_CLASSES, canonical=canon, train={c: (canon[c],) for c in BOX_CLASSES},
         test={c: paper.test.get(c, ()) for c in BOX_CLASSES},
     )
-
-
-def fit_run_grounder(encoder, sentences: Sequence[Sentence] | None = None) -> Grounder:
-    """Fit on the training sentences, choose the threshold on the validation sentences."""
-    sents = load_sentences() if sentences is None else list(sentences)
-    train = [s for s in sents if s.set == "train"]
-    val = [s for s in sents if s.set == "val"]
-    g = fit_grounder(train, encoder.encode, GROUNDING_METHOD, GROUNDING_L2, typos=GROUNDING_TYPOS,
-                     score=GROUNDING_SCORE)
-    g.threshold = calibrate_threshold(g, val, encoder.encode)
-    g.info = {"encoder": encoder.key, "encoder_name": encoder.name, "train_sentences": len(train),
-              "real_word_zipf": typos.REAL_WORD_ZIPF if GROUNDING_TYPOS else None, "rules": rule_settings(),
-              "val_sentences": len(val), "val": grounding_metrics(g.ground([s.text for s in val], encoder.encode), val)}
-    g.encoder = encoder
-    return g
-
-
-def grounding_encoder(name: str, encoder):
-    """The grounder's encoder: the network's ``encoder`` when it is the one named, else a new
-    cached one (the grounder embeds text; the network only sees canonical embeddings)."""
-    from ladybot.language.encoders import make_encoder
-
-    return encoder if encoder is not None and encoder.name == name else make_encoder(name)
 
 
 def prepare_run(run_dir: str | Path, encoder, language=None) -> dict:
@@ -109,82 +81,6 @@ def prepare_run(run_dir: str | Path, encoder, language=None) -> dict:
     save_grounder(run_dir / GROUNDER_FILE, g)
     return {"method": g.method, "l2": g.l2, "typos": bool(g.vocab), "score": g.score, "encoder": g.info["encoder"],
             "file": GROUNDER_FILE}
-
-
-def run_grounder(run_dir: str | Path, config: dict, encoder=None):
-    """The saved grounder of a grounded run; the action refuser of a hand run with words
-    (:mod:`ladybot.language.action_refusal`); None for the table-top paper variants."""
-    variant = config.get("train", {}).get("language", {}).get("variant")
-    if config.get("task", {}).get("name") == "hands" and encoder is not None and variant != "no-language":
-        from ladybot.language.action_refusal import fit_action_refuser
-
-        return fit_action_refuser(encoder)
-    if variant != VARIANT:
-        return None
-    g = load_grounder(Path(run_dir) / GROUNDER_FILE)
-    name = g.info.get("encoder_name", encoder.name if encoder is not None else "minilm")  # older runs: the network's
-    g.encoder = grounding_encoder(name, encoder)
-    if g.info.get("encoder") and g.encoder.key != g.info["encoder"]:
-        raise LadybotError(f"{run_dir}: its grounder was fitted with encoder {g.info['encoder']}, "
-                           f"but {g.encoder.key} is installed; retrain the run (ladybot train)")
-    return g
-
-
-@dataclass(frozen=True)
-class Decision:
-    """What one instruction means to a run: the embedding fed to the network, or a refusal.
-
-    grounded_as: the class the grounder read (None for the paper's variants or when refused).
-    """
-
-    text: str
-    embedding: np.ndarray | None
-    refused: bool
-    reason: str
-    grounded_as: str | None = None
-    confidence: float | None = None
-
-
-def decide(lr, texts: Sequence[str]) -> list[Decision]:
-    """Ground and embed ``texts`` once for the loaded run ``lr`` (a ``LoadedRun``)."""
-    texts = [" ".join(t.split()) for t in texts]
-    if any(not t for t in texts):
-        raise LadybotError("empty instruction")
-    grounder = getattr(lr, "grounder", None)
-    if grounder is None:
-        return [Decision(t, e, False, "") for t, e in zip(texts, lr.embed(list(texts)))]
-    if getattr(grounder, "refuse_only", False):  # hands: the words' own embedding, or a refusal
-        gs = grounder.ground(texts, lr.encoder.encode)
-        return [Decision(t, None if g.refused else e, g.refused, g.reason, None, g.confidence)
-                for t, e, g in zip(texts, lr.embed(list(texts)), gs)]
-    canon = lr.run.config["canonical"]
-    protos = dict(zip(lr.classes, lr.embed([canon[c] for c in lr.classes])))
-    out = []
-    for g in grounder.ground(texts, (getattr(grounder, "encoder", None) or lr.encoder).encode):
-        if g.refused:
-            out.append(Decision(g.text, None, True, g.reason, None, g.confidence))
-        else:
-            out.append(Decision(g.text, protos[g.cls], False, g.reason, g.cls, g.confidence))
-    return out
-
-
-def score_decision(lr, w: Windows, ci: int | None, d: Decision):
-    """One evaluation row for an instruction naming class index ``ci`` of ``w`` (None: ``none``).
-
-    A refused valid instruction fails every window (``success`` 0, no pose); a ``none``
-    instruction succeeds exactly when refused. Returns ``(row, prediction or None)``.
-    """
-    n = int(len(w)) if ci is None else int(w.valid[:, ci].sum())
-    if d.refused:
-        return {"success": float(ci is None), "pose_error_m": None, "n": n, "refused": 1.0,
-                "refusal_reason": d.reason}, None
-    p = lr.predict(w, d.embedding)
-    if ci is None:
-        return {"success": 0.0, "pose_error_m": None, "n": n, "refused": 0.0}, p
-    row = {**score(w, ci, p), "refused": 0.0}
-    if d.grounded_as is not None:
-        row["grounded_as"] = d.grounded_as
-    return row, p
 
 
 def language_sentences() -> list[Instruction]:
@@ -274,3 +170,6 @@ def evaluate_language(run_dir: str | Path, data: str | Path, device: str = "auto
     rows = language_rows(lr, w, language_sentences())
     return {"rows": rows, "summary": language_summary(rows), "variant": lr.config["train"]["language"]["variant"],
             "noise_sigma_m": sigma, "test_windows": len(w)}
+
+
+TabletopTask.variant_tasks[VARIANT] = GroundedTabletopTask

@@ -60,13 +60,14 @@ class TabletopTask(TaskBase):
     """Classes an evaluation file may give: the paper's variants cannot name the box at rest nor
     refuse, and are scored on such rows all the same (a failure each)."""
 
+    variant_tasks: dict[str, type[TaskBase]] = {}
+    """Variant -> the task class it sees: :mod:`ladybot.tasks.grounded` adds ``grounded`` (a
+    subclass of this one, so it registers itself rather than being imported here)."""
+
     def for_variant(self, variant: str) -> TaskBase:
         """The task as ``variant`` sees it (the grounded variant names three boxes)."""
-        if variant == "grounded":
-            from ladybot.tasks.grounded import GroundedTabletopTask
-
-            return GroundedTabletopTask()
-        return self
+        cls = self.variant_tasks.get(variant)
+        return self if cls is None else cls()
 
     def eval_windows(self, dataset: TabletopData, fold: Fold, spec: WindowSpec, sigma: float) -> tuple[Windows, dict]:
         """Every class (rest included) can be named in evaluation; the draws do not depend on
@@ -128,7 +129,7 @@ class TabletopTask(TaskBase):
         """Rows, switch rate per instruction id (each window scored under every class's
         instruction of that id), references (with the filters of
         :mod:`ladybot.predictors.tabletop_filters`, fitted on the training split) and the run's context."""
-        from ladybot.predictors.tabletop_filters import evaluate_filters
+        from ladybot.evaluation.filters import evaluate_filters
 
         e = evals[0]
         switch = {}

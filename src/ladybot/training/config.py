@@ -5,25 +5,28 @@ A :class:`TrainConfig` is four small frozen dataclasses: :class:`ModelConfig` (t
 model sees and how they are augmented), :class:`RuntimeConfig` (seed, device, threads: how it
 runs, never what it learns, apart from the seed). Each field name is unique across the four,
 so a CLI flag ``--batch-size`` maps to exactly one field (``optim.batch_size``) and
-:func:`resolve_config` takes flat overrides. A task supplies its profiles (``paper``, ``quick``)
-and its model defaults (input transform, loss weight) through the registry.
+:func:`resolve_config` takes flat overrides. A task object (``ladybot.tasks.get_task(name)``)
+supplies its profiles (``paper``, ``quick``) and its model defaults (input transform, loss weight).
 
 Variants: ``bag`` (per data point an instruction of the named class drawn from the training
 bag), ``no-bag`` (canonical instruction only: the paper's baseline), ``no-language`` (poses and
 look-ahead only); table-top only: ``grounded`` (three boxes, each named by its canonical
 instruction; a text-side grounder maps any instruction to one of them or refuses it, see
-:mod:`ladybot.tasks.grounded`). Only ``bag`` is augmented: the other variants' configs do not
+:mod:`ladybot.language.decisions`). Only ``bag`` is augmented: the other variants' configs do not
 carry ``text_mix`` / ``text_noise`` (:meth:`TrainConfig.to_dict`).
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ladybot.errors import LadybotError
+
+if TYPE_CHECKING:  # the protocol only types arguments: tasks sit above training
+    from ladybot.tasks.base import Task
 
 VARIANTS = ("bag", "no-bag", "no-language")
 """The paper's variants, which every task trains (a task may add its own: ``Task.variants``)."""
@@ -146,11 +149,16 @@ def build_config(profile: str, values: dict[str, Any]) -> TrainConfig:
     return cfg
 
 
-def resolve_config(task: str = "tabletop", profile: str = "paper", **overrides) -> TrainConfig:
-    """Task ``task``'s model defaults, then its ``profile``, then ``overrides`` (``None`` ignored)."""
-    from ladybot.tasks import get_task
+def check_task(task: Task) -> None:
+    """Refuse a task name where a task object is needed (training sits below the task registry)."""
+    if isinstance(task, str):
+        raise LadybotError(f"pass the task object, not its name: ladybot.tasks.get_task({task!r})")
 
-    t = get_task(task)
+
+def resolve_config(task: Task, profile: str = "paper", **overrides) -> TrainConfig:
+    """Task ``task``'s model defaults, then its ``profile``, then ``overrides`` (``None`` ignored)."""
+    check_task(task)
+    t = task
     if profile not in t.profiles:
         raise LadybotError(f"unknown profile {profile!r} (choose from {', '.join(t.profiles)})")
     values = {**t.model_defaults, **t.profiles[profile], **{k: v for k, v in overrides.items() if v is not None}}
@@ -190,8 +198,12 @@ def _check(cfg: TrainConfig) -> None:
     o = cfg.optim
     if o.epochs < 1 or o.batch_size < 1 or not (np.isfinite(o.lr) and o.lr > 0):
         raise LadybotError("epochs, batch size and learning rate must be positive")
+    from ladybot.language.encoders import ENCODERS
     from ladybot.model.ladynet import PREDICTORS
 
+    if cfg.language.grounding_encoder not in ENCODERS:
+        raise LadybotError(f"unknown grounding encoder {cfg.language.grounding_encoder!r} "
+                           f"(choose from {', '.join(ENCODERS)})")
     if cfg.model.arch not in PREDICTORS:
         raise LadybotError(f"unknown predictor {cfg.model.arch!r} (choose from {', '.join(PREDICTORS)})")
     if cfg.model.input_transform not in ("integrate", "none"):

@@ -1,9 +1,9 @@
 """Training: one ``train(task, ...)`` for every task, and the resumable loop of one fold.
 
-:func:`train` loads the task's data (validated, hashed), picks the folds and trains one run per
-fold with :func:`train_fold`. The loop only sees :class:`~ladybot.windows.base.Windows` and a
-model whose ``forward`` returns ``(loss, info)``: tasks differ only in how their windows are
-made, which the task object says.
+:func:`train` takes a task object (``ladybot.tasks.get_task(name)``), loads the task's data
+(validated, hashed), picks the folds and trains one run per fold with :func:`train_fold`. The
+loop only sees :class:`~ladybot.windows.base.Windows` and a model whose ``forward`` returns
+``(loss, info)``: tasks differ only in how their windows are made, which the task object says.
 """
 
 from __future__ import annotations
@@ -12,25 +12,29 @@ import json
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
 from ladybot import __version__
+from ladybot.data.folds import Fold
 from ladybot.errors import LadybotError
 from ladybot.io import write_json
 from ladybot.language.instructions import InstructionBags
 from ladybot.lock import folder_lock
 from ladybot.model.ladynet import ModelSpec, build_model
 from ladybot.progress import report as report_progress
-from ladybot.tasks.base import Fold, Task, get_task
 from ladybot.training.checkpoint import check_run_folder, network_setup, read_checkpoint, write_checkpoint
-from ladybot.training.config import TrainConfig, setup_key
+from ladybot.training.config import TrainConfig, check_task, setup_key
 from ladybot.training.language import TextTable, sample_embeddings, text_table
 from ladybot.training.resume import check_epoch, resume_point
 from ladybot.training.runs import RUN_INDEX, pick_device, read_config
 from ladybot.windows.base import Windows, WindowSpec
+
+if TYPE_CHECKING:  # the protocol only types arguments: tasks sit above training
+    from ladybot.tasks.base import Task
 
 
 def choose_classes(windows: Windows, rng: np.random.Generator) -> np.ndarray:
@@ -103,7 +107,7 @@ def _same_setup(old: dict, new: dict) -> bool:
 
 
 def train(
-    task: str | Task,
+    task: Task,
     data: str | Path,
     run_dir: str | Path,
     cfg: TrainConfig,
@@ -120,7 +124,8 @@ def train(
     encoder: defaults to the one ``cfg.language`` names (none for ``no-language``). A task with
     several folds gets ``RUN/run.json`` listing them; each fold is an ordinary resumable run.
     """
-    task = get_task(task).for_variant(cfg.variant)
+    check_task(task)
+    task = task.for_variant(cfg.variant)
     spec = spec or task.window
     if cfg.model.input_transform == "integrate" and task.model_defaults.get("input_transform") == "none":
         raise LadybotError(f"{task.name} windows are positions relative to a reference, not increments: "
