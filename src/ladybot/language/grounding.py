@@ -365,6 +365,14 @@ class Grounder:
     score: str = "confidence"  # the open-set score the threshold is on (SCORES)
     encoder: object = field(default=None, repr=False, compare=False)  # set when loaded for a run; not saved
     corrected: dict = field(default_factory=dict, repr=False, compare=False)  # typo corrections memo; not saved
+    probe: list | None = field(default=None, repr=False, compare=False)  # scores compared with the threshold
+
+    def passes(self, score: float) -> bool:
+        """Whether an open-set ``score`` reaches the threshold; the one place the threshold is
+        compared, so that calibration can list the scores a decision depends on (``probe``)."""
+        if self.probe is not None:
+            self.probe.append(float(score))
+        return score >= self.threshold
 
     def logits(self, emb: np.ndarray) -> np.ndarray:
         """``(N, E)`` -> ``(N, L)`` label logits (``prototype``: cosine similarities)."""
@@ -407,7 +415,7 @@ class Grounder:
             out = []
             for t, s in zip(texts, sims):
                 c = int(np.argmax(s))
-                ok = s[c] >= self.threshold
+                ok = self.passes(s[c])
                 out.append(Grounding(t, BOX_CLASSES[c] if ok else None, float(s[c]),
                                      "" if ok else f"similarity {s[c]:.2f} to the nearest class is below {self.threshold:.2f}"))
             return out
@@ -463,7 +471,7 @@ class Grounder:
         enough to stand for a refused sentence: a box label, probability >= PHRASE_MIN and a score
         at the threshold."""
         label, prob, conf = read
-        return label in BOX_CLASSES and prob >= PHRASE_MIN and conf >= self.threshold
+        return label in BOX_CLASSES and prob >= PHRASE_MIN and self.passes(conf)
 
     def _read(self, z: np.ndarray) -> tuple[str, float, float]:
         """Label, probability and open-set score of one part (logits ``z (L,)``), a box class
@@ -513,7 +521,7 @@ class Grounder:
             return Grounding(text, None, conf, "ambiguous: it fits both moving boxes (" + how + ")")
         if label == NONE:
             return Grounding(text, None, conf, "it names no box by a motion this robot knows (" + how + ")")
-        if conf < self.threshold:
+        if not self.passes(conf):
             return Grounding(text, None, conf, f"unsure: {self.score} {conf:.2f} for {label} is below the "
                                                f"validated threshold {self.threshold:.2f}")
         return Grounding(text, label, conf, how)
@@ -585,12 +593,40 @@ def grounding_metrics(groundings: Sequence[Grounding], sentences: Sequence[Sente
     return out
 
 
+def threshold_outcomes(grounder: Grounder, texts: Sequence[str], embed: Embed) -> list[tuple[np.ndarray, list]]:
+    """Each text's decision as a step function of the threshold: ``(breaks (m,), classes (m+1))``
+    where the class decided at threshold ``t`` is ``classes[k]`` for the first break ``breaks[k] >= t``,
+    and ``classes[m]`` above every break (``None``: refused).
+
+    A decision compares scores with the threshold only as ``score >= t`` (:meth:`Grounder.passes`),
+    so it is constant between consecutive compared scores: the text is grounded once at each score
+    its decisions compare (found by probing, until no new one appears) and once above them all."""
+    out = []
+    for text in texts:
+        breaks: set[float] = set()
+        classes: dict[float, str | None] = {}
+        pending = [-np.inf, np.inf]
+        while pending:
+            t = pending.pop()
+            probe: list[float] = []
+            g = replace(grounder, threshold=t, probe=probe).ground([text], embed)[0]
+            classes[t] = g.cls
+            for score in set(probe) - breaks:
+                breaks.add(score)
+                pending.append(score)
+        b = np.array(sorted(breaks))
+        out.append((b, [classes[x] for x in b] + [classes[np.inf]]))
+    return out
+
+
 def calibrate_threshold(grounder: Grounder, val: Sequence[Sentence], embed: Embed, max_valid_refused: float = 0.01,
                         step: float | None = None) -> float:
     """The threshold that makes the most validation decisions right, among those refusing at
     most ``max_valid_refused`` of the valid validation sentences; the lowest such on ties.
     Candidates: every validation score (exact), or with ``step`` a grid in those steps from 0 (or
-    the lowest score) to the highest (fast, for comparing options; a run's grounder is exact)."""
+    the lowest score) to the highest. Exact at every candidate, without re-grounding every
+    sentence at every candidate: each sentence's decision is a step function of the threshold
+    (:func:`threshold_outcomes`), summed over candidates by a difference array."""
     memo: dict[str, np.ndarray] = {}
 
     def cached(texts: list[str]) -> np.ndarray:
@@ -599,29 +635,38 @@ def calibrate_threshold(grounder: Grounder, val: Sequence[Sentence], embed: Embe
             memo.update(zip(new, embed(new)))
         return np.stack([memo[t] for t in texts])
 
-    def at(t: float) -> list[Grounding]:
-        return replace(grounder, threshold=t).ground(texts, cached)
-
     texts = [s.text for s in val]
-    gs = at(-np.inf)
+    gs = replace(grounder, threshold=-np.inf).ground(texts, cached)  # one batch embeds every text and part
     conf = np.array([g.confidence for g in gs])
     lowest = 0.0 if grounder.method != "prototype" and grounder.score == "confidence" else -np.inf
     if step is None:
         cands = np.unique(np.concatenate([[lowest], conf]))
     else:
         cands = np.arange(min(0.0, conf.min()), conf.max() + step, step)
-    best, best_score = cands[0], -1.0
+    n_ok = np.zeros(len(cands) + 1, np.int64)  # difference arrays over candidate indices
+    n_extra = np.zeros(len(cands) + 1, np.int64)
     valid = np.array([s.cls != NONE for s in val])
-    for t in cands:
-        gt = at(t)  # the whole decision at this threshold (methods phrase and span read refused sentences again)
-        refused = np.array([g.cls is None for g in gt])
-        ok = np.array([(g.cls is None) if s.cls == NONE else (g.cls == s.cls) for g, s in zip(gt, val)])
-        # refusals caused by the threshold (the classifier's own refusals are not the threshold's)
-        extra = refused & ~np.array([g.cls is None for g in gs])
-        if valid.any() and extra[valid].mean() > max_valid_refused:
+    for s, g0, (breaks, classes) in zip(val, gs, threshold_outcomes(grounder, texts, cached)):
+        # candidate j takes classes[k] for the first break >= cands[j]: k changes where cands passes a break
+        edges = np.concatenate([[0], np.searchsorted(cands, breaks, side="right"), [len(cands)]])
+        for k, cls in enumerate(classes):
+            lo, hi = edges[k], edges[k + 1]
+            if lo >= hi:
+                continue
+            if (cls is None) if s.cls == NONE else (cls == s.cls):
+                n_ok[lo] += 1
+                n_ok[hi] -= 1
+            if s.cls != NONE and cls is None and not g0.refused:  # a refusal the threshold caused
+                n_extra[lo] += 1
+                n_extra[hi] -= 1
+    ok_share = np.cumsum(n_ok)[:-1] / len(val)
+    extra_share = np.cumsum(n_extra)[:-1] / valid.sum() if valid.any() else np.zeros(len(cands))
+    best, best_score = cands[0], -1.0
+    for t, ok, extra in zip(cands, ok_share, extra_share):
+        if valid.any() and extra > max_valid_refused:
             continue
-        if ok.mean() > best_score + 1e-12:
-            best, best_score = t, float(ok.mean())
+        if ok > best_score + 1e-12:
+            best, best_score = t, float(ok)
     return float(best)
 
 
