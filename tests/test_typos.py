@@ -25,7 +25,7 @@ def test_unknown_words_are_read_as_the_nearest_training_word(monkeypatch):
     monkeypatch.setattr(typos, "REAL_WORD_ZIPF", None)  # the edit rule alone (the guard: below)
     assert correct_word("striaght", VOCAB) == "straight"
     assert correct_word("stationery", VOCAB) == "stationary"
-    assert correct_word("stil", VOCAB) == "still" and correct_word("stil", VOCAB, min_len_1=5) is None  # 4 letters (v12)
+    assert correct_word("stil", VOCAB) == "still" and correct_word("stil", VOCAB, min_len_1=5) is None  # 4 letters
     assert correct_word("straight", VOCAB) is None  # a training word stays
     assert correct_word("teh", VOCAB) is None  # short words are never changed
     assert correct_word("teleporting", VOCAB) is None  # nothing close: kept as it is
@@ -40,10 +40,10 @@ def test_without_a_vocabulary_nothing_changes():
 
 
 def test_a_real_english_word_is_never_corrected(monkeypatch):
-    """lang3: "swaying" is a real word (Zipf 3.1), not a typo of the training word "staying"."""
+    """The real-word guard: "swaying" is a real word (Zipf 3.1), not a typo of the training word "staying"."""
     vocab = vocabulary(["the box staying still", "go straight"])
     monkeypatch.setattr(typos, "REAL_WORD_ZIPF", None)
-    assert correct_word("swaying", vocab) == "staying"  # lang2's error on test v3
+    assert correct_word("swaying", vocab) == "staying"  # what the edit rule alone does
     monkeypatch.setattr(typos, "REAL_WORD_ZIPF", 2.5)
     assert correct_word("swaying", vocab) is None
     assert correct_word("stayng", vocab) == "staying" and correct_word("straigth", vocab) == "straight"  # Zipf 0

@@ -20,16 +20,17 @@ from collections.abc import Iterable
 
 WORD = re.compile(r"[A-Za-z]+")
 MIN_LEN_1 = 4
-"""Words of at least this many letters may be corrected by one edit. 4 since v12 (``bench_grounding.py
---grid v12`` on val 2,002: "rset" and "stil" read as "rest" and "still", no val sentence lost; overall
-0.9880 -> 0.9885 with the other v12 rules); it was 5 before the real-word guard (then 5 gave 0.998 with
-MPNet against 0.995 for 4, which also "corrected" four-letter real words into other ones)."""
+"""Words of at least this many letters may be corrected by one edit. Chosen on val 2,002 with the
+real-word guard and the other current rules (``bench_grounding.py --grid rules``,
+``results/grounding_rules_val.json``): 4 reads "rset" and "stil" as "rest" and "still" and loses no
+val sentence (overall 0.9880 -> 0.9885 against 5). Without the guard 5 was better (0.998 with MPNet
+against 0.995 for 4, which also "corrected" four-letter real words into other ones)."""
 MIN_LEN_2 = 8
 """Words of at least this many letters may be corrected by two edits (val: ties with never)."""
 REAL_WORD_ZIPF: float | None = 2.0
 """A word at least this frequent in English (Zipf scale, ``wordfreq``) is a real word and is never
-corrected; None: no guard. Chosen on val (``bench_grounding.py --grid lang3``,
-``results_grounding_lang3.json``): 1.5 and 2.0 give the same val decisions (none refused 0.981 with
+corrected; None: no guard. Chosen on val (the real-word grid of commit 0eab067's
+``benchmarks/results_grounding_lang3.json``): 1.5 and 2.0 give the same val decisions (none refused 0.981 with
 the margin score, against 0.974 at 2.5 and 0.955 without the guard); misspellings have Zipf below
 1.5 ("stright" 1.5, "straigth" 0), the real words they were mistaken for do not ("swaying" 3.1,
 "slanting" 2.25, "burning" 4.5). "stationery" (3.3) is kept as written; MPNet reads it."""

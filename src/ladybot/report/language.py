@@ -68,7 +68,7 @@ def language_section(out, cfg, outcomes: dict) -> str:
         "",
         "Per sentence group: mean selection success over the sentences (its minimum in brackets) and the "
         "share of sentences refused, on the fixed test windows. Our test sentences (the test set of `grounding.tsv`, "
-        "test v12, written blind) were written before any measurement with them and never used to tune; `none` rows "
+        "written blind) were written before any measurement with them and never used to tune; `none` rows "
         "count a refusal as "
         "success. The paper's variants cannot name the box at rest nor refuse.",
         "",
