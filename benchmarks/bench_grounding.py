@@ -8,8 +8,7 @@ class, on negations, the share of ``none`` refused and of valid sentences refuse
     python benchmarks/bench_grounding.py --grid rules     # the shipped rules, each left out in turn
                                                           # -> results/grounding_rules_val.json
     python benchmarks/bench_grounding.py [--out FILE]     # encoder x method x L2
-    PYTHONPATH=src python benchmarks/bench_grounding.py --grid lang3 --stage rows \
-        --out benchmarks/results_grounding_lang3.json    # then --stage scores --shapes 1 --zipf Z
+    python benchmarks/bench_grounding.py --grid lang3 --stage rows    # then --stage scores --shapes 1 --zipf Z
 """
 
 from __future__ import annotations
