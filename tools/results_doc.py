@@ -16,28 +16,15 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from ladybot.report import paper
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results"
 DOC = ROOT / "docs" / "results.md"
 
-# The paper's figures (ladybot/report/paper.py holds the same, for the reproduction's report).
-# Tables 2 and 4: (selection, pose error in m); Tables 3 and 5: grasp success.
-PAPER_SELECTION = {
-    "bag": {"linear": {"canonical": (0.9583, 0.0429), "NI1": (0.9578, 0.0453), "NI2": (0.9351, 0.0501),
-                       "NI3": (0.9221, 0.0541), "NI4": (0.9065, 0.0607)},
-            "circular": {"canonical": (0.9659, 0.0386), "NI1": (0.4565, 0.0953), "NI2": (0.9336, 0.0475),
-                         "NI3": (0.3804, 0.1040), "NI4": (0.2122, 0.1155)}},
-    "no-bag": {"linear": {"canonical": (0.9628, 0.0422), "NI1": (0.5152, 0.1437), "NI2": (0.5486, 0.1345),
-                          "NI3": (0.8049, 0.0871), "NI4": (0.8384, 0.0842)},
-               "circular": {"canonical": (0.9624, 0.0375), "NI1": (0.4757, 0.0847), "NI2": (0.9161, 0.0488),
-                            "NI3": (0.2370, 0.1190), "NI4": (0.4470, 0.0967)}},
-}
-PAPER_GRASP = {
-    "grasp_rates_bag": {"linear": {"gt": 1.0, "none": 0.9, "low": 0.9, "high": 0.9},
-                        "circular": {"gt": 1.0, "none": 1.0, "low": 1.0, "high": 1.0}},
-    "grasp_rates_nobag": {"linear": {"none": 0.9, "low": 1.0, "high": 0.8},
-                          "circular": {"none": 0.9, "low": 1.0, "high": 0.9}},
-}
+# The paper's figures, as the reproduction's report prints them beside ours.
+PAPER_SELECTION = {"bag": paper.TABLE2, "no-bag": paper.TABLE4}  # (selection, pose error in m)
+PAPER_GRASP = {"grasp_rates_bag": paper.TABLE3, "grasp_rates_nobag": paper.TABLE5}  # (success, wrong, fail)
 GROUNDING_TARGETS = (("linear", "linear", 0.97), ("circular", "circular", 0.97), ("rest", "rest", 0.97),
                      ("negation", "negations", 0.95), ("none", "`none` refused", 0.95))
 RULE_NAMES = {"unknown_motion": "unknown motions", "double_negation": "negated stop", "min_len_1=4": "4-letter typos"}
@@ -90,10 +77,10 @@ def language(d: dict) -> tuple[str, str, str]:
     rows = []
     for v, res in variants.items():
         for r in res["rows"]:
-            paper = PAPER_SELECTION.get(v, {}).get(r["class"], {}).get(r["instruction_id"])
+            ref = PAPER_SELECTION.get(v, {}).get(r["class"], {}).get(r["instruction_id"])
             rows.append([f"{v} ({res['arch']})", r["class"], r["instruction_id"], f3(r["success"]),
-                         f3(paper[0]) if paper else "–", f"{r['pose_error_m']:.4f}",
-                         f"{paper[1]:.4f}" if paper else "–"])
+                         f3(ref[0]) if ref else "–", f"{r['pose_error_m']:.4f}",
+                         f"{ref[1]:.4f}" if ref else "–"])
     out.append(table(["variant", "class", "instruction", "selection", "paper", "pose error (m)", "paper (m)"],
                      rows))
     profile = d["profile"]
@@ -154,11 +141,12 @@ def grasp_rates(stem: str) -> Callable[[dict], tuple[str, str, str]]:
         rows = []
         for c in d["cells"]:
             key = "gt" if c["mode"] == "gt" else c["noise"]
-            paper = PAPER_GRASP.get(stem, {}).get(c["class"], {}).get(key)
+            cell = PAPER_GRASP.get(stem, {}).get(c["class"], {}).get(key)
+            ref = cell[0] if cell else None
             fails = ", ".join(f"{k} ×{n}" for k, n in c["reasons"].items()) or "–"
             lo, hi = c["success_ci"]
             rows.append(["GT poses" if c["mode"] == "gt" else d["run"], c["class"], c["noise"],
-                         f"{c['successes']}/{c['n']}", f"{lo:.3f}–{hi:.3f}", f3(paper) if paper is not None else "–",
+                         f"{c['successes']}/{c['n']}", f"{lo:.3f}–{hi:.3f}", f3(ref),
                          fails])
         what = (f"Closed-loop grasp success of the quick `{d['run']}` run over {d['sequences']} unseen sequences "
                 "per cell (canonical instructions), with a Wilson 95 % interval and every failure's reason; the "
