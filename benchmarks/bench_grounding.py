@@ -273,14 +273,9 @@ def v12(a, val) -> None:
 def v7(a, val) -> None:
     """Grid ``v7`` (the shipped grounder otherwise: MPNet, L2 1e-5, typos, margin score): method
     ``phrase`` (lang3 and after) or ``span`` (motion phrases after an object noun, in each clause),
-    with or without the frame review's rows (``benchmarks/grounding_frames.py``), how many per
+    with or without the frame review's rows (:mod:`ladybot.language.training_rows.frames`), how many per
     label and for which labels; the threshold is chosen on val for each row as always."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    import grounding_frames
-
+    from ladybot.language.training_rows import frames as grounding_frames
     from ladybot.tasks.grounded import GROUNDING_L2, GROUNDING_SCORE
 
     enc = make_encoder("mpnet")

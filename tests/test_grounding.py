@@ -76,7 +76,7 @@ def _test_v2_texts() -> set[str]:
 
 
 def test_the_vocabulary_review_keeps_test_v2_words_and_ni_trigrams_out_of_training():
-    """grounding_vocab.tsv (benchmarks/grounding_vocab.py) is training-only and honours its guards."""
+    """grounding_vocab.tsv (ladybot.language.training_rows.vocab) is training-only and honours its guards."""
     base = load_sentences(with_vocab=False)
     vocab = [s for s in load_sentences(with_paper_bag=False) if s not in set(base)]
     assert len(vocab) > 500 and {s.set for s in vocab} == {"train"}
@@ -232,13 +232,10 @@ def test_span_reads_the_motion_phrase_after_an_object_noun_in_each_clause():
 
 
 def test_the_frame_review_is_reproducible_training_rows_of_the_boxes():
-    """grounding_frames.tsv is what benchmarks/grounding_frames.py writes: training rows of the
-    three boxes in other frames, and none rows of frames without a motion, none copying a
+    """grounding_frames.tsv is what ladybot.language.training_rows.frames writes: training rows
+    of the three boxes in other frames, and none rows of frames without a motion, none copying a
     held-out sentence."""
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
-    import grounding_frames
+    from ladybot.language.training_rows import frames as grounding_frames
 
     base = load_sentences(with_frames=False)
     frames = [s for s in load_sentences(with_paper_bag=False) if s not in set(base)]
@@ -252,12 +249,9 @@ def test_the_frame_review_is_reproducible_training_rows_of_the_boxes():
 
 
 def test_near_miss_rows_come_after_the_shipped_frames_and_copy_no_held_out_sentence():
-    """grounding_frames.generate(near_miss_rows=N), compared on val (grid v10) and not shipped, adds
-    N none rows naming a motion none of the boxes makes, leaving the shipped rows as they are."""
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
-    import grounding_frames
+    """The frame review's generate(near_miss_rows=N), compared on val and not shipped, adds N
+    none rows naming a motion none of the boxes makes, leaving the shipped rows as they are."""
+    from ladybot.language.training_rows import frames as grounding_frames
 
     shipped = grounding_frames.generate()
     more = grounding_frames.generate(near_miss_rows=40)
@@ -441,8 +435,8 @@ def test_a_refused_instruction_never_moves_the_arm(fake_encoder, small_data, mon
     monkeypatch.setattr(grasp, "make_grasp_env", no_env)
     lr = _grounded_fake_run(fake_encoder, _RefuseAll())
     ins = [Instruction("linear", "what is the weather like", "user"), Instruction("none", "bring me coffee", "user")]
-    rows, episodes, env, lat = grasp._run_rows(lr, small_data[0], "model", "none", ins, 2, 0, ControllerConfig(),
-                                               None, False)
+    settings = grasp.RowSettings("model", "none", 2, 0, ControllerConfig())
+    rows, episodes, env, lat = grasp._run_rows(lr, small_data[0], ins, settings)
     assert env is None and lat == []
     assert [e["outcome"] for e in episodes] == ["refused"] * 4
     assert all(e["max_joint_speed"] == 0.0 and e["held"] is None for e in episodes)

@@ -1,32 +1,34 @@
 """The vocabulary review of the grounding training set: thesaurus words for each motion, in frames.
 
 Prompted by the known failure on the paper's linear NI 4 ("... a straightforward motion", read as
-the generic "moving"): the training sentences knew too few words for each motion. This script
+the generic "moving"): the training sentences knew too few words for each motion. This module
 writes, once and with a fixed seed, training rows for the synonyms a thesaurus gives for
 straight-line, circular and rest motion (and, so that a new motion word is not taken for a known
 one, for motions and properties the robot does not know), each word in a few sentence frames.
 
 Guards (so that the held-out sets stay held out):
-- no word that appears in test v2 and in no earlier train/val sentence is used (test v2 was
-  written before this review; those words stay a test of generalisation);
+- no word that appears in the test set and in no train/val sentence is used (those words stay a
+  test of generalisation);
 - a generated row sharing any word trigram with a paper NI sentence is dropped, and so is any
   row that clashes with a val/test sentence after normalising; the NI sentences' own verbs
   ("proceeding", "progressing", "displaying", "engaged") are not in the lists. "straightforward"
   is (a thesaurus gives it for straight), so the paper's NI 4 figure after this review is
   weaker evidence than the others: a reader should weigh it so.
 
-    PYTHONPATH=src python benchmarks/grounding_vocab.py > src/ladybot/language/grounding_vocab.tsv
+    python -m ladybot.language.training_rows.vocab > src/ladybot/language/grounding_vocab.tsv
 
-The shipped file was written while test v2 was the test set (test v2 is now val, lang2 session);
-re-run today, the guard would keep test v3's new words out instead and draw other rows.
+The guards read today's sentence sets; ``tests/test_training_rows.py`` checks that the committed
+file is what this writes (a new held-out set whose words would change the rows fails it).
 """
 
 from __future__ import annotations
 
 import random
+import sys
 
 from ladybot.language.grounding import load_sentences, normalise
 from ladybot.language.instructions import load_bags
+from ladybot.language.training_rows import trigrams
 
 SEED = 0
 PER_CLASS = 250
@@ -119,17 +121,12 @@ def _rows(cls: str, rng: random.Random) -> list[tuple[str, str]]:
     return c
 
 
-def _trigrams(text: str) -> set[tuple[str, ...]]:
-    w = normalise(text).split()
-    return {tuple(w[i:i + 3]) for i in range(len(w) - 2)}
-
-
 def generate(seed: int = SEED, per_class: int = PER_CLASS) -> list[tuple[str, str, str]]:
     """``(class, kind, text)`` rows, guarded as the module docstring says."""
     sents = load_sentences(with_vocab=False, with_frames=False)
     bags = load_bags("tabletop")
     ni = [t for c in bags.classes for t in bags.test[c]]
-    ni_tri = set().union(*(_trigrams(t) for t in ni))
+    ni_tri = set().union(*(trigrams(t) for t in ni))
     taken = {normalise(s.text) for s in sents} | {normalise(t) for t in ni}
     seen = set().union(*(set(normalise(s.text).split()) for s in sents if s.set != "test"))
     test_only = set().union(*(set(normalise(s.text).split()) for s in sents if s.set == "test")) - seen
@@ -139,7 +136,7 @@ def generate(seed: int = SEED, per_class: int = PER_CLASS) -> list[tuple[str, st
         n = 0
         for kind, text in _rows(cls, rng):
             key = normalise(text)
-            if key in taken or _trigrams(text) & ni_tri or set(key.split()) & test_only:
+            if key in taken or trigrams(text) & ni_tri or set(key.split()) & test_only:
                 continue
             taken.add(key)
             out.append((cls, kind, text))
@@ -149,9 +146,14 @@ def generate(seed: int = SEED, per_class: int = PER_CLASS) -> list[tuple[str, st
     return out
 
 
+def render() -> str:
+    """The text of ``grounding_vocab.tsv``: a comment header, then one row per line."""
+    lines = ["# LaDyBot grounding sentences, vocabulary review (train only; same columns as grounding.tsv).",
+             "# Prompted by the known paper NI 4 failure: thesaurus words per motion in frames, written once by",
+             f"# ladybot.language.training_rows.vocab (seed {SEED}, {PER_CLASS} rows per class); see its docstring."]
+    lines += [f"train\t{cls}\t{kind}\t{text}" for cls, kind, text in generate()]
+    return "\n".join(lines) + "\n"
+
+
 if __name__ == "__main__":
-    print("# LaDyBot grounding sentences, vocabulary review (train only; same columns as grounding.tsv).")
-    print("# Prompted by the known paper NI 4 failure: thesaurus words per motion in frames, written once by")
-    print(f"# benchmarks/grounding_vocab.py (seed {SEED}, {PER_CLASS} rows per class); see its docstring.")
-    for cls, kind, text in generate():
-        print(f"train\t{cls}\t{kind}\t{text}")
+    sys.stdout.write(render())

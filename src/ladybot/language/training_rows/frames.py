@@ -1,35 +1,37 @@
 """The frame review of the grounding training set: known motions in new frames, nouns and places.
 
-Prompted by validation errors (test v6, retired into val): a sentence whose motion the training
-set knows was refused or misread because of the words around it: a request verb the training
-frames never use ("Go grab", "Retrieve"), an object noun they never use ("carton", "parcel",
-"crate") or a place ("on the belt" read as circular, "on the table" as rest). This script writes,
-once and with a fixed seed, training rows that put the training set's own sentences of every
-label (the three boxes, "moving" and none) into other frames, nouns and places, so that those
-words carry no class: each row is a training sentence with its request verb, its object noun or
-both swapped, and a place or courtesy appended or not.
+Prompted by validation errors: a sentence whose motion the training set knows was refused or
+misread because of the words around it: a request verb the training frames never use ("Go
+grab", "Retrieve"), an object noun they never use ("carton", "parcel", "crate") or a place ("on
+the belt" read as circular, "on the table" as rest). This module writes, once and with a fixed
+seed, training rows that put the training set's own sentences of every label (the three boxes,
+"moving" and none) into other frames, nouns and places, so that those words carry no class: each
+row is a training sentence with its request verb, its object noun or both swapped, and a place
+or courtesy appended or not.
 
 Guards: a row that clashes with any existing sentence after normalising, or shares a word trigram
 with a paper NI sentence, is dropped. The word lists are a thesaurus's requests, container nouns
 and scene places, not words read from a test set.
 
-    PYTHONPATH=src python benchmarks/grounding_frames.py > src/ladybot/language/grounding_frames.tsv
+    python -m ladybot.language.training_rows.frames > src/ladybot/language/grounding_frames.tsv
 """
 
 from __future__ import annotations
 
 import random
 import re
+import sys
 
 from ladybot.language.grounding import NEGATION, load_sentences, normalise
 from ladybot.language.instructions import load_bags
+from ladybot.language.training_rows import trigrams
 
 SEED = 0
 PER_LABEL = 160
 """Rows per label."""
 LABELS = ("linear", "circular", "rest")
 """The labels whose sentences are put in other frames: the three boxes. Chosen on val
-(``bench_grounding.py --grid v7``): 160 rows per box label beat 60, and beat augmenting the
+(``benchmarks/bench_grounding.py``): 160 rows per box label beat 60, and beat augmenting the
 "moving" and none sentences as well (which lets more unknown motions through)."""
 REQUESTS = ("Pick up", "Pick", "Grab", "Take", "Get", "Select", "Choose", "Fetch", "Bring me", "Hand me",
             "Go for", "Reach for", "Go grab", "Go get", "Retrieve", "Collect", "Lift", "Seize", "Snatch",
@@ -50,9 +52,8 @@ NONE_ROWS = 160
 """None rows of frames without a motion: a request, an object and a place that name no box ("Take
 a box from the table": kind ambiguous, it fits all three), a bare place (kind phrase: what a
 motion-phrase reading may see alone), and a command about the scene ("Stop the conveyor belt":
-unrelated), a third of each. Compared on val: with test v7 in it (``--grid v8``: 0, 80, 160, 320)
-none beat 0 overall; with test v8 in it as well (``--grid v9``), 160 rows win (overall 0.978 ->
-0.984, ``none`` refused 0.945 -> 0.971), so 160 ship."""
+unrelated), a third of each. Compared on val (0, 80, 160, 320 rows, ``benchmarks/bench_grounding.py``):
+160 rows win (overall 0.978 -> 0.984, ``none`` refused 0.945 -> 0.971), so 160 ship."""
 NEAR_MISS = (
     "spiralling", "spiralling inwards", "spiralling outwards", "corkscrewing", "zigzagging", "weaving",
     "snaking", "slithering", "meandering", "wandering", "wiggling", "swaying", "wobbling", "oscillating",
@@ -67,20 +68,15 @@ NEAR_MISS = (
 translation, motion on a circle and rest (spirals and helices, zigzags and waves, wandering paths,
 oscillation and vibration, bouncing and tumbling, free fall and flight, changes of speed). None of
 the three boxes moves so, so a sentence naming one of them names no box. Written from that
-taxonomy, not read from a test set; the test v10 writer's prompt gave a few examples of unknown
-motions too (bouncing, zigzag, falling, flying, wobbling, spiralling, shaking, tumbling,
+taxonomy, not read from a test set; the prompt of one blind test set's writer gave a few examples
+of unknown motions too (bouncing, zigzag, falling, flying, wobbling, spiralling, shaking, tumbling,
 accelerating), which overlap this list."""
 NEAR_MISS_ROWS = 0
 """None rows naming a near-miss motion (kind ``unknown``), in the training frames; compared on val
-(``bench_grounding.py --grid v10``)."""
+(``benchmarks/bench_grounding.py``) and not shipped (0)."""
 LEAD = re.compile(r"^(?:" + "|".join(sorted((re.escape(r) for r in REQUESTS), key=len, reverse=True)) + r")\b",
                   re.IGNORECASE)
 NOUN = re.compile(r"\b(?:box|block|cube|object|item|thing|package|one)\b")
-
-
-def _trigrams(text: str) -> set[tuple[str, ...]]:
-    w = normalise(text).split()
-    return {tuple(w[i:i + 3]) for i in range(len(w) - 2)}
 
 
 def _variant(text: str, rng: random.Random) -> str:
@@ -133,7 +129,7 @@ def generate(seed: int = SEED, per_label: int = PER_LABEL, labels: tuple[str, ..
     sents = load_sentences(with_frames=False)
     bags = load_bags("tabletop")
     ni = [t for c in bags.classes for t in bags.test[c]]
-    ni_tri = set().union(*(_trigrams(t) for t in ni))
+    ni_tri = set().union(*(trigrams(t) for t in ni))
     taken = {normalise(s.text) for s in sents} | {normalise(t) for t in ni}
     sources = [s for s in sents if s.set == "train" and s.kind not in ("paper", "canonical", "negation")
                and not NEGATION.search(s.text)]
@@ -146,7 +142,7 @@ def generate(seed: int = SEED, per_label: int = PER_LABEL, labels: tuple[str, ..
         for s in pool * 3:
             text = _variant(s.text, rng)
             key = normalise(text)
-            if key in taken or _trigrams(text) & ni_tri:
+            if key in taken or trigrams(text) & ni_tri:
                 continue
             taken.add(key)
             out.append((s.cls, s.kind, text))
@@ -162,7 +158,7 @@ def generate(seed: int = SEED, per_label: int = PER_LABEL, labels: tuple[str, ..
         while pool:
             text = pool.pop()
             key = normalise(text)
-            if key not in taken and not _trigrams(text) & ni_tri:
+            if key not in taken and not trigrams(text) & ni_tri:
                 taken.add(key)
                 out.append(("none", kinds[i % len(kinds)], text))
                 break
@@ -170,7 +166,7 @@ def generate(seed: int = SEED, per_label: int = PER_LABEL, labels: tuple[str, ..
     if n_near:  # drawn after the rows above, so those stay exactly as they were without near misses
         for text in _near_misses(rng):
             key = normalise(text)
-            if key in taken or _trigrams(text) & ni_tri:
+            if key in taken or trigrams(text) & ni_tri:
                 continue
             taken.add(key)
             out.append(("none", "unknown", text))
@@ -179,14 +175,15 @@ def generate(seed: int = SEED, per_label: int = PER_LABEL, labels: tuple[str, ..
     return out
 
 
-def main() -> None:
-    print("# LaDyBot grounding sentences, frame review (train only; same columns as grounding.tsv).")
-    print("# Known motions in other request verbs, object nouns and places, written once by")
-    print(f"# benchmarks/grounding_frames.py (seed {SEED}, {PER_LABEL} rows per label of {', '.join(LABELS)},")
-    print(f"# {NONE_ROWS} none rows of frames without a motion); see its docstring.")
-    for c, k, t in generate():
-        print(f"train\t{c}\t{k}\t{t}")
+def render() -> str:
+    """The text of ``grounding_frames.tsv``: a comment header, then one row per line."""
+    lines = ["# LaDyBot grounding sentences, frame review (train only; same columns as grounding.tsv).",
+             "# Known motions in other request verbs, object nouns and places, written once by",
+             f"# ladybot.language.training_rows.frames (seed {SEED}, {PER_LABEL} rows per label of {', '.join(LABELS)},",
+             f"# {NONE_ROWS} none rows of frames without a motion); see its docstring."]
+    lines += [f"train\t{c}\t{k}\t{t}" for c, k, t in generate()]
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":
-    main()
+    sys.stdout.write(render())
