@@ -25,7 +25,7 @@ from ladybot.language.instructions import load_bags
 from ladybot.lock import folder_lock
 from ladybot.tasks import get_task
 from ladybot.training import checkpoint
-from ladybot.training.checkpoint import MANIFEST, read_checkpoint, setup_sha256
+from ladybot.training.checkpoint import MANIFEST, read_checkpoint
 from ladybot.training.config import resolve_config, with_overrides
 from ladybot.training.loop import train_fold
 from ladybot.training.runs import load_run, weights_path
@@ -316,17 +316,6 @@ def test_edited_log_in_the_manifest_is_refused_and_a_damaged_log_file_is_rewritt
         load_run(trained_run, "cpu")
 
 
-def test_legacy_run_without_manifest_is_read_and_adopted(trained_run, small_data, fake_encoder):
-    ckpt = read_checkpoint(trained_run, need_optimiser=True)
-    ckpt.weights.rename(trained_run / "model.safetensors")
-    ckpt.optimiser.rename(trained_run / "train_state.pt")
-    (trained_run / MANIFEST).unlink()
-    before = _weights(trained_run)
-    _train(trained_run, small_data[0], fake_encoder, epochs=2)  # adopts: writes a manifest for the old files
-    assert json.loads((trained_run / MANIFEST).read_text())["adopted"] is True
-    assert _equal(_weights(trained_run), before)
-
-
 def test_divergence_stops_with_an_error_and_keeps_the_last_good_epoch(trained_run, small_data, fake_encoder):
     eps = load_split(small_data[0], "train")
 
@@ -455,8 +444,7 @@ def test_written_files_have_normal_permissions(trained_run):
             assert p.stat().st_mode & 0o777 == 0o666 & ~mask, p.name
 
 
-def test_a_refitted_grounder_record_resumes_the_run_and_older_manifests_still_verify(small_data, fake_encoder,
-                                                                                      tmp_path):
+def test_a_refitted_grounder_record_resumes_the_run(small_data, fake_encoder, tmp_path):
     run = tmp_path / "run"
     make, cfg = _setup(small_data[0], 1)
 
@@ -466,11 +454,6 @@ def test_a_refitted_grounder_record_resumes_the_run_and_older_manifests_still_ve
 
     fold({"score": None})
     w = _weights(run)
-    # a manifest written while the grounder record was part of the hash (older grounded runs)
-    m = json.loads((run / MANIFEST).read_text())
-    m["config_sha256"] = setup_sha256(json.loads((run / "config.json").read_text()), with_grounding=True)
-    (run / MANIFEST).write_text(json.dumps(m))
-    assert _equal(_weights(run), w)
     fold({"score": "margin"})  # the grounder refitted with another setting: the same network, nothing to train
     assert json.loads((run / "config.json").read_text())["task"]["grounding"] == {"score": "margin"}
     assert _equal(_weights(run), w) and _log_epochs(run) == [1]

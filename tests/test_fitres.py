@@ -39,26 +39,20 @@ def test_noise_free_windows_stay_inside_the_training_range_of_the_fit_features()
     assert torch.all(clean >= train.min(0).values - 1e-5)
 
 
-def test_a_run_saved_before_the_floor_loads_without_one():
-    m, *_ = _model_and_windows()
-    state = {k: v for k, v in m.state_dict().items() if k != "fit_floor"}
-    fresh = FitResidual(m.spec)
-    fresh.load_state_dict(state)
-    assert torch.all(torch.isneginf(fresh.fit_floor))
-
-
-def test_load_weights_takes_a_fitres_checkpoint_saved_before_the_floor(monkeypatch, tmp_path):
+def test_load_weights_refuses_a_fitres_checkpoint_that_lacks_a_tensor(monkeypatch, tmp_path):
     from ladybot.errors import LadybotError
     from ladybot.training import runs
 
     m, *_ = _model_and_windows()
-    old = {k: v for k, v in m.state_dict().items() if k != "fit_floor"}
     monkeypatch.setattr(runs, "weights_path", lambda run_dir: tmp_path / "weights.safetensors")
-    monkeypatch.setattr(runs, "load_tensors", lambda path: dict(old))
     monkeypatch.setattr(runs, "check_normaliser", lambda tensors, run_dir: None)
+    full = dict(m.state_dict())
+    monkeypatch.setattr(runs, "load_tensors", lambda path: dict(full))
     fresh = FitResidual(m.spec)
     runs.load_weights(tmp_path, fresh)
-    assert torch.all(torch.isneginf(fresh.fit_floor)) and torch.equal(fresh.fit_mean, m.fit_mean)
-    del old["fit_mean"]  # a tensor that is not optional is still refused
-    with pytest.raises(LadybotError, match="different tensors"):
-        runs.load_weights(tmp_path, FitResidual(m.spec))
+    assert torch.equal(fresh.fit_floor, m.fit_floor) and torch.equal(fresh.fit_mean, m.fit_mean)
+    for missing in ("fit_floor", "fit_mean"):  # every tensor is required: one run format
+        partial = {k: v for k, v in full.items() if k != missing}
+        monkeypatch.setattr(runs, "load_tensors", lambda path, partial=partial: dict(partial))
+        with pytest.raises(LadybotError, match="different tensors"):
+            runs.load_weights(tmp_path, FitResidual(m.spec))

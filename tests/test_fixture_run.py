@@ -1,5 +1,5 @@
-"""Committed runs (``tests/fixtures/run-v1``: the layout before checksummed checkpoints;
-``run-v2``: this version's) still load and predict the same.
+"""A committed run (``tests/fixtures/run-v2``, the on-disk format of runs) still loads and
+predicts the same.
 
 If this fails, the on-disk format of a run changed: existing runs in users' folders would stop
 loading. Keep loading them, or regenerate the fixture with ``tests/fixtures/make_fixture_run.py``
@@ -13,7 +13,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from ladybot.predictors.network import open_run
 
@@ -23,9 +22,8 @@ sys.path.insert(0, str(FIXTURES))
 from make_fixture_run import fixture_window  # noqa: E402
 
 
-@pytest.mark.parametrize("name", ["run-v1", "run-v2"])
-def test_committed_run_loads_and_predicts_as_recorded(fake_encoder, name):
-    run = FIXTURES / name
+def test_committed_run_loads_and_predicts_as_recorded(fake_encoder):
+    run = FIXTURES / "run-v2"
     lr = open_run(run, "tabletop", "cpu", encoder=fake_encoder)
     assert lr.classes == ("linear", "circular") and lr.spec.window == 50
     expected = json.loads((run / "expected.json").read_text())

@@ -86,13 +86,6 @@ class FitResidual(LaDyNetMLP):
         t = torch.arange(-frames + 1, 1, dtype=torch.float32)
         self.register_buffer("t_frames", t, persistent=False)
 
-    OPTIONAL_STATE = ("fit_floor",)
-
-    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        # runs saved before the floor existed load with no floor (-inf): their behaviour, unchanged
-        state_dict.setdefault(prefix + "fit_floor", torch.full_like(self.fit_floor, -torch.inf))
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
-
     def positions(self, pose: torch.Tensor) -> torch.Tensor:
         """``(B, N*W*3)`` increments -> ``(B, N, W+1, 3)`` positions relative to the current frame."""
         b = pose.shape[0]

@@ -13,10 +13,6 @@ then deletes the files of earlier epochs. Nothing is ever overwritten in place b
 manifest moves, so an interrupt at any instant leaves the previous consistent state (the old
 manifest and the files it names) or the new one. Every load verifies the checksums, the
 config the weights belong to, that the normaliser is fitted and that every weight is finite.
-
-Runs written before checkpoints had a manifest (``model.safetensors`` + ``train_state.pt``)
-are still read (finiteness and normaliser checked; no checksum to verify) and adopted, i.e.
-given a manifest, by the next ``ladybot train`` on them.
 """
 
 from __future__ import annotations
@@ -38,7 +34,6 @@ MANIFEST = "checkpoint.json"
 FORMAT = "ladybot-checkpoint"
 FORMAT_VERSION = 1
 CONFIG, LOG, RUN_INDEX = "config.json", "log.jsonl", "run.json"
-LEGACY_WEIGHTS, LEGACY_STATE = "model.safetensors", "train_state.pt"
 NORMALISER = ("in_mean", "in_std", "out_scale", "fitted")
 _EPOCH_FILE = re.compile(r"(weights|optimiser)-(\d+)\.(safetensors|pt)")
 # Files a run folder may hold before its first checkpoint (see check_run_folder).
@@ -64,7 +59,6 @@ class Checkpoint:
     weights: Path
     optimiser: Path | None
     log: list[dict]
-    legacy: bool = False
 
 
 def normaliser_sha256(tensors: dict[str, torch.Tensor]) -> str:
@@ -92,37 +86,29 @@ def log_text(rows: list[dict]) -> str:
     return "".join(json.dumps(r, allow_nan=False) + "\n" for r in rows)
 
 
-def network_setup(config: dict, with_grounding: bool = False) -> dict:
+def network_setup(config: dict) -> dict:
     """A run config without what may change between re-runs of the same network (epochs,
     device, threads, package version) and without the grounded variant's grounder record
     (``task.grounding``: the text-side grounder is refitted by every ``train`` call on the run and
-    the network does not depend on it). ``with_grounding`` keeps that record (how manifests
-    written before it was left out hashed the config)."""
+    the network does not depend on it)."""
     from ladybot.training.config import setup_key
 
     c = json.loads(json.dumps(config, default=str))
     if isinstance(c.get("train"), dict):
         c["train"] = setup_key(c["train"])
     c.pop("ladybot_version", None)
-    if not with_grounding and isinstance(c.get("task"), dict):
+    if isinstance(c.get("task"), dict):
         c["task"].pop("grounding", None)
     return c
 
 
-def setup_sha256(config: dict, with_grounding: bool = False) -> str:
+def setup_sha256(config: dict) -> str:
     """SHA-256 of :func:`network_setup`: the identity of the setup the weights belong to."""
-    return _sha(json.dumps(network_setup(config, with_grounding), sort_keys=True))
+    return _sha(json.dumps(network_setup(config), sort_keys=True))
 
 
 def config_sha256(run_dir: Path) -> str:
     return setup_sha256(read_json(run_dir / CONFIG, "run config"))
-
-
-def _config_hashes(run_dir: Path) -> tuple[str, str]:
-    """The config's hash as manifests write it now, and as they wrote it while the grounder
-    record was part of it (older grounded runs; the same for every other run)."""
-    config = read_json(run_dir / CONFIG, "run config")
-    return setup_sha256(config), setup_sha256(config, with_grounding=True)
 
 
 def write_checkpoint(
@@ -162,34 +148,6 @@ def write_checkpoint(
     return manifest
 
 
-def adopt_config_hash(run_dir: Path) -> None:
-    """Rewrite a verified manifest's config hash in today's form (without the grounder record,
-    see :func:`network_setup`) if it holds the older one; before a resume writes a config whose
-    grounder record differs, so that every moment of that pair of writes verifies."""
-    path = run_dir / MANIFEST
-    m = read_json(path, "checkpoint manifest")
-    current = config_sha256(run_dir)
-    if m.get("config_sha256") != current:
-        write_json(path, {**m, "config_sha256": current})
-
-
-def adopt_legacy(run_dir: Path, ckpt: Checkpoint) -> None:
-    """Give a pre-manifest run (``model.safetensors``) a manifest naming its own files."""
-    text = log_text(ckpt.log)
-    tensors = load_file(str(ckpt.weights))
-    manifest = {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "epoch": ckpt.epoch,
-        "weights": {"file": ckpt.weights.name, "sha256": file_sha256(ckpt.weights)},
-        "optimiser": None if ckpt.optimiser is None else {"file": ckpt.optimiser.name,
-                                                           "sha256": file_sha256(ckpt.optimiser)},
-        "config_sha256": config_sha256(run_dir),
-        "normaliser": {"fitted": True, "sha256": normaliser_sha256(tensors)},
-        "log_lines": len(ckpt.log), "log_sha256": _sha(text), "log": ckpt.log, "adopted": True,
-    }
-    write_text(run_dir / LOG, text)
-    write_json(run_dir / MANIFEST, manifest)
-
-
 def remove_stale(run_dir: Path, keep: set[str]) -> None:
     """Delete epoch files the manifest does not name, and temporary files of killed writes."""
     for p in run_dir.iterdir():
@@ -197,10 +155,6 @@ def remove_stale(run_dir: Path, keep: set[str]) -> None:
             p.name.startswith(".") and p.name.endswith(".tmp"))
         if stale and p.is_file():
             p.unlink(missing_ok=True)
-    if (run_dir / MANIFEST).is_file():
-        for legacy in (LEGACY_WEIGHTS, LEGACY_STATE):
-            if legacy not in keep:
-                (run_dir / legacy).unlink(missing_ok=True)
 
 
 def _sha(text: str) -> str:
@@ -228,7 +182,7 @@ def read_checkpoint(run_dir: str | Path, need_optimiser: bool = False) -> Checkp
     run_dir = Path(run_dir)
     path = run_dir / MANIFEST
     if not path.is_file():
-        return _legacy(run_dir, need_optimiser)
+        return None
     m = read_json(path, "checkpoint manifest")
     if m.get("format") != FORMAT:
         raise LadybotError(f"{path}: not a ladybot checkpoint manifest (format={m.get('format')!r})")
@@ -238,7 +192,7 @@ def read_checkpoint(run_dir: str | Path, need_optimiser: bool = False) -> Checkp
     if not (isinstance(log, list) and len(log) == epoch and all(isinstance(r, dict) for r in log)
             and m.get("log_lines") == epoch and m.get("log_sha256") == _sha(log_text(log))):
         raise LadybotError(f"{path}: loss log does not match the manifest (edited or damaged)")
-    if not (run_dir / CONFIG).is_file() or m.get("config_sha256") not in _config_hashes(run_dir):
+    if not (run_dir / CONFIG).is_file() or m.get("config_sha256") != config_sha256(run_dir):
         raise LadybotError(f"{run_dir}: {CONFIG} is not the config these weights were trained with "
                            "(edited, or files copied in from another run); restore it or train a new run")
     w = _entry(m, "weights", path)
@@ -259,35 +213,6 @@ def _verified(run_dir: Path, entry: dict, what: str) -> Path:
         raise LadybotError(f"{p}: {what} fails its SHA-256 check (damaged or replaced file); restore the run "
                            "folder from a backup or delete it and train again")
     return p
-
-
-def _legacy(run_dir: Path, need_optimiser: bool) -> Checkpoint | None:
-    weights, state = run_dir / LEGACY_WEIGHTS, run_dir / LEGACY_STATE
-    if not weights.is_file():
-        return None
-    if need_optimiser and not state.is_file():
-        raise LadybotError(f"{run_dir}: has {LEGACY_WEIGHTS} but no {LEGACY_STATE} to resume from; "
-                           "delete the folder to train again")
-    rows: list[dict] = []
-    epoch = None
-    if state.is_file():
-        epoch = int(load_optimiser_state(state)["epoch"]) if need_optimiser else None
-    log = run_dir / LOG
-    if log.is_file():
-        for line in log.read_bytes().decode("utf-8", "replace").splitlines():
-            try:
-                r = json.loads(line)
-            except json.JSONDecodeError:
-                break
-            if not isinstance(r, dict):
-                break
-            rows.append(r)
-    if epoch is None:
-        epoch = len(rows)
-    if len(rows) < epoch:
-        raise LadybotError(f"{run_dir / LOG}: has {len(rows)} epochs, {LEGACY_STATE} says {epoch}; "
-                           "delete the folder to train again")
-    return Checkpoint(epoch, weights, state if state.is_file() else None, rows[:epoch], legacy=True)
 
 
 def load_tensors(path: Path) -> dict[str, torch.Tensor]:
@@ -339,7 +264,7 @@ def check_run_folder(run_dir: Path, kind: str) -> None:
         raise LadybotError(f"{run_dir}: holds a run with folds (hand run); choose another --out for a table-top run")
     multi = {n for n in names if n in _HOUSEKEEPING or n == RUN_INDEX or n.startswith("fold-")
              or n in ("eval.json", "report.md")}
-    single = {n for n in names if n in _HOUSEKEEPING or n in (MANIFEST, LEGACY_WEIGHTS, LEGACY_STATE)
+    single = {n for n in names if n in _HOUSEKEEPING or n == MANIFEST
               or _EPOCH_FILE.fullmatch(n) or (n.startswith(".") and n.endswith(".tmp"))
               or n in ("eval.json", "report.md", "manifest.json")}
     known = {"multi": multi, "run": single}.get(kind, multi | single)

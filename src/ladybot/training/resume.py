@@ -21,8 +21,6 @@ from ladybot.training.checkpoint import (
     CONFIG,
     LOG,
     MANIFEST,
-    adopt_config_hash,
-    adopt_legacy,
     check_normaliser,
     load_optimiser_state,
     load_tensors,
@@ -73,11 +71,7 @@ def resume_point(
             raise LadybotError(f"{ckpt.optimiser}: optimiser state of another model ({e}); "
                                "delete the folder and train again") from None
         start, rows = ckpt.epoch, [dict(r) for r in ckpt.log]
-    if ckpt is not None and not ckpt.legacy:
-        adopt_config_hash(run_dir)  # a refitted grounder changes the config's grounder record
-    write_json(run_dir / CONFIG, config)
-    if ckpt is not None and ckpt.legacy:
-        adopt_legacy(run_dir, ckpt)
+    write_json(run_dir / CONFIG, config)  # a refitted grounder's record is not part of the manifest's hash
     write_text(run_dir / LOG, log_text(rows))  # the log of exactly the finished epochs
     keep = set() if ckpt is None else {ckpt.weights.name} | ({ckpt.optimiser.name} if ckpt.optimiser else set())
     remove_stale(run_dir, keep=keep)  # epoch files and temporary files of an interrupted epoch

@@ -58,8 +58,7 @@ def load_weights(run_dir: Path, model: torch.nn.Module) -> None:
     path = weights_path(run_dir)
     tensors = load_tensors(path)
     expected = model.state_dict()
-    optional = set(getattr(model, "OPTIONAL_STATE", ()))  # tensors older runs may lack (the model fills them in)
-    if set(tensors) - set(expected) or set(expected) - set(tensors) - optional:
+    if set(tensors) != set(expected):
         raise LadybotError(f"{path}: checkpoint does not match the model in {CONFIG} (different tensors)")
     for k, v in tensors.items():
         if v.shape != expected[k].shape or v.dtype != expected[k].dtype:
