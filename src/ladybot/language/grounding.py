@@ -26,10 +26,10 @@ Methods compared on the validation set (``benchmarks/bench_grounding.py``): ``pr
 ``none`` examples), ``classifier`` (step 1 alone, negations learnt from examples) and
 ``negation-rule`` (steps 1 and 2), ``phrase`` (steps 1 and 2, and a sentence without negation
 that step 1 refuses is read again by its motion phrase alone, the words after "that", "which",
-"with", ...: :data:`PHRASE_MIN`, then clause by clause) and ``span`` (shipped since test v7: as
-``phrase``, but the parts read again are the clauses and the motion phrases of the sentence and
-of each clause, after a relative marker or an object noun, :func:`motion_phrases`; all parts that
-name a box must name the same one).
+"with", ...: :data:`PHRASE_MIN`, then clause by clause) and ``span`` (the shipped method, named for
+the spans of words it reads alone: as ``phrase``, but the parts read again are the clauses and the
+motion phrases of the sentence and of each clause, after a relative marker or an object noun,
+:func:`motion_phrases`; all parts that name a box must name the same one).
 
 Typo tolerance (``typos=True`` in :func:`fit_grounder`, :mod:`ladybot.language.typos`): before
 anything else, a word the training sentences never use is replaced by the training word one
@@ -111,13 +111,13 @@ or round"). Chosen on val with test v9 in it (``bench_grounding.py --grid v10``)
 0.9825, none refused 0.965 -> 0.970, no valid sentence lost; False reads such sentences as test v9 did."""
 OR = re.compile(r"\bor\b(?!\s+so\b)", re.IGNORECASE)
 MOVING_HEAD: float | None = 0.15
-"""Negation of one motion ("the box that is not circling") names the other moving box only when the
-words before the cue name the moving boxes ("the *moving* one that is not circling"): their
-probability of a motion label (:data:`MOTION_LABELS`) is at least this; otherwise it fits that
-box and the box at rest, and is refused as ambiguous. None: any words before the cue will do (as
-up to test v10). 0.05 chosen on val with test v10 in it (``bench_grounding.py --grid v11``); 0.15 since
-v12 (``--grid v12``, val 2,002 with the other v12 rules: overall 0.9885 at 0.05, 0.9895 at 0.1, 0.9900
-at 0.15, 0.9895 at 0.2)."""
+"""The least probability of a motion label for a negation's *head* (its words before the negation
+cue) to count as naming the moving boxes. A negation of one motion ("the box that is not
+circling") names the other moving box only when its head names the moving boxes ("the *moving*
+one that is not circling"): the head's probability of a motion label (:data:`MOTION_LABELS`) is at
+least this; otherwise it fits that box and the box at rest, and is refused as ambiguous. None: any
+head will do. Chosen on val 2,002 with the other shipped rules (``benchmarks/bench_grounding.py``:
+overall 0.9885 at 0.05, 0.9895 at 0.1, 0.9900 at 0.15, 0.9895 at 0.2)."""
 UNKNOWN_MOTION: re.Pattern | None = re.compile(
     r"\b(?:fl(?:y|ies|ying|ew|own)|float(?:s|ing)?|hover(?:s|ing)?|levitat\w*|soar(?:s|ing)?"  # airborne
     r"|fall(?:s|ing|en)?(?!\s+off)|fell|sink(?:s|ing)|sank|sunk|plummet\w*|ris(?:e|es|ing)|ascend\w*|descend\w*"
@@ -197,8 +197,8 @@ def load_sentences(path: str | Path | None = None, with_paper_bag: bool = True, 
                    with_frames: bool = True) -> list[Sentence]:
     """The grounding sentences (``language/grounding.tsv`` or ``path``), plus, for the package
     file only, the vocabulary review's training rows (``language/grounding_vocab.tsv``, written by
-    ``benchmarks/grounding_vocab.py``; ``with_vocab``) and the frame review's
-    (``language/grounding_frames.tsv``, ``benchmarks/grounding_frames.py``; ``with_frames``), and
+    :mod:`ladybot.language.training_rows.vocab`; ``with_vocab``) and the frame review's
+    (``language/grounding_frames.tsv``, :mod:`ladybot.language.training_rows.frames`; ``with_frames``), and
     Table 1's training bag as set ``train``, kind ``paper`` (``with_paper_bag``)."""
     if path is None:
         pkg = resources.files("ladybot")
