@@ -1,18 +1,14 @@
-"""The Gymnasium environment's cost over the bare loop, and rendering/recording, on this machine.
+"""The Gymnasium environment's speed, and rendering/recording, on this machine.
 
-For the same ground-truth episodes (generated sequences at seeds 0..E-1, noise high, the
-paper's controller), times, interleaved (each episode runs once per path per repeat, the order
-alternating, so a load change hits both paths alike):
+For ground-truth episodes (generated sequences at seeds 0..E-1, noise high, the paper's
+controller), ``--repeats`` times each, times:
 
-- ``run_episode``: the bare loop :func:`ladybot.sim.episode.run_episode` on one reused scene
-  (wall per episode, reset included, and per simulated frame);
-- ``env``: what the grasp experiments run (:func:`ladybot.experiments.grasp.make_grasp_env`:
-  ``gymnasium.make("ladybot/GraspMovingBox-v0")``, its checker and order wrappers included) with
-  :func:`ladybot.envs.policy.rollout` of the controller + GT predictor, reset included;
-- real-time factor of each (simulated seconds / wall seconds), the control-step latency (median
-  and p99 [ms], as the experiments' ``step_latency``), the median over episodes of the paired
-  per-frame wall ratio env / run_episode (and of CPU time, steadier under load), and whether
-  every episode's outcome and grasp frame agree;
+- ``env``: what the grasp experiments run (:func:`ladybot.envs.grasp_env.make_grasp_env`, the
+  unwrapped env) with :func:`ladybot.envs.policy.rollout` of the controller + GT predictor,
+  reset included (wall per episode and per simulated frame, and CPU time, steadier under load);
+- its real-time factor (simulated seconds / wall seconds) and the control-step latency (median
+  and p99 [ms], as the experiments' ``step_latency``), and whether every repeat of an episode
+  gives the same outcome and grasp frame;
 - ``render``: one ``rgb_array`` image at 64x48 and 320x240 [ms];
 - ``mp4_10s``: a 10 s, 24 fps MP4 (a new 64x48 image every 4 video frames), wall [s];
 - with ``--evaluate S``: the GT policy through the env (:func:`ladybot.envs.evaluate.evaluate_policy`)
@@ -38,12 +34,10 @@ from record import write_result
 
 import ladybot
 import ladybot.envs
+from ladybot.envs.grasp_env import make_grasp_env
 from ladybot.envs.policy import ground_truth_policy, rollout
 from ladybot.envs.recording import record_episode
-from ladybot.experiments.grasp import make_grasp_env
 from ladybot.sim.controller import ControllerConfig
-from ladybot.sim.episode import GroundTruthPredictor, run_episode
-from ladybot.sim.scene import Scene
 from ladybot.sim.world import FPS
 
 
@@ -52,7 +46,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--evaluate", type=int, default=0, help="GT-policy seeds to score through the env")
     ap.add_argument("--out", default=None, help="JSON to write, e.g. results/env_overhead.json")
-    ap.add_argument("--repeats", type=int, default=1, help="runs of every episode per path (interleaved)")
+    ap.add_argument("--repeats", type=int, default=1, help="runs of every episode")
     a = ap.parse_args()
     import torch
 
@@ -60,18 +54,15 @@ def main() -> None:
     env = make_grasp_env(ControllerConfig())
     policy = ground_truth_policy(env)
     seqs = []
-    for s in range(a.episodes):  # the sequences, for both paths
+    for s in range(a.episodes):  # the sequences, generated untimed
         env.reset(seed=s)
-        u = env.unwrapped
-        seqs.append((u.positions.copy(), u.target_index, u.sequence))
-    scene = Scene(seqs[0][0])  # built untimed, as the env's scene above
-    runs = {"env": {"wall": [], "cpu": [], "frames": [], "lat": [], "out": []},
-            "run_episode": {"wall": [], "cpu": [], "frames": [], "lat": [], "out": []}}
+        seqs.append(env.unwrapped.sequence)
+    runs = {"env": {"wall": [], "cpu": [], "frames": [], "lat": [], "out": []}}
 
     def run_env(s: int) -> None:
         c0, t0 = time.process_time(), time.perf_counter()
         # the sequence given as the experiments give theirs (no generator in the timed reset)
-        r = rollout(env, policy, options={"sequence": seqs[s][2], "noise": "high", "noise_seed": [s, 0]})
+        r = rollout(env, policy, options={"sequence": seqs[s], "noise": "high", "noise_seed": [s, 0]})
         w = runs["env"]
         w["wall"].append(time.perf_counter() - t0)
         w["cpu"].append(time.process_time() - c0)
@@ -79,27 +70,10 @@ def main() -> None:
         w["lat"].append(r["latency_s"])
         w["out"].append((r["outcome"], r["grasp_frame"]))
 
-    def run_bare(s: int) -> None:
-        pos, target, _ = seqs[s]
-        c0, t0 = time.process_time(), time.perf_counter()
-        e = run_episode(pos, target, GroundTruthPredictor(pos, target), noise_sigma=0.01,
-                        rng=np.random.default_rng([s, 0]), scene=scene)
-        w = runs["run_episode"]
-        w["wall"].append(time.perf_counter() - t0)
-        w["cpu"].append(time.process_time() - c0)
-        w["frames"].append(e.sim_frames)
-        w["lat"].append(e.latency_s)
-        w["out"].append((e.outcome, e.grasp_frame))
-
     load_before = os.getloadavg()
-    try:
-        for rep in range(a.repeats):
-            for s in range(a.episodes):
-                first, second = (run_env, run_bare) if (s + rep) % 2 == 0 else (run_bare, run_env)
-                first(s)
-                second(s)
-    finally:
-        scene.close()
+    for _ in range(a.repeats):
+        for s in range(a.episodes):
+            run_env(s)
     env.close()
     env = gym.make(ladybot.envs.ENV_ID, render_mode="rgb_array")
     env.reset(seed=0)
@@ -131,21 +105,13 @@ def main() -> None:
                 "step_latency_median_ms": float(np.median(lat) * 1e3),
                 "step_latency_p99_ms": float(np.percentile(lat, 99) * 1e3)}
 
-    ev, bare = runs["env"], runs["run_episode"]
-    ratio = (np.array(ev["wall"]) / np.array(ev["frames"])) / (np.array(bare["wall"]) / np.array(bare["frames"]))
-    cpu_ratio = (np.array(ev["cpu"]) / np.array(ev["frames"])) / (np.array(bare["cpu"]) / np.array(bare["frames"]))
-
+    ev = runs["env"]
     res = {
         "ladybot_version": ladybot.__version__, "python": platform.python_version(), "cpus": os.cpu_count(),
         "loadavg_before": load_before, "loadavg_after": os.getloadavg(), "episodes": a.episodes,
-        "repeats": a.repeats, "noise": "high", "torch_threads": 1,
-        "run_episode": summary(bare), "env": summary(ev),
-        "env_over_run_episode_per_frame": {"median": float(np.median(ratio)), "p10": float(np.percentile(ratio, 10)),
-                                           "p90": float(np.percentile(ratio, 90))},
-        "env_over_run_episode_cpu_per_frame": {"median": float(np.median(cpu_ratio)),
-                                               "p10": float(np.percentile(cpu_ratio, 10)),
-                                               "p90": float(np.percentile(cpu_ratio, 90))},
-        "outcomes_agree": bare["out"] == ev["out"], "success": sum(o == "success" for o, _ in ev["out"]),
+        "repeats": a.repeats, "noise": "high", "torch_threads": 1, "env": summary(ev),
+        "repeats_agree": ev["out"] == ev["out"][: a.episodes] * a.repeats,
+        "success": sum(o == "success" for o, _ in ev["out"][: a.episodes]),
         "render": render,
         "mp4_10s": {"wall_s": rec_wall, "bytes": rec_bytes, "video_frames": rec["video_frames"],
                     "slowdown": rec["slowdown"], "size": [64, 48], "hold": 4},

@@ -8,8 +8,9 @@
     python benchmarks/bench_grasp.py --run runs/bag --run runs/grounded --torch --noise 0 --noise 0.01 \
         --repeat 3 --out results/grasp_speed.json
 
-Latency is one control step of the loop (window build + prediction + eq. 6/7 controller + IK),
-measured inside ``run_episode`` with the ground-truth predictor and, with ``--run``, LaDyNet
+Latency is one control step of the loop (observation + prediction + eq. 6/7 controller + IK),
+measured by ``rollout`` through the environment (``make_grasp_env``, the experiments' one,
+reused) with the ground-truth predictor and, with ``--run``, LaDyNet
 (mode ``model:<variant>/<arch>``, the adapter's folded numpy path; ``...:torch`` the same
 network through the torch module), so the predictor's share is the difference; the parts are
 also timed on their own. Every mode runs the same episodes, one after the other, in each of
@@ -36,13 +37,17 @@ from pathlib import Path
 import numpy as np
 from record import write_result
 
+from ladybot.envs.grasp_env import make_grasp_env
+from ladybot.envs.policy import ControllerPolicy, rollout
+from ladybot.envs.sequences import Sequence
 from ladybot.sim.controller import (
     ControllerConfig,
     Phase,
     grasp_command,
+    lookahead_frames,
     lookahead_time,
 )
-from ladybot.sim.episode import WINDOW, GroundTruthPredictor, run_episode
+from ladybot.sim.rules import WINDOW
 from ladybot.sim.scene import Scene
 from ladybot.sim.world import BOX_HALF_HEIGHT, DT
 
@@ -84,11 +89,34 @@ def _stats(x: np.ndarray) -> dict[str, float]:
             "mean_ms": float(np.mean(x) * 1e3), "n": int(x.size)}
 
 
+class _TrueFuture:
+    """The ground truth of box ``target`` of ``pos`` (N, T, 3): one-hot scores, its true future."""
+
+    def __init__(self, pos: np.ndarray, target: int) -> None:
+        self.pos, self.target, self.frame = pos, target, WINDOW
+
+    def set_frame(self, frame: int) -> None:
+        self.frame = int(frame)
+
+    def predict(self, observed: np.ndarray, lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
+        scores = np.zeros(len(self.pos))
+        scores[self.target] = 1.0
+        return scores, self.pos[self.target, min(self.frame + lookahead_frames(lookahead_s), self.pos.shape[1] - 1)].copy()
+
+
+def _episode_through_env(env, pos: np.ndarray, target: int, pred, cfg: ControllerConfig, noise_sigma: float = 0.0,
+                         seed: int = 0) -> dict:
+    """One episode of the controller with ``pred`` through ``env`` (box i of ``pos`` moves in class i)."""
+    seq = Sequence(pos, np.array([0, 1, 2]), target, f"bench:{seed}", seed)
+    return rollout(env, ControllerPolicy(pred, cfg),
+                   options={"sequence": seq, "instruction": "pick the box", "noise": noise_sigma, "noise_seed": seed})
+
+
 def _predictors(runs: list[str], with_torch: bool = False) -> dict:
     """mode -> (positions, target) -> predictor: always ``gt``; per run ``model:<variant>/<arch>``
     (LaDyNet, canonical instructions: box 0 here is the linear box, box 1 the circular one) and,
     with ``with_torch``, ``model:<variant>/<arch>:torch`` (the torch module, no folded path)."""
-    out = {"gt": lambda pos, target: GroundTruthPredictor(pos, target)}
+    out = {"gt": lambda pos, target: _TrueFuture(pos, target)}
     if not runs:
         return out
     import torch
@@ -111,24 +139,23 @@ def _predictors(runs: list[str], with_torch: bool = False) -> dict:
     return out
 
 
-def _closed_loop(scene: Scene, make, episodes: int, cfg: ControllerConfig, noise_sigma: float = 0.0) -> dict:
-    """``episodes`` x 2 targets through ``run_episode`` on one reused scene: control-step latency
-    (window + predictor + controller + IK, as the loop times it) and the real-time factor
-    (simulated time / wall time, each episode's scene reset included)."""
+def _closed_loop(env, make, episodes: int, cfg: ControllerConfig, noise_sigma: float = 0.0) -> dict:
+    """``episodes`` x 2 targets through the reused env: control-step latency (observation +
+    predictor + controller + IK, as ``rollout`` times it) and the real-time factor (simulated
+    time / wall time, each episode's reset included)."""
     lat, sim_s, wall_s, cpu_s, outcomes, steps = [], 0.0, 0.0, 0.0, [], 0
     for seed in range(episodes):
         pos = _episode(500 + seed)
         for target in (0, 1):
             pred = make(pos, target)
             tic, cpu = time.perf_counter(), time.process_time()
-            r = run_episode(pos, target, pred, cfg, noise_sigma=noise_sigma, rng=np.random.default_rng(seed),
-                            scene=scene)
+            r = _episode_through_env(env, pos, target, pred, cfg, noise_sigma, seed)
             wall_s += time.perf_counter() - tic  # reset + episode
             cpu_s += time.process_time() - cpu
-            lat.append(r.latency_s)
-            sim_s += r.sim_frames * DT
-            outcomes.append(r.outcome)
-            steps += len(r.frames)
+            lat.append(r["latency_s"])
+            sim_s += r["sim_frames"] * DT
+            outcomes.append(r["outcome"])
+            steps += r["latency_s"].size
     return {"noise_sigma_m": noise_sigma, "control_steps_per_episode": steps / len(outcomes),
             "control_step": _stats(np.concatenate(lat)), "real_time_factor": sim_s / wall_s,
             "real_time_factor_cpu": sim_s / cpu_s, "us_per_frame": wall_s / (sim_s / DT) * 1e6,
@@ -209,14 +236,16 @@ def bench(episodes: int, runs: list[str] | None = None, with_torch: bool = False
     (modes at a noise > 0 are keyed ``mode@sigma``), plus the parts on their own. The load
     average (1 min) is recorded before and after."""
     load_before = os.getloadavg()[0]
-    scene = Scene(_episode(0))
     cfg = ControllerConfig()
+    env = make_grasp_env(cfg)
     makers = _predictors(runs or [], with_torch)
     warm = _episode(499)  # one untimed episode per mode first: the first timed mode is not the cold one
     for make in makers.values():
-        run_episode(warm, 0, make(warm, 0), cfg, scene=scene)
-    res = {mode + (f"@{sigma:g}" if sigma else ""): _closed_loop(scene, make, episodes, cfg, sigma)
+        _episode_through_env(env, warm, 0, make(warm, 0), cfg)
+    res = {mode + (f"@{sigma:g}" if sigma else ""): _closed_loop(env, make, episodes, cfg, sigma)
            for sigma in noises for mode, make in makers.items()}
+    env.close()
+    scene = Scene(_episode(0))
     res["parts"] = _parts(scene, makers, cfg)
     scene.close()
     res.update({
@@ -224,7 +253,7 @@ def bench(episodes: int, runs: list[str] | None = None, with_torch: bool = False
         "cpus": os.cpu_count(),
         "budget_ms": DT * 1e3,
         "real_time_factor_includes": "scene reset + episode (control, physics), headless DIRECT",
-        "control_step_includes": "window + predictor + controller + IK (run_episode's latency_s)",
+        "control_step_includes": "observation + predictor + controller + IK (rollout's latency_s)",
         "machine": f"{platform.processor() or platform.machine()} {platform.python_version()}",
         "config": {"alpha": cfg.alpha, "beta": cfg.beta},
     })
@@ -233,7 +262,7 @@ def bench(episodes: int, runs: list[str] | None = None, with_torch: bool = False
 
 def tune(seeds: range, alphas: list[float], betas: list[float]) -> dict:
     """GT-mode grid over alpha x beta on training seeds."""
-    scene = Scene(_episode(seeds[0]))
+    env = make_grasp_env(ControllerConfig())
     eps = [_episode(s) for s in seeds]
     rows = []
     for a in alphas:
@@ -243,12 +272,11 @@ def tune(seeds: range, alphas: list[float], betas: list[float]) -> dict:
             frames, vmax = [], 0.0
             for pos in eps:
                 for target in (0, 1):
-                    gt = GroundTruthPredictor(pos, target)
-                    r = run_episode(pos, target, gt, cfg, scene=scene)
-                    ok[target] += r.outcome == "success"
-                    vmax = max(vmax, r.max_joint_speed)
-                    if r.grasp_frame is not None:
-                        frames.append(r.grasp_frame)
+                    r = _episode_through_env(env, pos, target, _TrueFuture(pos, target), cfg)
+                    ok[target] += r["outcome"] == "success"
+                    vmax = max(vmax, r["max_joint_speed"])
+                    if r["grasp_frame"] is not None:
+                        frames.append(r["grasp_frame"])
             rows.append({
                 "alpha": a, "beta": b, "linear": ok[0] / len(eps), "circular": ok[1] / len(eps),
                 "grasp_frame_median": float(np.median(frames)) if frames else None,
@@ -256,7 +284,7 @@ def tune(seeds: range, alphas: list[float], betas: list[float]) -> dict:
                 "max_joint_speed": vmax,
             })
             print(rows[-1], flush=True)
-    scene.close()
+    env.close()
     return {"seeds": [seeds[0], seeds[-1]], "rows": rows}
 
 

@@ -68,28 +68,37 @@ def jitter(run: str, data: str, episodes: int, noises: list[str], seed: int) -> 
     import numpy as np
 
     from ladybot.data.episodes import TARGET_CLASSES, load_split
-    from ladybot.experiments.grasp import default_instructions
+    from ladybot.envs.grasp_env import make_grasp_env
+    from ladybot.envs.policy import ControllerPolicy, rollout
+    from ladybot.experiments.grasp import default_instructions, sequence_of
     from ladybot.predictors.ladynet import LaDyNetPredictor
     from ladybot.predictors.network import open_run
-    from ladybot.sim.episode import run_episode
-    from ladybot.sim.scene import Scene
+    from ladybot.sim.controller import lookahead_frames
     from ladybot.windows.base import parse_noise
 
     lr = open_run(run, "tabletop", "cpu")
     train = load_split(data, "train")
-    out, scene = [], None
+    out, env = [], make_grasp_env()
     try:
         for noise in noises:
             sigma = parse_noise(noise, 0.0)
             for ins in default_instructions():
                 ci = TARGET_CLASSES.index(ins.cls)
-                pred = LaDyNetPredictor(lr, ins)
+                policy = ControllerPolicy(LaDyNetPredictor(lr, ins))
                 errs, steps = [], []
                 for j, i in enumerate(np.flatnonzero(train.target_class == ci)[:episodes]):
                     pos, tgt = train.positions[i], int(train.box_of_class(ci)[i])
-                    scene = scene or Scene(pos)
-                    r = run_episode(pos, tgt, pred, None, sigma, np.random.default_rng([seed, j]), scene=scene)
-                    e = r.predicted[:, :2] - pos[tgt, np.minimum(r.frames + r.lookahead, pos.shape[1] - 1), :2]
+                    log = []  # (frame, look-ahead frames, prediction) of every control step
+
+                    def step(e, obs, info, log=log, policy=policy):
+                        if policy.predicted is not None:
+                            log.append((e.frame - 1, lookahead_frames(policy.lookahead_s), policy.predicted[:2]))
+
+                    options = {"sequence": sequence_of(train, int(i), ci, f"train:{int(i)}"), "instruction": ins.text,
+                               "noise": sigma, "noise_seed": [seed, j]}
+                    rollout(env, policy, options=options, on_step=step)
+                    frames = np.array([k + la for k, la, _ in log])
+                    e = np.array([p for *_, p in log]) - pos[tgt, np.minimum(frames, pos.shape[1] - 1), :2]
                     errs.append(e)
                     steps.append(np.diff(e, axis=0))
                 e, d = np.concatenate(errs), np.concatenate(steps)
@@ -97,8 +106,7 @@ def jitter(run: str, data: str, episodes: int, noises: list[str], seed: int) -> 
                             "error_std_m": e.std(axis=0).tolist(),
                             "step_jitter_m": (d.std(axis=0) / np.sqrt(2)).tolist()})
     finally:
-        if scene is not None:
-            scene.close()
+        env.close()
     return out
 
 

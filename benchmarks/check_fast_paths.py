@@ -27,10 +27,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_grasp import _episode  # noqa: E402
 from record import write_result  # noqa: E402
 
-from ladybot.experiments.grasp import _run_rows, suite_setup  # noqa: E402
+from ladybot.experiments.grasp import RowSettings, _run_rows, suite_setup  # noqa: E402
 from ladybot.predictors.ladynet import LaDyNetPredictor  # noqa: E402
 from ladybot.sim.controller import ControllerConfig  # noqa: E402
-from ladybot.sim.episode import WINDOW  # noqa: E402
+from ladybot.sim.rules import WINDOW  # noqa: E402
 
 
 def windows(lr, instructions, episodes: int = 20) -> dict:
@@ -72,9 +72,9 @@ def closed_loop(lr, data: str, instructions, sequences: int) -> dict:
         got = {}
         for fast in (True, False):
             tic = time.perf_counter()
-            rows, eps, scene, _ = _run_rows(lr, data, "model", noise, instructions, sequences, 0, ControllerConfig(),
-                                            None, False,
-                                            make_predictor=lambda r, i, s, f=fast: LaDyNetPredictor(r, i, fast=f))
+            settings = RowSettings("model", noise, sequences, 0, ControllerConfig(),
+                                   make_predictor=lambda r, i, s, f=fast: LaDyNetPredictor(r, i, fast=f))
+            rows, eps, scene, _ = _run_rows(lr, data, instructions, settings)
             scene.close()
             got["numpy" if fast else "torch"] = {"success": {r["class"]: r["success"] for r in rows},
                                                  "outcomes": [e["outcome"] for e in eps],

@@ -1,6 +1,6 @@
-"""The grasp experiments run through the Gymnasium environment: the same episodes as the bare
-``run_episode`` loop, and ``ladybot grasp --policy package.module:make_policy`` scores a user's
-policy (two tiny ones are defined here) with the suite's rows and table."""
+"""The grasp experiments run through the Gymnasium environment: the episodes the earlier bare grasp
+loop recorded, and ``ladybot grasp --policy package.module:make_policy`` scores a user's policy
+(two tiny ones are defined here) with the suite's rows and table."""
 
 from __future__ import annotations
 
@@ -11,9 +11,8 @@ import pytest
 
 from ladybot.cli import main
 from ladybot.envs.policy import ground_truth_policy
-from ladybot.experiments.grasp import grasp_experiment, select_sequences
+from ladybot.experiments.grasp import grasp_experiment
 from ladybot.sim.arm import HOME
-from ladybot.sim.episode import GroundTruthPredictor, run_episode
 
 HERE = __name__
 
@@ -44,26 +43,27 @@ def _err(capsys) -> str:
 
 
 # ------------------------------------------------------------------------------------------ tests
-def test_experiment_episodes_equal_the_bare_loop(small_data):
+BARE_LOOP = {  # episode: (outcome, reason, held, grasp frame, frames simulated, control steps, max joint speed)
+    "test:0": ("success", "", 1, 159, 308, 110, 3.110197371063296),
+    "fresh:0": ("success", "", 0, 147, 294, 98, 3.1108136118319254),
+    "test:1": ("success", "", 1, 161, 304, 112, 3.110229367354034),
+    "fresh:1": ("success", "", 1, 172, 321, 123, 3.1101910457287683),
+}
+"""What the earlier bare grasp loop recorded for these sequences (gt mode, high noise, seed 4)."""
+
+
+def test_experiment_episodes_are_the_bare_loop_s(small_data):
     """Every gt-mode record (outcome, reason, held box, grasp frame, frames simulated, joint speed,
-    control steps) equals run_episode's on the same sequence and noise draw: a test-split and a
-    fresh sequence per class, high noise."""
+    control steps) is the one the bare grasp loop recorded on the same sequence and noise draw: a
+    test-split and a fresh sequence per class, high noise."""
     d, _, _ = small_data
     res = grasp_experiment(None, d, mode="gt", noise="high", sequences=2, seed=4, progress=False)
-    assert len(res["episodes"]) == 4
-    steps = 0
+    assert [e["episode"] for e in res["episodes"]] == list(BARE_LOOP)
     for e in res["episodes"]:
-        eps, labels = select_sequences(d, e["class"], 2, 4)
-        j = labels.index(e["episode"])
-        pos, target = eps.positions[j], e["target_index"]
-        r = run_episode(pos, target, GroundTruthPredictor(pos, target), noise_sigma=0.01,
-                        rng=np.random.default_rng([4, j]))
-        assert (e["outcome"], e["reason"], e["held"], e["grasp_frame"], e["sim_frames"]) == (
-            r.outcome, r.reason, r.held, r.grasp_frame, r.sim_frames)
-        assert e["max_joint_speed"] == r.max_joint_speed
-        steps += r.latency_s.size
-    assert res["config"]["step_latency"]["steps"] == steps
-    assert {e["episode"].split(":")[0] for e in res["episodes"]} == {"test", "fresh"}
+        *want, speed = BARE_LOOP[e["episode"]]
+        assert (e["outcome"], e["reason"], e["held"], e["grasp_frame"], e["sim_frames"]) == tuple(want[:5])
+        assert e["max_joint_speed"] == pytest.approx(speed, rel=1e-9)
+    assert res["config"]["step_latency"]["steps"] == sum(v[5] for v in BARE_LOOP.values())
 
 
 def test_cli_grasp_runs_a_user_policy(small_data, capsys):

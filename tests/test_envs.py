@@ -1,5 +1,5 @@
 """The Gymnasium environment ``ladybot/GraspMovingBox-v0``: registration, check_env, spaces and
-rules, equivalence with ``run_episode`` (GT and model mode), recording MP4 and GIF."""
+rules, the episodes the earlier bare grasp loop recorded (GT and model mode), recording MP4 and GIF."""
 
 from __future__ import annotations
 
@@ -19,14 +19,12 @@ from ladybot.data.episodes import load_split
 from ladybot.envs.evaluate import evaluate_policy
 from ladybot.envs.grasp_env import TARGET_HIGH, TARGET_LOW
 from ladybot.envs.policy import ControllerPolicy, ground_truth_policy, ladynet_policy, rollout
-from ladybot.envs.recording import record_episode, write_video
+from ladybot.envs.recording import check_video_path, record_episode, write_video
 from ladybot.errors import LadybotError
 from ladybot.language.instructions import load_bags
 from ladybot.model.ladynet import ModelSpec, build_model
-from ladybot.predictors.ladynet import LaDyNetPredictor
 from ladybot.predictors.network import LoadedRun
 from ladybot.sim.arm import HOME
-from ladybot.sim.episode import GroundTruthPredictor, run_episode
 from ladybot.training.runs import Run
 from ladybot.windows.base import TABLETOP_WINDOW
 
@@ -197,24 +195,32 @@ def _logged_rollout(env, policy, **kw):
     return r, np.array(pred), any(clipped)
 
 
-def test_gt_policy_through_the_env_equals_run_episode(env):
-    """The paper's controller + GT predictor through the env gives run_episode's episode exactly."""
+def _same_episode(r: dict, pred: np.ndarray, want: dict) -> None:
+    """The rollout ``r`` (control-step predictions ``pred``) is the episode the bare loop recorded."""
+    assert (r["outcome"], r["grasp_frame"], r["sim_frames"], len(pred)) == (
+        want["outcome"], want["grasp_frame"], want["sim_frames"], want["steps"])
+    assert r["max_joint_speed"] == pytest.approx(want["max_joint_speed"], rel=1e-9)
+    np.testing.assert_allclose([pred[0], pred[-1]], [want["first"], want["last"]], rtol=1e-6, atol=1e-9)
+    assert pred.sum() == pytest.approx(want["sum"], rel=1e-6)
+
+
+def test_gt_policy_through_the_env_gives_the_recorded_episode(env):
+    """The paper's controller + GT predictor through the env: the episode the bare grasp loop
+    recorded on this sequence and noise draw (every control step's prediction)."""
     r, pred, clipped = _logged_rollout(env, ground_truth_policy(env), seed=1,
                                        options={"noise": "high", "noise_seed": [0, 1]})
     assert not clipped
-    u = env.unwrapped
-    e = run_episode(u.positions, u.target_index, GroundTruthPredictor(u.positions, u.target_index),
-                    noise_sigma=0.01, rng=np.random.default_rng([0, 1]))
-    assert (r["outcome"], r["reason"], r["grasp_frame"]) == (e.outcome, e.reason, e.grasp_frame)
-    assert r["outcome"] == "success" and r["return"] == 1.0 and r["terminated"]
-    assert u.frame == e.sim_frames
-    assert np.array_equal(pred, e.predicted)  # every control step's prediction, bit for bit
+    assert r["outcome"] == "success" and r["return"] == 1.0 and r["terminated"] and r["reason"] == ""
+    _same_episode(r, pred, {"outcome": "success", "grasp_frame": 174, "sim_frames": 318, "steps": 125,
+                            "max_joint_speed": 3.110247099074777, "sum": 11.25382411597543,
+                            "first": [0.43112634594386, -0.33541696137758464, 0.0175],
+                            "last": [0.42548362182569355, -0.3616961812425092, 0.0175]})
 
 
-def test_model_policy_through_the_env_equals_run_episode(env, fake_encoder):
+def test_model_policy_through_the_env_gives_the_recorded_episode(env, fake_encoder):
     """Model mode (an untrained LaDyNet whose pose head is zeroed, so it aims at the observed
-    position of the box it scores highest: inside the action bounds), low noise: the same episode
-    as run_episode (which never clips, so the comparison holds while the env clips nothing)."""
+    position of the box it scores highest: inside the action bounds), low noise: the episode the
+    bare grasp loop recorded (which never clipped, so the record holds while the env clips nothing)."""
     lr = _fake_run(fake_encoder)
     with torch.no_grad():
         lr.model.pose_head.weight.zero_()
@@ -224,13 +230,11 @@ def test_model_policy_through_the_env_equals_run_episode(env, fake_encoder):
     r, pred, clipped = _logged_rollout(env, policy, seed=3, options={"noise": "low", "noise_seed": 3,
                                                                      "instruction": text})
     assert not clipped
-    u = env.unwrapped
-    e = run_episode(u.positions, u.target_index, LaDyNetPredictor(lr, text), noise_sigma=0.001,
-                    rng=np.random.default_rng(3))
-    assert (r["outcome"], r["reason"], r["grasp_frame"]) == (e.outcome, e.reason, e.grasp_frame)
     assert r["terminated"] or r["truncated"]
-    assert u.frame == e.sim_frames
-    assert np.array_equal(pred, e.predicted)
+    _same_episode(r, pred, {"outcome": "success", "grasp_frame": 185, "sim_frames": 330, "steps": 136,
+                            "max_joint_speed": 3.110193545754472, "sum": 123.51185552931139,
+                            "first": [0.5501418292292387, 0.269892317694206, 0.018352977474955293],
+                            "last": [0.5279409643869314, 0.2908330082446357, 0.01529219487408935]})
     assert policy.predictor.embed_calls == 1  # the instruction was embedded once for the whole episode
 
 
@@ -299,22 +303,37 @@ def test_gif_is_kept_and_formats_are_checked(tmp_path):
 
 
 def test_grasp_record_goes_through_the_env(small_data, tmp_path):
-    """``ladybot grasp --record x.mp4``'s recorder: one test-split episode through the env, GT mode."""
-    from ladybot.experiments.grasp import record_episode as grasp_record
+    """``ladybot grasp --record x.mp4``'s recorder: the experiment's first sequence through the env,
+    GT mode, with the outcome the bare grasp loop recorded for it."""
+    from ladybot.experiments.grasp import record_grasp
 
     d, _, _ = small_data
-    out = grasp_record(None, d, tmp_path / "gt.mp4", episode=0, mode="gt", noise="low", every=12, size=(64, 48))
+    out = record_grasp(None, d, tmp_path / "gt.mp4", mode="gt", noise="low", every=12, size=(64, 48))
     reader = imageio.get_reader(out["path"])
     try:
         assert reader.count_frames() == out["frames"] > 10
         assert reader.get_meta_data()["fps"] == pytest.approx(240 / 12 / 4)
     finally:
         reader.close()
-    test = load_split(d, "test")
-    target = int(test.box_of_class(int(test.target_class[0]))[0])
-    e = run_episode(test.positions[0], target, GroundTruthPredictor(test.positions[0], target), noise_sigma=0.001,
-                    rng=np.random.default_rng([0, 0]))
-    assert (out["outcome"], out["reason"]) == (e.outcome, e.reason)
+    assert (out["sequence"], out["outcome"], out["reason"]) == ("test:0", "success", "")
+
+
+def test_video_paths_are_checked_before_any_work(tmp_path):
+    assert check_video_path(tmp_path / "new" / "ep.MP4") == tmp_path / "new" / "ep.MP4"  # folders are made
+    with pytest.raises(LadybotError, match="format"):
+        check_video_path(tmp_path / "ep.avi")
+    (tmp_path / "d.mp4").mkdir()
+    with pytest.raises(LadybotError, match="is a folder"):
+        check_video_path(tmp_path / "d.mp4")
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(LadybotError, match="writable folder"):
+        check_video_path(tmp_path / "file" / "ep.gif")
+    e = gym.make(ENV, render_mode="rgb_array", render_size=(32, 24))
+    try:
+        with pytest.raises(LadybotError, match="format"):
+            record_episode(e, ground_truth_policy(e), tmp_path / "ep.webm", seed=0)
+    finally:
+        e.close()
 
 
 # ------------------------------------------------------------------------------------------ flat observations

@@ -1,7 +1,9 @@
-"""Grasp loop end to end in DIRECT, outcome classification, Wilson interval.
+"""The grasp loop end to end in DIRECT through the environment, outcome classification, Wilson interval.
 
 The trajectory generator here is the tests' own (linear + circular + at rest, no overlap);
 its seeds (0..) are disjoint from the training seeds (1000..) alpha and beta were tuned on.
+The grasp frames and frame counts below were recorded by the earlier bare grasp loop on the same
+sequences: the environment, now the one closed loop, reproduces them.
 """
 
 from __future__ import annotations
@@ -11,21 +13,20 @@ import math
 import numpy as np
 import pytest
 
+from ladybot.envs.grasp_env import make_grasp_env
+from ladybot.envs.policy import ControllerPolicy, EnvGroundTruth, ground_truth_policy, rollout
+from ladybot.envs.sequences import Sequence
 from ladybot.errors import LadybotError
 from ladybot.sim.controller import ControllerConfig
-from ladybot.sim.episode import (
-    HOLD_S,
-    GroundTruthPredictor,
-    classify_outcome,
-    run_episode,
-    wilson_interval,
-)
-from ladybot.sim.scene import Scene
+from ladybot.sim.rules import HOLD_S, classify_outcome
 from ladybot.sim.world import BOX_HALF_HEIGHT, DT
+from ladybot.stats import wilson_interval
 
 T = 400
 Z = BOX_HALF_HEIGHT
 LINEAR, CIRCULAR, REST = 0, 1, 2
+CLASSES = np.array([LINEAR, CIRCULAR, REST])
+"""Box i of :func:`make_episode` moves in class i."""
 
 
 def _linear(rng: np.random.Generator) -> np.ndarray:
@@ -73,10 +74,43 @@ def make_episode(seed: int) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def scene():
-    s = Scene(make_episode(0))
-    yield s
-    s.close()
+def env():
+    e = make_grasp_env(ControllerConfig())
+    yield e
+    e.close()
+
+
+def _options(pos: np.ndarray, target: int, noise: float = 0.0, noise_seed=None) -> dict:
+    """Reset options running ``pos`` with box ``target`` (its class) as the target."""
+    return {"sequence": Sequence(pos, CLASSES, target, "test-episode", 0), "instruction": "pick the box",
+            "noise": noise, "noise_seed": noise_seed}
+
+
+def _episode(env, pos: np.ndarray, target: int, predictor=None, **noise) -> dict:
+    """One episode of the paper's controller (GT unless ``predictor``): the rollout plus ``frames``
+    (S,) and ``predicted`` (S, 3), the frame and prediction of every control step."""
+    policy = ground_truth_policy(env) if predictor is None else ControllerPolicy(predictor)
+    frames, predicted = [], []
+
+    def log(e, obs, info):
+        if policy.predicted is not None:
+            frames.append(e.unwrapped.frame - 1)
+            predicted.append(policy.predicted)
+
+    r = rollout(env, policy, options=_options(pos, target, **noise), on_step=log)
+    return {**r, "frames": np.array(frames), "predicted": np.array(predicted).reshape(-1, 3)}
+
+
+class _GroundTruthOf(EnvGroundTruth):
+    """The true future of box ``box``, whatever the instruction names."""
+
+    def __init__(self, env, box: int) -> None:
+        super().__init__(env)
+        self.box = box
+
+    def reset(self) -> None:
+        super().reset()
+        self.target_index = self.box
 
 
 # ---------------------------------------------------------------- pure pieces
@@ -109,72 +143,74 @@ def test_classify_outcome_staged_cases() -> None:
         "fail_pick", "ik: cannot reach")
 
 
-def test_ground_truth_predictor_reads_true_future() -> None:
+def test_ground_truth_predictor_reads_true_future(env) -> None:
     pos = make_episode(3)
-    gt = GroundTruthPredictor(pos, CIRCULAR)
+    gt = EnvGroundTruth(env)
+    with pytest.raises(LadybotError, match="reset"):
+        gt.predict(pos[:, 50:101], 0.1)
+    env.reset(options=_options(pos, CIRCULAR))
+    gt.reset()
     gt.set_frame(100)
     scores, future = gt.predict(pos[:, 50:101], 10 * DT)
     np.testing.assert_array_equal(scores, [0, 1, 0])
     np.testing.assert_allclose(future, pos[CIRCULAR, 110])
     gt.set_frame(395)
     np.testing.assert_allclose(gt.predict(pos[:, 345:396], 0.5)[1], pos[CIRCULAR, -1])
-    with pytest.raises(LadybotError):
-        GroundTruthPredictor(pos, 3)
 
 
 # ---------------------------------------------------------------- end to end
+GT_GRASPS = {(0, LINEAR): (160, 308), (0, CIRCULAR): (176, 328), (1, LINEAR): (165, 311),
+             (1, CIRCULAR): (178, 324), (2, LINEAR): (153, 300), (2, CIRCULAR): (186, 329)}
+"""(grasp frame, frames simulated) of the GT episodes, as the bare loop recorded them."""
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("target", [LINEAR, CIRCULAR])
-def test_gt_grasp_succeeds_and_joint_speed_stays_limited(
-    scene: Scene, seed: int, target: int
-) -> None:
+def test_gt_grasp_succeeds_and_joint_speed_stays_limited(env, seed: int, target: int) -> None:
     pos = make_episode(seed)
-    r = run_episode(pos, target, GroundTruthPredictor(pos, target), scene=scene)
-    assert r.outcome == "success", r.reason
-    assert r.held == target
-    assert r.grasp_frame is not None and 50 <= r.grasp_frame <= 399
-    assert r.max_joint_speed <= math.pi
-    n = len(r.frames)
-    assert r.frames[0] == 50 and r.scores.shape == (n, 3) and r.predicted.shape == (n, 3)
-    assert r.ee.shape == (n, 3) and np.all((r.lookahead >= 1) & (r.lookahead <= 150))
-    lift = r.sim_frames - (r.grasp_frame + 1)  # frames after the seal
+    r = _episode(env, pos, target)
+    assert r["outcome"] == "success", r["reason"]
+    assert r["held"] == target
+    assert (r["grasp_frame"], r["sim_frames"]) == GT_GRASPS[(seed, target)]
+    assert r["max_joint_speed"] <= math.pi
+    assert r["frames"][0] == 50 and len(r["frames"]) == r["latency_s"].size == len(r["predicted"])
+    lift = r["sim_frames"] - (r["grasp_frame"] + 1)  # frames after the seal
     assert HOLD_S * 240 <= lift <= ControllerConfig().lift_frames + HOLD_S * 240
 
 
-class _Recorder:
-    """Wraps GT and checks the observed windows' shape and noise level."""
+class _Recorder(EnvGroundTruth):
+    """GT that checks the observed windows' shape and keeps their noise."""
 
-    def __init__(self, pos: np.ndarray, target: int) -> None:
-        self.gt = GroundTruthPredictor(pos, target)
+    def __init__(self, env, pos: np.ndarray) -> None:
+        super().__init__(env)
         self.pos = pos
         self.residuals: list[np.ndarray] = []
 
-    def set_frame(self, frame: int) -> None:
-        self.gt.set_frame(frame)
-
     def predict(self, observed: np.ndarray, lookahead_s: float):
-        k = self.gt.frame
+        k = self.frame
         assert observed.shape == (3, 51, 3)
         self.residuals.append(observed - self.pos[:, k - 50 : k + 1])
-        return self.gt.predict(observed, lookahead_s)
+        return super().predict(observed, lookahead_s)
 
 
-def test_observed_window_carries_requested_noise(scene: Scene) -> None:
+def test_observed_window_carries_requested_noise(env) -> None:
     pos = make_episode(4)
-    rec = _Recorder(pos, LINEAR)
-    r = run_episode(pos, LINEAR, rec, noise_sigma=0.01, rng=np.random.default_rng(7), scene=scene)
-    assert r.outcome == "success", r.reason
+    rec = _Recorder(env, pos)
+    r = _episode(env, pos, LINEAR, rec, noise=0.01, noise_seed=7)
+    assert r["outcome"] == "success", r["reason"]
+    assert (r["grasp_frame"], r["sim_frames"]) == (166, 319)
     last = rec.residuals[-1]
     assert last.std() == pytest.approx(0.01, rel=0.15)
     # one draw per frame: consecutive windows see the same noise on shared frames
     np.testing.assert_array_equal(rec.residuals[-2][:, 1:], rec.residuals[-1][:, :-1])
 
 
-def test_distractor_chosen_is_a_wrong_pick(scene: Scene) -> None:
+def test_distractor_chosen_is_a_wrong_pick(env) -> None:
     pos = make_episode(5)
     # the predictor goes for the box at rest while the instruction names the linear one
-    r = run_episode(pos, LINEAR, GroundTruthPredictor(pos, REST), scene=scene)
-    assert r.outcome == "wrong_pick" and r.held == REST
+    r = _episode(env, pos, LINEAR, _GroundTruthOf(env, REST))
+    assert r["outcome"] == "wrong_pick" and r["held"] == REST and r["reason"] == "held box 2, target was 0"
+    assert (r["grasp_frame"], r["sim_frames"]) == (177, 323)
 
 
 class _Nowhere:
@@ -194,40 +230,40 @@ class _BadShape:
         return np.ones(2), np.zeros(3)
 
 
-def test_nothing_grasped_is_a_fail_pick(scene: Scene) -> None:
+def test_nothing_grasped_is_a_fail_pick(env) -> None:
     pos = make_episode(6)
-    r = run_episode(pos, LINEAR, _Nowhere(), scene=scene)
-    assert r.outcome == "fail_pick" and "frame 399" in r.reason and r.held is None
-    assert r.frames[-1] == 399
+    r = _episode(env, pos, LINEAR, _Nowhere())
+    assert r["outcome"] == "fail_pick" and "frame 399" in r["reason"] and r["held"] is None
+    assert r["frames"][-1] == 399 and r["truncated"]
 
 
-def test_unreachable_ik_ends_episode_as_fail_pick(scene: Scene) -> None:
+def test_unreachable_ik_ends_episode_as_fail_pick(env) -> None:
     pos = make_episode(6)
-    r = run_episode(pos, LINEAR, _OutOfReach(), scene=scene)
-    assert r.outcome == "fail_pick" and r.reason.startswith("ik: cannot reach")
+    r = _episode(env, pos, LINEAR, _OutOfReach())
+    assert r["outcome"] == "fail_pick" and r["reason"].startswith("ik: cannot reach")
 
 
-def test_bad_input_raises(scene: Scene) -> None:
+def test_bad_input_raises(env) -> None:
     pos = make_episode(6)
-    with pytest.raises(LadybotError):
-        run_episode(pos, LINEAR, _BadShape(), scene=scene)
-    with pytest.raises(LadybotError):
-        run_episode(pos[:, :40], LINEAR, _Nowhere(), scene=scene)
-    with pytest.raises(LadybotError):
-        run_episode(pos, 5, _Nowhere(), scene=scene)
-    with pytest.raises(LadybotError):
-        run_episode(pos, LINEAR, _Nowhere(), noise_sigma=0.01, scene=scene)
+    with pytest.raises(LadybotError, match="predictor must return"):
+        _episode(env, pos, LINEAR, _BadShape())
+    with pytest.raises(LadybotError, match="T > 50"):
+        _episode(env, pos[:, :40], LINEAR, _Nowhere())
+    with pytest.raises(LadybotError, match="class 5"):
+        _episode(env, pos, 5, _Nowhere())
+    with pytest.raises(LadybotError, match="noise"):
+        _episode(env, pos, LINEAR, _Nowhere(), noise=-0.01)
 
 
 @pytest.mark.slow
-def test_gt_grasps_every_sequence_of_both_classes(scene: Scene) -> None:
+def test_gt_grasps_every_sequence_of_both_classes(env) -> None:
     failures = []
     for seed in range(10, 34):
         pos = make_episode(seed)
         for target in (LINEAR, CIRCULAR):
-            r = run_episode(pos, target, GroundTruthPredictor(pos, target), scene=scene)
-            if r.outcome != "success" or r.max_joint_speed > math.pi:
-                failures.append((seed, target, r.outcome, r.reason, r.max_joint_speed))
+            r = _episode(env, pos, target)
+            if r["outcome"] != "success" or r["max_joint_speed"] > math.pi:
+                failures.append((seed, target, r["outcome"], r["reason"], r["max_joint_speed"]))
     assert failures == []
 
 
@@ -245,10 +281,12 @@ class _Blocker:
         return scores, self.point
 
 
-def test_target_struck_by_the_arm_is_knocked(scene: Scene) -> None:
+def test_target_struck_by_the_arm_is_knocked(env) -> None:
     pos = make_episode(7)
-    r = run_episode(pos, LINEAR, _Blocker(pos, LINEAR), scene=scene)
-    assert r.outcome == "knocked" and "by the arm" in r.reason and r.held is None
+    r = _episode(env, pos, LINEAR, _Blocker(pos, LINEAR))
+    assert r["outcome"] == "knocked" and r["held"] is None
+    assert r["reason"] == "box 0 knocked off its path at frame 175 (11 mm off) by the arm"
+    assert r["sim_frames"] == 176
 
 
 def test_classify_outcome_knocked_and_hold_time() -> None:
@@ -265,15 +303,21 @@ def test_an_episode_in_a_reused_scene_is_bit_for_bit_the_episode_in_a_fresh_scen
     the broadphase pairs sorted), so records do not depend on what a scene ran before; without
     those two, the last of these 20 episodes, after the 20 before it, differed in its last bits."""
 
-    def record(r):
-        return r.outcome, r.sim_frames, r.grasp_frame, r.ee.tobytes(), r.predicted.tobytes(), r.max_joint_speed
+    def run(e, seed):
+        r = _episode(e, make_episode(seed), seed % 2, noise=0.01, noise_seed=seed % 2)
+        return r["outcome"], r["sim_frames"], r["grasp_frame"], r["predicted"].tobytes(), r["max_joint_speed"]
 
-    def run(pos, target, scene=None):
-        return record(run_episode(pos, target, GroundTruthPredictor(pos, target), noise_sigma=0.01,
-                                  rng=np.random.default_rng(target), scene=scene))
-
-    fresh = {seed: run(make_episode(seed), seed % 2) for seed in range(40, 60)}
-    with Scene(make_episode(39)) as scene:
-        run(make_episode(39), 0, scene)
+    fresh = {}
+    for seed in range(40, 60):
+        e = make_grasp_env(ControllerConfig())
+        try:
+            fresh[seed] = run(e, seed)
+        finally:
+            e.close()
+    e = make_grasp_env(ControllerConfig())
+    try:
+        run(e, 39)
         for seed in range(40, 60):
-            assert run(make_episode(seed), seed % 2, scene) == fresh[seed], seed
+            assert run(e, seed) == fresh[seed], seed
+    finally:
+        e.close()

@@ -18,15 +18,15 @@ from ladybot.experiments.grasp import (
     check_episodes,
     figure3,
     grasp_experiment,
-    grasp_tables,
     instruction_for,
     select_sequences,
+    sequence_of,
 )
 from ladybot.language.instructions import load_bags
 from ladybot.model.ladynet import ModelSpec, build_model
 from ladybot.predictors.ladynet import LaDyNetPredictor
 from ladybot.predictors.network import LoadedRun
-from ladybot.sim.episode import GroundTruthPredictor, run_episode
+from ladybot.report.grasp import grasp_tables
 from ladybot.training.runs import Run
 from ladybot.windows.base import TABLETOP_WINDOW
 
@@ -67,13 +67,23 @@ def test_adapter_returns_softmax_scores_and_an_absolute_position(fake_encoder):
 
 
 def test_adapter_embeds_once_per_episode(fake_encoder, small_data):
+    from ladybot.envs.grasp_env import make_grasp_env
+    from ladybot.envs.policy import ControllerPolicy, rollout
+
     d, _, _ = small_data
     eps = load_split(d, "test")
     p = LaDyNetPredictor(_fake_run(fake_encoder), "pick the spinning box")
-    r = run_episode(eps.positions[0], int(eps.box_of_class(0)[0]), p)
-    assert len(r.frames) > 10  # many control steps ...
+    policy = ControllerPolicy(p)
+    scores = []
+    env = make_grasp_env()
+    try:
+        rollout(env, policy, options={"sequence": sequence_of(eps, 0, 0, "test:0")},
+                on_step=lambda *_: policy.scores is not None and scores.append(policy.scores))
+    finally:
+        env.close()
+    assert len(scores) > 10  # many control steps ...
     assert fake_encoder.calls == [["pick the spinning box"]]  # ... one encoder call
-    assert r.scores.shape[1] == 3 and np.allclose(r.scores.sum(axis=1), 1.0, atol=1e-5)
+    assert np.allclose(np.sum(scores, axis=1), 1.0, atol=1e-5) and np.shape(scores)[1] == 3
 
 
 def test_adapter_refuses_runs_and_windows_that_do_not_fit(fake_encoder):
@@ -123,7 +133,7 @@ def test_instruction_classes():
 
 # ------------------------------------------------------------------------------------------ tables
 def _row(cls, mode, noise, iid, s, w, f, n=10):
-    from ladybot.sim.episode import wilson_interval
+    from ladybot.stats import wilson_interval
 
     return {"class": cls, "mode": mode, "noise": noise, "instruction_id": iid, "instruction": "t",
             "sequences": n, "success": s, "success_ci": list(wilson_interval(round(s * n), n)),
@@ -260,8 +270,6 @@ def test_gt_mode_needs_no_model(small_data):
     assert res["rows"][0]["success"] == 1.0 and res["config"]["run"] is None
     with pytest.raises(LadybotError, match="needs a run"):
         grasp_experiment(None, d, mode="model", sequences=1, progress=False)
-    eps = load_split(d, "test")
-    assert GroundTruthPredictor(eps.positions[0], 0).target_index == 0
 
 
 def test_cli_grasp_gui_without_display_is_one_line_error(trained, monkeypatch, capsys):
@@ -299,3 +307,74 @@ def test_filter_grasp_suite_rows_sit_beside_ladynet(trained):
     assert "| linear | LaDyNet |" in table and "| — | — |" in table  # noise low/high not run: marked, not invented
     with pytest.raises(LadybotError, match="unknown filter"):
         filter_grasp_suite(trained / "run", trained / "data", filters=("particle",), sequences=1, progress=False)
+
+
+# ------------------------------------------------------------------------------------------ --record
+def _video_frames(path) -> tuple[int, str]:
+    import imageio.v2 as imageio
+
+    reader = imageio.get_reader(path)
+    try:
+        return reader.count_frames(), reader.get_meta_data()["codec"]
+    finally:
+        reader.close()
+
+
+def test_cli_model_mode_record_writes_an_mp4_and_prints_the_table(trained, tmp_path, capsys):
+    """``ladybot grasp --run RUN --data DATA --record ep.mp4`` (model mode): the rows' table, then
+    an H.264 video of the first sequence."""
+    video = tmp_path / "ep.mp4"
+    capsys.readouterr()
+    assert main(["grasp", "--run", str(trained / "run"), "--data", str(trained / "data"), "--sequences", "1",
+                 "--record", str(video)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    rows = [line for line in out if line.startswith(("linear ", "circular "))]
+    assert len(rows) == 2 and all(" model " in line and "(n=1)" in line for line in rows)
+    assert f"record: {video}" in out
+    frames, codec = _video_frames(video)
+    assert codec == "h264" and frames > 10
+
+
+def _without_circular_test_episodes(src: Path, dst: Path) -> Path:
+    """A copy of the data folder ``src`` whose test split holds its linear episodes only."""
+    from ladybot.data.episodes import dataset_hash
+    from ladybot.io import hash_arrays, write_npz
+
+    shutil.copytree(src, dst)
+    test = load_split(dst, "test")
+    linear = test.select(np.flatnonzero(test.target_class == 0))
+    write_npz(dst / "test.npz", linear.arrays())
+    meta = json.loads((dst / "meta.json").read_text())
+    meta["splits"]["test"] = {"episodes": len(linear), "hash": hash_arrays(linear.arrays())}
+    meta["hash"] = dataset_hash(meta)
+    (dst / "meta.json").write_text(json.dumps(meta))
+    return dst
+
+
+def test_cli_record_of_a_fresh_first_sequence(small_data, tmp_path, capsys):
+    """When the first row's first sequence is a fresh one (the test split holds no episode of its
+    class), --record records it; --figure (Figure 3 is drawn on a test-split sequence) is refused
+    in one line before any sequence runs."""
+    d = _without_circular_test_episodes(small_data[0], tmp_path / "d")
+    base = ["grasp", "--data", str(d), "--mode", "gt", "--sequences", "1", "--instruction", "x", "--class", "circular"]
+    video = tmp_path / "fresh.gif"
+    capsys.readouterr()
+    assert main([*base, "--record", str(video), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["rows"][0]["test_sequences"] == 0 and len(res["rows"][0]["fresh_episode_seeds"]) == 1
+    assert video.read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+    assert main([*base, "--figure", str(tmp_path / "f.png")]) == 2
+    assert "fresh" in _err(capsys) and not (tmp_path / "f.png").exists()
+
+
+def test_cli_record_path_is_checked_before_any_sequence_runs(small_data, tmp_path, capsys, monkeypatch):
+    import ladybot.experiments.grasp as grasp
+
+    monkeypatch.setattr(grasp, "grasp_experiment", lambda *a, **k: pytest.fail("the experiment ran"))
+    base = ["grasp", "--data", str(small_data[0]), "--mode", "gt", "--sequences", "1", "--record"]
+    assert main([*base, str(tmp_path / "ep.avi")]) == 2
+    assert "video format must be one of .mp4, .gif" in _err(capsys)
+    (tmp_path / "file").write_text("x")
+    assert main([*base, str(tmp_path / "file" / "ep.mp4")]) == 2
+    assert "not a writable folder" in _err(capsys)

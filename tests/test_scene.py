@@ -309,23 +309,30 @@ def test_the_synchronised_joint_reference_keeps_the_cup_pointing_down() -> None:
     level until it touches; with each joint at its own limit (the earlier reference) wrist 1,
     which must undo the shoulder's and elbow's pitch, lags and the cup tilts by ~14 deg on the
     way down here (up to 18 deg in issue 10's knocked sequences; the seal breaks above 15)."""
-    from ladybot.sim.episode import GroundTruthPredictor, run_episode
+    from ladybot.envs.grasp_env import make_grasp_env
+    from ladybot.envs.policy import ground_truth_policy, rollout
+    from ladybot.envs.sequences import Sequence
 
     t = np.arange(400)[:, None] / 240.0
     line = np.array([0.4, -0.2, Z]) + t * [0.0, 0.35, 0.0]
     pos = np.stack([line, _resting([(0.35, 0.3)])[0], _resting([(0.65, -0.3)])[0]])
+    options = {"sequence": Sequence(pos, np.array([0, 2, 2]), 0, "belt", 0)}
     tilts = {}
-    with Scene(pos) as s:
+    env = make_grasp_env()
+    try:
+        env.reset(options=options)  # builds the scene
         for sync in (True, False):
-            s.arm.synchronised = sync
+            env.scene.arm.synchronised = sync
             worst = [0.0]
 
-            def watch(scene, info, worst=worst):
-                if info.phase.value == "approach" and not scene.observe().touching:
-                    worst[0] = max(worst[0], _cup_tilt_deg(scene))
+            def watch(e, obs, info, worst=worst):
+                if e.held is None and not any(obs["touching"]):
+                    worst[0] = max(worst[0], _cup_tilt_deg(e.scene))
 
-            r = run_episode(pos, 0, GroundTruthPredictor(pos, 0), scene=s, on_step=watch)
-            tilts[sync] = (worst[0], r.outcome)
+            r = rollout(env, ground_truth_policy(env), options=options, on_step=watch)
+            tilts[sync] = (worst[0], r["outcome"])
+    finally:
+        env.close()
     assert tilts[True][0] < 1.0 and tilts[True][1] == "success"
     assert tilts[False][0] > 10.0
 

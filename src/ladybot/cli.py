@@ -207,7 +207,16 @@ def cmd_predict(a: argparse.Namespace) -> int:
 def cmd_grasp(a: argparse.Namespace) -> int:
     import torch
 
-    from ladybot.experiments.grasp import figure3, grasp_experiment, instruction_for, record_episode, rows_text, select_sequences
+    from ladybot.envs.recording import check_video_path
+    from ladybot.experiments.grasp import (
+        default_instructions,
+        figure3,
+        grasp_experiment,
+        instruction_for,
+        record_grasp,
+        rows_text,
+        select_sequences,
+    )
     from ladybot.io import figure_path
     from ladybot.language.grounding import CLASSES
     from ladybot.language.instructions import read_instruction_file
@@ -232,20 +241,23 @@ def cmd_grasp(a: argparse.Namespace) -> int:
         ins = [instruction_for(a.instruction, a.cls)]
     elif a.instructions:
         ins = read_instruction_file(a.instructions, CLASSES)
+    first_ins = (ins or default_instructions())[0]  # the figure and the video show its first sequence
+    first_label = None
+    if a.figure or a.record:  # refuse what cannot be drawn before any sequence runs
+        if a.record:
+            check_video_path(a.record)
+        first_label = select_sequences(a.data, first_ins.cls, 1, a.seed)[1][0]
+        if a.figure and not first_label.startswith("test:"):
+            raise LadybotError(f"--figure draws a test-split sequence, and the first {first_ins.cls} sequence is a fresh "
+                               f"one ({a.data} holds no {first_ins.cls} test episode); --record alone records it")
     res = grasp_experiment(a.run, a.data, mode=a.mode, noise=a.noise, instructions=ins, sequences=a.sequences,
                            seed=a.seed, device=a.device, progress=True, gui=a.gui, policy=a.policy, workers=a.workers)
-    first = res["rows"][0]
-    if a.figure or a.record:
-        _, labels = select_sequences(a.data, first["class"], 1, a.seed)
-        src, idx = labels[0].split(":")
-        first_ins = ins[0] if ins else None
-        if src == "test":
-            if a.figure:
-                res["figure3"] = figure3(a.run, a.data, a.figure, int(idx), first_ins, mode=a.mode, noise=a.noise,
-                                         seed=a.seed, device=a.device, record=a.record)
-            else:
-                res["record"] = record_episode(a.run, a.data, a.record, episode=int(idx), instruction=first_ins,
-                                               mode=a.mode, noise=a.noise, seed=a.seed, device=a.device)
+    if a.figure:
+        res["figure3"] = figure3(a.run, a.data, a.figure, int(first_label.split(":")[1]), first_ins, mode=a.mode,
+                                 noise=a.noise, seed=a.seed, device=a.device, record=a.record)
+    elif a.record:
+        res["record"] = record_grasp(a.run, a.data, a.record, instruction=first_ins, mode=a.mode, noise=a.noise,
+                                     seed=a.seed, device=a.device)
     if a.json:
         print(json.dumps({"rows": res["rows"], "config": res["config"]}, indent=2))
     else:

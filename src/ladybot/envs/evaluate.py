@@ -13,7 +13,8 @@ from typing import Any
 
 from ladybot.envs.policy import Policy, rollout
 from ladybot.errors import LadybotError
-from ladybot.sim.episode import OUTCOMES, wilson_interval
+from ladybot.sim.rules import OUTCOMES
+from ladybot.stats import wilson_interval
 
 
 def evaluate_policy(

@@ -1,11 +1,9 @@
 """``ladybot/GraspMovingBox-v0``: grasp the moving box an instruction names, as a Gymnasium env.
 
 The physics is :class:`ladybot.sim.scene.Scene` (belt, force-limited drives, suction seal); the
-rules are the closed-loop experiment's (:mod:`ladybot.sim.episode`), so the paper's controller
-run through this environment (:class:`ladybot.envs.policy.ControllerPolicy`) gives the same
-outcome as :func:`ladybot.sim.episode.run_episode` on the same sequence, step for step, as
-long as no target leaves the action bounds (the env clips it there, run_episode does not;
-``info["action_clipped"]`` says when; tested in GT and model mode).
+rules (deadline, hold time, outcomes) are :mod:`ladybot.sim.rules`. This environment is the one closed loop: every grasp
+experiment runs the paper's controller (:class:`ladybot.envs.policy.ControllerPolicy`) or a
+user's policy through it. The spaces and checks live in :mod:`ladybot.envs.spaces`.
 
 Episode. ``reset`` places the boxes at frame 0, the arm at home, and simulates the first
 :data:`WINDOW` = 50 frames with the arm holding home and the suction off (the paper's wait for
@@ -61,50 +59,55 @@ episode's), ``instruction`` (text; default the target class's canonical instruct
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
 from ladybot.data.episodes import TARGET_CLASSES
+from ladybot.envs.progress import GraspProgress
 from ladybot.envs.sequences import Sequence, from_data, generated, parse_target_class
+from ladybot.envs.spaces import (
+    ACTION_MODES,
+    INSTRUCTION_CHARSET,
+    JOINT_HIGH,
+    JOINT_LOW,
+    MAX_INSTRUCTION,
+    N_BOXES,
+    POSITION_BOUND,
+    SPEED_BOUND,
+    TARGET_HIGH,
+    TARGET_LOW,
+    action_space,
+    check_instruction,
+    observation,
+    observation_space,
+    parse_action,
+)
 from ladybot.errors import LadybotError
 from ladybot.language.instructions import load_bags
 from ladybot.sim.controller import ControllerConfig
-from ladybot.sim.episode import DEADLINE_FRAME, HELD_DISTANCE, HOLD_S, WINDOW, classify_outcome
+from ladybot.sim.rules import DEADLINE_FRAME, HELD_DISTANCE, HOLD_S, WINDOW
 from ladybot.sim.scene import Command, Observation, Scene
-from ladybot.sim.world import BOX_HALF_HEIGHT, DT, FPS, WORKSPACE_X, WORKSPACE_Y
+from ladybot.sim.world import BOX_HALF_HEIGHT, DT, FPS
 from ladybot.windows.base import parse_noise
 
-N_BOXES = 3
-"""Boxes in the scene (one linear, one circular, one at rest)."""
-TARGET_LOW = np.array([WORKSPACE_X[0] - 0.15, WORKSPACE_Y[0] - 0.15, -0.05])
-TARGET_HIGH = np.array([WORKSPACE_X[1] + 0.15, WORKSPACE_Y[1] + 0.15, 0.6])
-"""Bounds of the action's cup-tip target [m]."""
-INSTRUCTION_CHARSET = "".join(
-    c for c in map(chr, (*range(0x20, 0x250), *range(0x2010, 0x2070))) if c.isprintable() or c == " "
-)
-"""Characters an instruction may hold: printable Latin (ASCII, accents, Latin-1 and Extended-A/B)
-and general punctuation (curly quotes, dashes), so a typed or pasted sentence is accepted; the
-gymnasium ``Text`` space needs a finite character set."""
-MAX_INSTRUCTION = 256
-"""Longest instruction text (characters)."""
 CAMERA = {"eye": (0.5, -1.0, 0.75), "target": (0.42, 0.0, 0.05), "fov": 45.0}
 """Default render view: Figure 3's, from the side of the belt, the arm on the left."""
-POSITION_BOUND = 5.0
-"""Bound of observed positions [m]: a box leaves the workspace (a scene fault) long before."""
-SPEED_BOUND = 100.0
-"""Bound of observed joint speeds [rad/s] (the motors are capped at pi)."""
-ACTION_MODES = ("cup", "joints")
 CUP_MAX_DISTANCE = HELD_DISTANCE
 """A held box counts as lifted only within this distance of the cup tip [m] (the experiments' rule,
-:data:`ladybot.sim.episode.HELD_DISTANCE`: the seal may sit anywhere on the top face)."""
+:data:`ladybot.sim.rules.HELD_DISTANCE`: the seal may sit anywhere on the top face)."""
 CLASS_NAMES = ("linear", "circular", "rest")
 """Motion class names of a sequence's boxes (a ``sequence`` option may target the box at rest)."""
+RESET_OPTIONS = ("episode", "sequence", "target_class", "instruction", "noise", "noise_seed")
+
+__all__ = [
+    "ACTION_MODES", "CAMERA", "CLASS_NAMES", "CUP_MAX_DISTANCE", "INSTRUCTION_CHARSET", "MAX_INSTRUCTION",
+    "N_BOXES", "POSITION_BOUND", "SPEED_BOUND", "TARGET_HIGH", "TARGET_LOW", "GraspMovingBoxEnv", "episode_noise",
+    "make_grasp_env",
+]
 
 
 class GraspMovingBoxEnv(gym.Env):
@@ -139,8 +142,7 @@ class GraspMovingBoxEnv(gym.Env):
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise LadybotError(f"render_mode must be None or rgb_array, got {render_mode!r}")
-        if action_mode not in ACTION_MODES:
-            raise LadybotError(f"action_mode must be one of {', '.join(ACTION_MODES)}, got {action_mode!r}")
+        self.action_space = action_space(action_mode)
         self.action_mode = action_mode
         self.clip_actions = bool(clip_actions)
         self.gui = bool(gui)
@@ -158,22 +160,7 @@ class GraspMovingBoxEnv(gym.Env):
         self.min_height = BOX_HALF_HEIGHT + 0.5 * self.lift_height
         self.max_frames = DEADLINE_FRAME + 1 + self.lift_frames + self.hold_frames
         self._canonical = load_bags("tabletop").canonical
-        n, w = N_BOXES, WINDOW + 1
-        self.observation_space = spaces.Dict({
-            "poses": spaces.Box(-POSITION_BOUND, POSITION_BOUND, (n, w, 3), np.float64),
-            "cup": spaces.Box(-POSITION_BOUND, POSITION_BOUND, (3,), np.float64),
-            "q": spaces.Box(-2 * np.pi, 2 * np.pi, (6,), np.float64),
-            "dq": spaces.Box(-SPEED_BOUND, SPEED_BOUND, (6,), np.float64),
-            "held": spaces.MultiBinary(n),
-            "touching": spaces.MultiBinary(n),
-            "frame": spaces.Discrete(self.max_frames + 1),
-            "instruction": spaces.Text(MAX_INSTRUCTION, min_length=1, charset=INSTRUCTION_CHARSET),
-        })
-        if action_mode == "cup":
-            command = {"target": spaces.Box(TARGET_LOW, TARGET_HIGH, (3,), np.float64)}
-        else:
-            command = {"q": spaces.Box(-np.pi, np.pi, (6,), np.float64)}
-        self.action_space = spaces.Dict({**command, "suction": spaces.Discrete(2)})
+        self.observation_space = observation_space(self.max_frames)
         self.scene: Scene | None = None
         self.sequence: Sequence | None = None
         self.timing: dict[str, float | None] = {"ik_s": None, "observe_s": 0.0}
@@ -206,83 +193,50 @@ class GraspMovingBoxEnv(gym.Env):
         """New episode (see the module docstring for ``options``); returns (observation, info)."""
         super().reset(seed=seed)
         opts = dict(options or {})
-        unknown = set(opts) - {"episode", "sequence", "target_class", "instruction", "noise", "noise_seed"}
-        if unknown:
-            raise LadybotError(f"unknown reset options: {', '.join(sorted(unknown))}")
-        tc = parse_target_class(opts.get("target_class"))
-        if opts.get("sequence") is not None:
-            if opts.get("episode") is not None or tc is not None:
-                raise LadybotError("options['sequence'] goes without 'episode' and 'target_class'")
-            seq = opts["sequence"]
-            if not isinstance(seq, Sequence):
-                raise LadybotError(f"options['sequence'] must be a ladybot.envs.sequences.Sequence, got {type(seq).__name__}")
-        elif opts.get("episode") is not None:
-            if self.data_dir is None:
-                raise LadybotError("options['episode'] needs the env's data_dir")
-            seq = from_data(self.data_dir, int(opts["episode"]), self.split)
-        else:
-            s = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
-            seq = generated(s, tc, self.data_dir)
-        if seq.positions.shape[0] != N_BOXES or seq.positions.shape[1] <= WINDOW:
-            raise LadybotError(f"sequence {seq.source}: need ({N_BOXES}, T > {WINDOW}, 3) positions, "
-                               f"got {seq.positions.shape}")
+        seq, tc = _sequence_for(opts, seed, self)
         self.sequence = seq
         self.target_class = seq.target_class if tc is None else tc
         self.target_index = seq.target_index(self.target_class)
         if not opts.get("instruction") and self.target_class >= len(TARGET_CLASSES):
             raise LadybotError(f"a {CLASS_NAMES[self.target_class]} target needs options['instruction']")
         text = opts.get("instruction") or self._canonical[TARGET_CLASSES[self.target_class]]
-        self.instruction = _check_instruction(text)
+        self.instruction = check_instruction(text)
         sigma = parse_noise(opts.get("noise"), self.noise_sigma)
         self.episode_noise_sigma = sigma
         rng = self.np_random if opts.get("noise_seed") is None else np.random.default_rng(opts["noise_seed"])
-        pos = seq.positions
-        n, t_len = pos.shape[:2]
-        # one draw for the trajectory's frames (as run_episode), then the frames past its end
-        noise = np.zeros((n, self.max_frames + 1, 3))
-        if sigma > 0:
-            # (pos + draw) - pos, not the draw itself: run_episode's rounding, so that a
-            # policy sees bit for bit the window run_episode's predictor sees
-            draw = (pos + rng.normal(0.0, sigma, size=pos.shape)) - pos
-            noise[:, :t_len] = draw[:, : self.max_frames + 1]
-            if self.max_frames + 1 > t_len:
-                noise[:, t_len:] = rng.normal(0.0, sigma, size=(n, self.max_frames + 1 - t_len, 3))
-        self._noise = noise
-        self.deadline = min(DEADLINE_FRAME, t_len - 1)
+        self._noise = episode_noise(seq.positions, sigma, rng, self.max_frames + 1)
+        self.deadline = min(DEADLINE_FRAME, seq.positions.shape[1] - 1)
         build_s = 0.0
         if self.scene is None:
             tic = time.perf_counter()
-            self.scene = Scene(pos, gui=self.gui)  # the constructor resets to frame 0
+            self.scene = Scene(seq.positions, gui=self.gui)  # the constructor resets to frame 0
             build_s = time.perf_counter() - tic
         else:
-            self.scene.reset(pos)
-        self._history = np.zeros_like(noise)
-        self._grasp_frame: int | None = None
-        self._lift_steps = 0
-        self._held_for = 0
-        self._pending: tuple[str, str, bool] | None = None
+            self.scene.reset(seq.positions)
+        self._history = np.zeros_like(self._noise)
+        self._progress = GraspProgress(self.target_index, self.min_height, self.deadline, self.hold_frames,
+                                       self.lift_frames)
         self._done = False
-        self._knocked: dict[int, str] = {}
-        self._max_speed = 0.0  # largest |joint velocity| after any non-faulting step [rad/s]
+        self._obs = self._wait_at_home()
+        tic = time.perf_counter()
+        obs = self._observation(self._obs)
+        self.timing = {"ik_s": None, "observe_s": time.perf_counter() - tic, "build_s": build_s}
+        return obs, self._info(None, "", {})
+
+    def _wait_at_home(self) -> Observation:
+        """The paper's wait at home for the first full window: :data:`WINDOW` physics steps with
+        the suction off. A fault or a knocked target there settles the outcome, which the first
+        ``step`` reports."""
+        self._pending: tuple[str, str, bool] | None = None
         obs = self.scene.observe()
         self._history[:, 0] = obs.boxes
-        for _ in range(WINDOW):  # the paper's wait at home for the first full window
+        for _ in range(WINDOW):
             obs, terminated, _, info = self.scene.step(Command())
             self._history[:, obs.frame] = obs.boxes
-            self._knocked = info["knocked"]  # the scene's own copy, fresh each step
-            if terminated:
-                self._pending = (*classify_outcome(None, obs.boxes, obs.cup, self.target_index,
-                                                   self.min_height, fault=info["fault"]), False)
+            self._pending = self._progress.waiting(obs, terminated, info)
+            if self._pending is not None:
                 break
-            self._max_speed = max(self._max_speed, max(map(abs, obs.dq.tolist())))  # np.abs().max()'s value
-            if self.target_index in obs.knocked and obs.held is None:
-                self._pending = ("knocked", info["knocked"][self.target_index], False)
-                break
-        self._obs = obs
-        tic = time.perf_counter()
-        observation = self._observation(obs)
-        self.timing = {"ik_s": None, "observe_s": time.perf_counter() - tic, "build_s": build_s}
-        return observation, self._info(None, "", {})
+        return obs
 
     def step(self, action: dict):
         """Apply ``action`` for one physics step; returns (obs, reward, terminated, truncated, info)."""
@@ -293,52 +247,24 @@ class GraspMovingBoxEnv(gym.Env):
             outcome, reason, trunc = self._pending
             return self._finish(self._obs, outcome, reason, trunc, {})
         if self.action_mode == "cup":
-            target, suction, clipped = _parse_action(action, "target", TARGET_LOW, TARGET_HIGH, self.clip_actions)
+            target, suction, clipped = parse_action(action, "target", TARGET_LOW, TARGET_HIGH, self.clip_actions)
         else:
-            q, suction, clipped = _parse_action(action, "q", np.full(6, -np.pi), np.full(6, np.pi))
+            q, suction, clipped = parse_action(action, "q", JOINT_LOW, JOINT_HIGH)
             self.scene.arm.command_joints(q)  # the joint goal; target None below keeps it
             target = None
         obs, terminated, _, info = self.scene.step(Command(target, suction))
         if obs.frame < self._history.shape[1]:
             self._history[:, obs.frame] = obs.boxes
         self._obs = obs
-        self._knocked = info["knocked"]  # the scene's own copy, fresh each step
         timing["ik_s"] = info["ik_s"]
         extra = {"action_clipped": clipped, "seal_broke": info["seal_broke"], "fault": info["fault"]}
-        if terminated:
-            return self._finish(obs, *self._classify(obs, fault=info["fault"]), False, extra)
-        self._max_speed = max(self._max_speed, max(map(abs, obs.dq.tolist())))  # np.abs().max()'s value
-        if self._grasp_frame is None:
-            if self.target_index in obs.knocked and obs.held is None:
-                return self._finish(obs, "knocked", info["knocked"][self.target_index], False, extra)
-            if obs.held is not None:
-                self._grasp_frame = obs.frame - 1
-            elif obs.frame > self.deadline:
-                return self._finish(obs, *self._classify(obs, fault=f"no box grasped by frame {self.deadline}"),
-                                    True, extra)
-        else:
-            self._lift_steps += 1
-            if obs.held is None:
-                why = info["seal_broke"] or ("the seal broke" if suction else "the suction was switched off")
-                return self._finish(obs, *self._classify(obs, fault=why, lifted=True), False, extra)
-            p = obs.boxes[obs.held]
-            d = p - obs.cup
-            up = p[2] >= self.min_height and math.sqrt(float(d.dot(d))) <= CUP_MAX_DISTANCE  # np.linalg.norm's value
-            self._held_for = self._held_for + 1 if up else 0
-            if self._held_for >= self.hold_frames:
-                return self._finish(obs, *self._classify(obs, lifted=True), False, extra)
-            if self._lift_steps >= self.lift_frames + self.hold_frames:
-                return self._finish(obs, *self._classify(obs, lifted=True), True, extra)
+        end = self._progress.stepped(obs, terminated, info, suction)
+        if end is not None:
+            return self._finish(obs, *end, extra)
         tic = time.perf_counter()
         observation = self._observation(obs)
         timing["observe_s"] = time.perf_counter() - tic
         return observation, 0.0, False, False, self._info(None, "", extra)
-
-    def _classify(self, obs: Observation, fault: str | None = None, lifted: bool = False) -> tuple[str, str]:
-        return classify_outcome(
-            obs.held, obs.boxes, obs.cup, self.target_index, self.min_height, fault=fault,
-            max_cup_distance=CUP_MAX_DISTANCE, held_s=self._held_for * DT if lifted else None,
-        )
 
     def _finish(self, obs: Observation, outcome: str, reason: str, truncated: bool, extra: dict):
         self._done = True
@@ -346,31 +272,15 @@ class GraspMovingBoxEnv(gym.Env):
         return self._observation(obs), reward, not truncated, truncated, self._info(outcome, reason, extra)
 
     def _observation(self, obs: Observation) -> dict:
-        k = obs.frame
-        if k >= WINDOW:
-            poses = self._history[:, k - WINDOW : k + 1] + self._noise[:, k - WINDOW : k + 1]
-        else:  # only after a fault in the warm-up: frame 0 repeated before the start
-            idx = np.clip(np.arange(k - WINDOW, k + 1), 0, None)
-            poses = self._history[:, idx] + self._noise[:, idx]
-        held = np.zeros(N_BOXES, np.int8)
-        if obs.held is not None:
-            held[obs.held] = 1
-        touching = np.zeros(N_BOXES, np.int8)
-        for i in obs.touching:
-            touching[i] = 1
-        return {
-            "poses": poses, "cup": np.asarray(obs.cup, np.float64), "q": np.asarray(obs.q, np.float64),
-            "dq": np.asarray(obs.dq, np.float64), "held": held, "touching": touching,
-            "frame": int(min(k, self.max_frames)), "instruction": self.instruction,
-        }
+        return observation(obs, self._history, self._noise, self.instruction, self.max_frames)
 
     def _info(self, outcome: str | None, reason: str, extra: dict) -> dict:
-        seq = self.sequence
+        seq, progress = self.sequence, self._progress
         return {
             "outcome": outcome, "reason": reason, "instruction": self.instruction,
             "target_index": self.target_index, "target_class": CLASS_NAMES[self.target_class],
             "sequence": seq.source, "episode_seed": seq.episode_seed, "noise_sigma_m": self.episode_noise_sigma,
-            "grasp_frame": self._grasp_frame, "knocked": dict(self._knocked), "max_joint_speed": self._max_speed,
+            "grasp_frame": progress.grasp_frame, "knocked": dict(progress.knocked), "max_joint_speed": progress.max_speed,
             **extra,
         }
 
@@ -391,26 +301,60 @@ class GraspMovingBoxEnv(gym.Env):
         self._done = True
 
 
-def _check_instruction(text: Any) -> str:
-    if not isinstance(text, str):
-        raise LadybotError(f"instruction must be text, got {type(text).__name__}")
-    text = " ".join(text.split())
-    if not text or len(text) > MAX_INSTRUCTION or any(c not in INSTRUCTION_CHARSET for c in text):
-        raise LadybotError(f"instruction must be 1..{MAX_INSTRUCTION} printable Latin characters or punctuation, got {text!r}")
-    return text
+def _sequence_for(opts: dict, seed: int | None, env: GraspMovingBoxEnv) -> tuple[Sequence, int | None]:
+    """The episode's sequence from the reset options (``sequence``, ``episode`` of the env's data,
+    or generated from the seed) and the ``target_class`` option (None: the sequence's own)."""
+    unknown = set(opts) - set(RESET_OPTIONS)
+    if unknown:
+        raise LadybotError(f"unknown reset options: {', '.join(sorted(unknown))}")
+    tc = parse_target_class(opts.get("target_class"))
+    if opts.get("sequence") is not None:
+        if opts.get("episode") is not None or tc is not None:
+            raise LadybotError("options['sequence'] goes without 'episode' and 'target_class'")
+        seq = opts["sequence"]
+        if not isinstance(seq, Sequence):
+            raise LadybotError(f"options['sequence'] must be a ladybot.envs.sequences.Sequence, got {type(seq).__name__}")
+    elif opts.get("episode") is not None:
+        if env.data_dir is None:
+            raise LadybotError("options['episode'] needs the env's data_dir")
+        seq = from_data(env.data_dir, int(opts["episode"]), env.split)
+    else:
+        s = int(seed) if seed is not None else int(env.np_random.integers(0, 2**31 - 1))
+        seq = generated(s, tc, env.data_dir)
+    if seq.positions.shape[0] != N_BOXES or seq.positions.shape[1] <= WINDOW:
+        raise LadybotError(f"sequence {seq.source}: need ({N_BOXES}, T > {WINDOW}, 3) positions, "
+                           f"got {seq.positions.shape}")
+    return seq, tc
 
 
-def _parse_action(action: Any, key: str, low: np.ndarray, high: np.ndarray,
-                  clip: bool = True) -> tuple[np.ndarray, bool, bool]:
-    """(action[key] clipped to [low, high] (unless not ``clip``), suction, whether it was outside)."""
-    try:
-        value = np.asarray(action[key], dtype=np.float64).reshape(len(low))
-        s = action["suction"]
-        suction = bool(s) if type(s) is int else bool(int(np.asarray(s).reshape(())))
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
-        raise LadybotError(f"action must be a dict with {key!r} ({len(low)},) and 'suction' 0/1 ({exc})") from None
-    if all(lo <= x <= hi for lo, x, hi in zip(low.tolist(), value.tolist(), high.tolist())):  # NaN fails it
-        return value, suction, False  # the usual case: a Python check is cheaper than numpy's for 3 to 6 numbers
-    if not np.isfinite(value).all():
-        raise LadybotError(f"action {key} must be finite, got {value}")
-    return (np.clip(value, low, high) if clip else value), suction, True
+def episode_noise(positions: np.ndarray, sigma: float, rng: np.random.Generator, frames: int) -> np.ndarray:
+    """(N, ``frames``, 3) observation noise of one episode: one N(0, sigma) draw per box, axis and
+    frame of the trajectory (N, T, 3), then one for the frames past its end. The trajectory's part is
+    ``(positions + draw) - positions``, not the draw itself: the windows are rounded as
+    ``positions + noise`` were when the whole observed trajectory was drawn at once (the rounding the
+    recorded figures were made with)."""
+    n, t_len = positions.shape[:2]
+    noise = np.zeros((n, frames, 3))
+    if sigma > 0:
+        draw = (positions + rng.normal(0.0, sigma, size=positions.shape)) - positions
+        noise[:, :t_len] = draw[:, :frames]
+        if frames > t_len:
+            noise[:, t_len:] = rng.normal(0.0, sigma, size=(n, frames - t_len, 3))
+    return noise
+
+
+def make_grasp_env(config: ControllerConfig | None = None, gui: bool = False, **options: Any) -> GraspMovingBoxEnv:
+    """The experiments' environment: ``gymnasium.make("ladybot/GraspMovingBox-v0")`` with the
+    controller's lift, and the controller's targets passed to the IK unclipped (the paper's loop
+    bounds none; ``info["action_clipped"]`` still says when one was outside the action space);
+    ``options``: more constructor arguments (``render_mode``, ``render_size``).
+    Unwrapped: ``make``'s checker and order wrappers cost ~3 us a step and check nothing the env
+    does not (it refuses a step before a reset itself)."""
+    from ladybot.envs import ENV_ID
+
+    config = config or ControllerConfig()
+    if config.dt != DT or config.box_half_height != BOX_HALF_HEIGHT:
+        raise LadybotError(f"the controller's dt ({config.dt}) and box half height ({config.box_half_height}) must be "
+                           f"the scene's ({DT}, {BOX_HALF_HEIGHT})")
+    return gym.make(ENV_ID, lift_height=config.lift_height, lift_frames=config.lift_frames, clip_actions=False,
+                    gui=gui, **options).unwrapped

@@ -1,8 +1,7 @@
 """The paper's controller with any closed-loop predictor as a Gymnasium policy (obs -> action).
 
-:class:`ControllerPolicy` does per observation what :func:`ladybot.sim.episode.run_episode`
-does per control step: ask the predictor for box scores and the chosen box's position at the
-eq. 6 look-ahead (at the first step, a pass at the longest look-ahead picks the box), take the
+At each control step :class:`ControllerPolicy` asks the predictor for box scores and the chosen
+box's position at the eq. 6 look-ahead (at the first step, a pass at the longest look-ahead picks the box), take the
 eq. 7 step towards the approach aim (``ladybot.sim.controller.grasp_command``), suction on while
 the cup touches a box; once the observation says a box is held, lift straight up with suction
 on. Call ``reset()`` after every ``env.reset()``.
@@ -20,24 +19,38 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from ladybot.errors import LadybotError
-from ladybot.sim.controller import ControllerConfig, Phase, grasp_command, lookahead_time, smooth_aim
-from ladybot.sim.episode import FrameAware, GroundTruthPredictor, Predictor
+from ladybot.predictors.base import ClosedLoopPredictor as Predictor
+from ladybot.sim.controller import (
+    ControllerConfig,
+    Phase,
+    grasp_command,
+    lookahead_frames,
+    lookahead_time,
+    smooth_aim,
+)
 
 Policy = Callable[[dict], dict]
 """A Gymnasium policy for ``ladybot/GraspMovingBox-v0``: observation dict -> action dict."""
+
+
+@runtime_checkable
+class FrameAware(Protocol):
+    """Optional: a predictor that wants the current frame index before each ``predict``."""
+
+    def set_frame(self, frame: int) -> None: ...
 
 
 class ControllerPolicy:
     """The eq. 6/7 controller driven by ``predictor`` (or a factory per instruction text).
 
     config: controller parameters (its lift must be the env's: same ``lift_height``).
-    After each call, ``scores`` (N,) and ``predicted`` (3,) hold the step's prediction (None
-    while lifting), for figures and videos.
+    After each call, ``scores`` (N,), ``predicted`` (3,) and ``lookahead_s`` hold the step's
+    prediction and its look-ahead [s] (None while lifting), for figures, videos and benchmarks.
     """
 
     def __init__(self, predictor: Predictor | Callable[[str], Predictor], config: ControllerConfig | None = None) -> None:
@@ -62,6 +75,7 @@ class ControllerPolicy:
         self.lift_from: np.ndarray | None = None
         self.scores: np.ndarray | None = None
         self.predicted: np.ndarray | None = None
+        self.lookahead_s: float | None = None
         self.home: np.ndarray | None = None  # the cup at the episode's first step
         self._reset_pending = True
 
@@ -81,13 +95,13 @@ class ControllerPolicy:
             # straight up from where the seal formed: the same target at every lift step
             self._lift_target = grasp_command(Phase.LIFT, p_ee, self.lift_from, 1.0, True, self.lift_from, cfg).position
         if self.phase is Phase.LIFT:
-            self.scores = self.predicted = None
+            self.scores = self.predicted = self.lookahead_s = None
             return {"target": self._lift_target.copy(), "suction": 1}
         if self.home is None:
             self.home = p_ee.copy()
         pred = self._predictor_for(str(obs["instruction"]))
         if getattr(pred, "refused", False):  # a refused instruction (grounded run): stay at home, no suction
-            self.predictor, self.scores, self.predicted = pred, None, None
+            self.predictor, self.scores, self.predicted, self.lookahead_s = pred, None, None, None
             return {"target": self.home.copy(), "suction": 0}
         if self._reset_pending:
             if hasattr(pred, "reset"):
@@ -111,35 +125,43 @@ class ControllerPolicy:
         self.aim = smooth_aim(self.aim, future, cfg.aim_smoothing)
         cmd = grasp_command(Phase.APPROACH, p_ee, self.aim, t_l, False, None, cfg, self.prev_command)
         self.prev_command = cmd.position
-        self.scores, self.predicted = scores, future
+        self.scores, self.predicted, self.lookahead_s = scores, future, t_l
         return {"target": cmd.position, "suction": int(any_set(obs["touching"]))}
 
 
 class EnvGroundTruth:
-    """The paper's "GT poses" predictor read from an env: the true target and its true future.
+    """The paper's "GT poses" predictor read from an env: the true target, its true future.
 
     env: the environment (wrapped or not); each ``reset()`` (the policy calls it at the first
-    step of an episode) reads the current episode's trajectories and target.
+    step of an episode) reads the current episode's trajectories (N, T, 3) and target box.
+    Frames past the end of the trajectory read its last position (the boxes stop there).
     """
 
     def __init__(self, env: Any) -> None:
         self.env = env.unwrapped
-        self._gt: GroundTruthPredictor | None = None
+        self.positions: np.ndarray | None = None
+        self.target_index = 0
+        self.frame = 0
 
     def reset(self) -> None:
-        self._gt = GroundTruthPredictor(self.env.positions, self.env.target_index)
-        self.set_frame, self.predict = self._gt.set_frame, self._gt.predict  # no indirection per step
+        """Read the current episode's trajectories and target from the env."""
+        self.positions = np.asarray(self.env.positions, dtype=float)
+        self.target_index = int(self.env.target_index)
+        self.frame = 0
 
     def set_frame(self, frame: int) -> None:
-        self._require().set_frame(frame)
+        """Current frame k."""
+        self.frame = int(frame)
 
     def predict(self, observed: np.ndarray, lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
-        return self._require().predict(observed, lookahead_s)
-
-    def _require(self) -> GroundTruthPredictor:
-        if self._gt is None:
+        """One-hot scores (N,) on the target and its true position (3,) at k + look-ahead."""
+        if self.positions is None:
             raise LadybotError("EnvGroundTruth: reset() after env.reset() first")
-        return self._gt
+        n, t = self.positions.shape[:2]
+        scores = np.zeros(n)
+        scores[self.target_index] = 1.0
+        k = min(self.frame + lookahead_frames(lookahead_s), t - 1)
+        return scores, self.positions[self.target_index, k].copy()
 
 
 def ground_truth_policy(env: Any, config: ControllerConfig | None = None) -> ControllerPolicy:
@@ -164,8 +186,7 @@ def rollout(
     ``sim_frames`` (frames simulated since the reset), ``wall_s`` (the whole episode, reset
     included, building the physics scene at an env's first reset not [s]) and ``latency_s``
     (S,): per control step before the grasp (each step whose observation holds no box), the env
-    building that observation + the policy + the step's IK [s] -- what
-    :func:`ladybot.sim.episode.run_episode` times as a step's latency.
+    building that observation + the policy + the step's IK [s].
     ``policy.reset()`` is called after ``env.reset`` when it exists; ``on_step(env, obs, info)``
     after the reset and after every step."""
     tic0 = time.perf_counter()

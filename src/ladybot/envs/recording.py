@@ -1,5 +1,6 @@
 """Videos of episodes through the environment: MP4 (H.264 by ``imageio-ffmpeg``'s bundled
-ffmpeg binary, no system ffmpeg needed) or GIF (:func:`ladybot.experiments.grasp.record_gif`).
+ffmpeg binary, no system ffmpeg needed) or GIF. :func:`record_episode` records one episode of
+any policy; ``ladybot grasp --record`` uses it through :func:`ladybot.experiments.grasp.record_grasp`.
 
 An episode lasts 1.67 s of simulated time at most before the lift (frame 399 at 240 Hz), so
 videos are slow motion: video frame j shows the simulation at time ``j / (fps * slowdown)``.
@@ -12,6 +13,7 @@ reported, not hidden (``frames_simulated`` vs ``frames_expected``).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -20,6 +22,7 @@ import numpy as np
 
 from ladybot.envs.policy import Policy, rollout
 from ladybot.errors import LadybotError
+from ladybot.io import atomic_write
 from ladybot.sim.world import BOX_HALF_HEIGHT, FPS
 
 VIDEO_FORMATS = (".mp4", ".gif")
@@ -27,21 +30,44 @@ MARKER_RADIUS = 0.012
 """Predicted-position markers [m], drawn on the predicted box's top face (as Figure 3)."""
 
 
+def check_video_path(out: str | Path) -> Path:
+    """``out`` as a path, refused (before any work) unless it ends in ``.mp4`` or ``.gif``, is not
+    a folder, and its nearest existing parent is a writable folder (missing ones are made)."""
+    out = Path(out)
+    if out.suffix.lower() not in VIDEO_FORMATS:
+        raise LadybotError(f"{out}: video format must be one of {', '.join(VIDEO_FORMATS)}")
+    if out.is_dir():
+        raise LadybotError(f"{out} is a folder: name a video file")
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise LadybotError(f"{out}: cannot write a video under {parent} (not a writable folder)")
+    return out
+
+
+def write_gif(frames: Sequence[np.ndarray], out: str | Path, fps: float = 20.0) -> str:
+    """Write (H, W, 3) uint8 frames as an animated GIF, looping; returns the path."""
+    import imageio.v2 as imageio
+
+    if not frames:
+        raise LadybotError("no frames to record")
+    out = Path(out)
+    atomic_write(out, lambda p: imageio.mimsave(p, list(frames), format="GIF", duration=1.0 / fps, loop=0))
+    return str(out)
+
+
 def write_video(frames: Sequence[np.ndarray], out: str | Path, fps: float = 24.0) -> str:
     """Write (H, W, 3) uint8 frames to ``out``: ``.mp4`` (H.264, yuv420p; H and W must be even)
     or ``.gif``. Returns the path."""
-    out = Path(out)
+    out = check_video_path(out)
     suffix = out.suffix.lower()
-    if suffix not in VIDEO_FORMATS:
-        raise LadybotError(f"{out}: video format must be one of {', '.join(VIDEO_FORMATS)}")
     if not frames:
         raise LadybotError("no frames to record")
     if not (np.isfinite(fps) and fps > 0):
         raise LadybotError(f"fps must be positive, got {fps}")
     if suffix == ".gif":
-        from ladybot.experiments.grasp import record_gif
-
-        return record_gif(frames, out, fps=fps)
+        return write_gif(frames, out, fps=fps)
     h, w = np.asarray(frames[0]).shape[:2]
     if h % 2 or w % 2:
         raise LadybotError(f"MP4 (yuv420p) needs an even frame size, got {w}x{h}")
@@ -73,6 +99,7 @@ def record_episode(
     white sphere. Returns path, video frames, fps, duration [s], slowdown, frames simulated,
     outcome and reason.
     """
+    check_video_path(out)
     base = env.unwrapped
     if base.render_mode != "rgb_array":
         raise LadybotError("recording needs the env made with render_mode='rgb_array'")

@@ -1,19 +1,21 @@
 """Grasp experiments: LaDyNet in the closed loop, Tables 3 and 5, Figure 3.
 
 Every sequence is rolled out through the Gymnasium environment ``ladybot/GraspMovingBox-v0``
-(:mod:`ladybot.envs`; :func:`make_grasp_env`) by :func:`ladybot.envs.policy.rollout`, with a
-policy: the paper's eq. 6/7 controller (:class:`ladybot.envs.policy.ControllerPolicy`) driven by
-LaDyNet (:mod:`ladybot.predictors.ladynet`), a filter, the ground truth, or a user's own policy
-(``mode="policy"``). The bare loop :func:`ladybot.sim.episode.run_episode` is the env's
-reference (the same episode step for step, tested). This module runs the paper's experiments:
+(:mod:`ladybot.envs`; :func:`ladybot.envs.grasp_env.make_grasp_env`), the one closed loop, by
+:func:`ladybot.envs.policy.rollout`, with a policy: the paper's eq. 6/7 controller
+(:class:`ladybot.envs.policy.ControllerPolicy`) driven by LaDyNet
+(:mod:`ladybot.predictors.ladynet`), a filter, the ground truth, or a user's own policy
+(``mode="policy"``). This module runs the paper's experiments:
 
 - :func:`grasp_experiment`: one mode (``model``, ``gt`` or ``policy``), one noise level, a list of
   instructions; ``sequences`` unseen sequences per instruction, rows with success, wrong-pick
   and fail-pick rates and the Wilson 95 % interval of the success rate.
 - :func:`grasp_suite`: the paper's columns for one model (GT poses, LB at noise none/low/high,
-  LB + NI 1..4); :func:`grasp_tables` renders Tables 3 and 5 beside the paper's figures.
-- :func:`figure3` and :func:`record_episode`: one sequence drawn at several steps with the
-  predicted future positions as markers plus a heat map of the selection confidence; a GIF.
+  LB + NI 1..4); :func:`ladybot.report.grasp.grasp_tables` renders Tables 3 and 5 beside the
+  paper's figures.
+- :func:`figure3`: one test-split sequence drawn at several steps with the predicted future
+  positions as markers plus a heat map of the selection confidence (and optionally its video);
+  :func:`record_grasp`: a video of the first sequence an experiment rolls out.
 
 Sequences (unseen only). Each row uses the test split's episodes whose target class is the row's
 class, in file order (12 per class in the default 120-episode data set). When more sequences are
@@ -30,28 +32,36 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from ladybot import __version__
-from ladybot.data.episodes import TARGET_CLASSES, Episodes, TabletopDataConfig, generate_episodes, load_split
+from ladybot.data.episodes import (
+    TARGET_CLASSES,
+    Episodes,
+    TabletopDataConfig,
+    generate_episodes,
+    load_split,
+    read_meta,
+)
+from ladybot.envs.grasp_env import make_grasp_env
 from ladybot.envs.policy import ControllerPolicy, Policy, ground_truth_policy, rollout
+from ladybot.envs.recording import check_video_path, record_episode, write_video
 from ladybot.envs.sequences import Sequence as EnvSequence
 from ladybot.errors import LadybotError
 from ladybot.experiments.parallel import Job, Recipe, RolloutPool
-from ladybot.io import atomic_write, write_figure
+from ladybot.io import write_figure
 from ladybot.language.grounding import CLASSES, NONE
 from ladybot.language.instructions import Instruction, load_bags
 from ladybot.predictors.ladynet import N_BOXES, LaDyNetPredictor, check_run
 from ladybot.predictors.network import LoadedRun, open_run
-from ladybot.report.paper import GRASP_COLUMNS, TABLE3, TABLE5
 from ladybot.sim.controller import ControllerConfig
-from ladybot.sim.episode import DEADLINE_FRAME, OUTCOMES, wilson_interval
-from ladybot.sim.world import BOX_HALF_HEIGHT, DT, FPS
-from ladybot.tasks.tabletop import TabletopTask
+from ladybot.sim.rules import DEADLINE_FRAME, OUTCOMES
+from ladybot.sim.world import DT, FPS
+from ladybot.stats import wilson_interval
 from ladybot.windows.base import NOISE_LEVELS, parse_noise
 
 FRESH_SEED_BASE = 1_000_003
@@ -139,29 +149,30 @@ def default_instructions() -> list[Instruction]:
     return [Instruction(c, bags.canonical[c], "canonical") for c in TARGET_CLASSES]
 
 
+def _checked_run(run_dir: str | Path, device: str) -> LoadedRun:
+    """The table-top run in ``run_dir`` on ``device``, checked to fit the grasp scene."""
+    lr = open_run(run_dir, "tabletop", device)
+    check_run(lr)
+    return lr
+
+
 def _check_data(lr: LoadedRun | None, data_dir: str | Path) -> dict:
-    task = TabletopTask()
-    data = task.load(data_dir)
-    if lr is not None:
-        task.check_hash(data, lr.config["task"]["data_hash"], data_dir)
-    return data.meta
+    """The data folder's meta, refused unless table-top data at the scene's frame rate and (with a
+    run) the very data the run was trained on (its test split is then unseen)."""
+    meta = read_meta(data_dir)
+    if abs(meta["fps"] - FPS) > 1e-9:
+        raise LadybotError(f"{data_dir}: data at {meta['fps']} fps, the grasp scene runs at {FPS}")
+    expected = None if lr is None else lr.config["task"]["data_hash"]
+    if expected is not None and meta["hash"] != expected:
+        raise LadybotError(f"{data_dir}: data content hash {meta['hash'][:12]} differs from the data the run was "
+                           f"trained on ({expected[:12]}); its test split may hold the run's training episodes")
+    return meta
 
 
-def make_grasp_env(config: ControllerConfig, gui: bool = False):
-    """The experiments' environment: ``gymnasium.make("ladybot/GraspMovingBox-v0")`` with the
-    controller's lift, and the controller's targets passed to the IK unclipped (the paper's loop
-    bounds none; ``info["action_clipped"]`` still says when one was outside the action space).
-    Unwrapped: ``make``'s checker and order wrappers cost ~3 us a step and check nothing the env
-    does not (it refuses a step before a reset itself)."""
-    import gymnasium as gym
-
-    from ladybot.envs import ENV_ID
-
-    if config.dt != DT or config.box_half_height != BOX_HALF_HEIGHT:
-        raise LadybotError(f"the controller's dt ({config.dt}) and box half height ({config.box_half_height}) must be "
-                           f"the scene's ({DT}, {BOX_HALF_HEIGHT})")
-    return gym.make(ENV_ID, lift_height=config.lift_height, lift_frames=config.lift_frames, clip_actions=False,
-                    gui=gui).unwrapped
+def target_class_of(cls: str) -> int:
+    """The motion class a row of class ``cls`` targets: its own, or for rest and none the box at rest
+    (a none row's sequences count any pick as wrong)."""
+    return TARGET_CLASSES.index(cls) if cls in TARGET_CLASSES else REST_CLASS
 
 
 def sequence_of(eps: Episodes, j: int, target_class: int, label: str) -> EnvSequence:
@@ -169,112 +180,147 @@ def sequence_of(eps: Episodes, j: int, target_class: int, label: str) -> EnvSequ
     return EnvSequence(eps.positions[j], eps.classes[j].astype(int), int(target_class), label, int(eps.episode_seed[j]))
 
 
-def _run_rows(
-    lr: LoadedRun | None,
-    data_dir: str | Path,
-    mode: str,
-    noise: str | float | None,
-    instructions: Sequence[Instruction],
-    sequences: int,
-    seed: int,
-    config: ControllerConfig,
-    env: object | None,
-    progress: bool,
-    gui: bool = False,
-    make_predictor: Callable[[LoadedRun, Instruction, float], object] | None = None,
-    policy_factory: Callable[[object], Policy] | None = None,
-    pool: RolloutPool | None = None,
-) -> tuple[list[dict], list[dict], object | None, list[np.ndarray]]:
-    """Rows and per-episode records of one (mode, noise) over ``instructions``, every sequence
-    rolled out through the environment ``env`` (made on the first episode if None) and a policy:
-    the paper's controller with LaDyNet (``model``; ``make_predictor(run, instruction, sigma)``
-    another predictor), with the ground truth (``gt``), or ``policy_factory(env)`` (``policy``).
-    With ``pool`` (model or gt mode, LaDyNet) the sequences are rolled out by its workers
-    instead, with the same records. Returns (rows, episodes, env, per-episode control-step
-    latencies)."""
-    if pool is not None and (mode not in ("model", "gt") or make_predictor is not None or gui):
-        raise LadybotError("parallel workers run the model and gt modes with LaDyNet, headless")
-    label, sigma = _noise_label(noise)
-    seqs = {c: select_sequences(data_dir, c, sequences, seed) for c in dict.fromkeys(i.cls for i in instructions)}
-    if mode == "gt" and any(i.cls == NONE for i in instructions):
+@dataclass(frozen=True)
+class RowSettings:
+    """How one (mode, noise) block of rows runs.
+
+    mode: ``model`` (the paper's controller with LaDyNet, or ``make_predictor(run, instruction,
+    sigma)``'s predictor), ``gt`` (with the ground truth) or ``policy`` (``policy_factory(env)``);
+    noise: none/low/high or sigma [m]; sequences per instruction; seed of the sequences and their
+    noise draws; config: the controller; progress: a progress bar; gui: the PyBullet GUI, paced
+    at real time."""
+
+    mode: str
+    noise: str | float | None
+    sequences: int
+    seed: int
+    config: ControllerConfig
+    progress: bool = False
+    gui: bool = False
+    make_predictor: Callable[[LoadedRun, Instruction, float], object] | None = None
+    policy_factory: Callable[[object], Policy] | None = None
+
+
+@dataclass
+class _Block:
+    """One instruction's sequences: its predictor (model mode; it decides a refusal once), the
+    sequences' labels and, per sequence, its record and the env's reset options (None: refused)."""
+
+    instruction: Instruction
+    predictor: object | None
+    labels: list[str]
+    items: list[tuple[dict, dict | None]]
+
+
+def _plan(lr: LoadedRun | None, data_dir: str | Path, instructions: Sequence[Instruction], s: RowSettings,
+          label: str, sigma: float) -> list[_Block]:
+    """Per instruction, the sequences to roll out (see the module docstring) and how."""
+    seqs = {c: select_sequences(data_dir, c, s.sequences, s.seed) for c in dict.fromkeys(i.cls for i in instructions)}
+    if s.mode == "gt" and any(i.cls == NONE for i in instructions):
         raise LadybotError("gt mode needs a box to grasp; an instruction of class none names none")
-    make = make_predictor or (lambda run, i, _sigma: LaDyNetPredictor(run, i))
-    # the plan: per instruction its predictor (model mode: it decides a refusal once) and the
-    # record and reset options of each sequence
+    make = s.make_predictor or (lambda run, i, _sigma: LaDyNetPredictor(run, i))
     plan = []
     for ins in instructions:
         eps, labels = seqs[ins.cls]
-        ci = TARGET_CLASSES.index(ins.cls) if ins.cls in TARGET_CLASSES else REST_CLASS
+        ci = target_class_of(ins.cls)
         targets = eps.box_of_class(ci)  # none: the box at rest stands in (any pick is wrong)
-        predictor_model = make(lr, ins, sigma) if mode == "model" else None
-        refused = predictor_model is not None and predictor_model.refused
+        predictor = make(lr, ins, sigma) if s.mode == "model" else None
+        refused = predictor is not None and predictor.refused
         items = []
         for j in range(len(eps)):
-            record = {"class": ins.cls, "mode": mode, "noise": label, "instruction_id": ins.id,
+            record = {"class": ins.cls, "mode": s.mode, "noise": label, "instruction_id": ins.id,
                       "episode": labels[j], "episode_seed": int(eps.episode_seed[j]), "target_index": int(targets[j])}
             options = None if refused else {"sequence": sequence_of(eps, j, ci, labels[j]), "instruction": ins.text,
-                                            "noise": sigma, "noise_seed": [seed, j]}
+                                            "noise": sigma, "noise_seed": [s.seed, j]}
             items.append((record, options))
-        plan.append((ins, predictor_model, labels, items))
-    total = sum(len(items) for *_, items in plan)
-    bar = tqdm(total=total, desc=f"grasp {mode} {label}", disable=not progress, leave=False)
-    pace = (lambda *_: time.sleep(config.dt)) if gui else None
+        plan.append(_Block(ins, predictor, labels, items))
+    return plan
+
+
+def _policy_for(block: _Block, s: RowSettings, env: object) -> Policy:
+    """The policy that drives ``block``'s sequences in ``env``."""
+    if s.mode == "model":
+        return ControllerPolicy(block.predictor, s.config)
+    if s.mode == "gt":
+        return ground_truth_policy(env, s.config)
+    return s.policy_factory(env)
+
+
+def _episode_record(record: dict, r: dict, cls: str) -> dict:
+    """One sequence's record from its rollout ``r`` (an instruction of class none that grasps a box is a wrong pick)."""
+    outcome, reason = r["outcome"], r["reason"]
+    if cls == NONE and outcome == "success":  # it grasped a box for words that name none
+        outcome, reason = "wrong_pick", f"held box {r['held']} for an instruction that names no box"
+    lat = r["latency_s"]
+    return {
+        **record, "outcome": outcome, "reason": reason, "held": r["held"], "grasp_frame": r["grasp_frame"],
+        "max_joint_speed": r["max_joint_speed"],
+        "step_latency_median_s": float(np.median(lat)) if lat.size else None,
+        "sim_frames": r["sim_frames"], "wall_s": r["wall_s"],  # the env's reset included
+    }
+
+
+def _row(block: _Block, counts: dict[str, int], s: RowSettings, label: str, sigma: float) -> dict:
+    """The row of one instruction: outcome rates, counts and the Wilson interval of the success rate."""
+    ins, n = block.instruction, len(block.items)
+    good = counts["refused"] if ins.cls == NONE else counts["success"]  # none: success = refused
+    lo, hi = wilson_interval(good, n)
+    return {
+        "class": ins.cls, "mode": s.mode, "noise": label, "noise_sigma_m": sigma,
+        "instruction_id": ins.id, "instruction": ins.text, "sequences": n,
+        "success": good / n, "success_ci": [lo, hi],
+        "wrong_pick": counts["wrong_pick"] / n, "fail_pick": counts["fail_pick"] / n,
+        "knocked": counts["knocked"] / n, "refused": counts["refused"] / n,
+        "counts": counts,
+        "test_sequences": sum(lb.startswith("test:") for lb in block.labels),
+        "fresh_episode_seeds": [record["episode_seed"] for record, _ in block.items
+                                if record["episode"].startswith("fresh:")],
+    }
+
+
+def _run_rows(
+    lr: LoadedRun | None, data_dir: str | Path, instructions: Sequence[Instruction], s: RowSettings,
+    env: object | None = None, pool: RolloutPool | None = None,
+) -> tuple[list[dict], list[dict], object | None, list[np.ndarray]]:
+    """Rows and per-episode records of one (mode, noise) over ``instructions`` (see
+    :class:`RowSettings`), every sequence rolled out through the environment ``env`` (made on the
+    first episode if None) and a policy. With ``pool`` (model or gt mode, LaDyNet) the sequences
+    are rolled out by its workers instead, with the same records. Returns (rows, episodes, env,
+    per-episode control-step latencies)."""
+    if pool is not None and (s.mode not in ("model", "gt") or s.make_predictor is not None or s.gui):
+        raise LadybotError("parallel workers run the model and gt modes with LaDyNet, headless")
+    label, sigma = _noise_label(s.noise)
+    plan = _plan(lr, data_dir, instructions, s, label, sigma)
+    bar = tqdm(total=sum(len(b.items) for b in plan), desc=f"grasp {s.mode} {label}", disable=not s.progress,
+               leave=False)
+    pace = (lambda *_: time.sleep(s.config.dt)) if s.gui else None
     rows, episodes, latencies = [], [], []
     try:
         if pool is not None:
-            jobs = [Job(mode, ins, options) for ins, _, _, items in plan for _, options in items if options is not None]
+            jobs = [Job(s.mode, b.instruction, options) for b in plan for _, options in b.items if options is not None]
             done = iter(pool.map(jobs))
-        for ins, predictor_model, labels, items in plan:
+        for block in plan:
             policy = None
             counts = dict.fromkeys(GRASP_OUTCOMES, 0)
-            for record, options in items:
-                if options is None:
-                    counts["refused"] += 1  # the arm stays at home: no env, no step, no command
-                    episodes.append({**record, "outcome": "refused", "reason": predictor_model.refusal_reason,
+            for record, options in block.items:
+                if options is None:  # refused: the arm stays at home (no env, no step, no command)
+                    episodes.append({**record, "outcome": "refused", "reason": block.predictor.refusal_reason,
                                      "held": None, "grasp_frame": None, "max_joint_speed": 0.0,
                                      "step_latency_median_s": None})
-                    bar.update(1)
-                    continue
-                if pool is not None:
-                    r = next(done)
                 else:
-                    if env is None:
-                        env = make_grasp_env(config, gui)
-                    if policy is None:
-                        if mode == "model":
-                            policy = ControllerPolicy(predictor_model, config)
-                        elif mode == "gt":
-                            policy = ground_truth_policy(env, config)
-                        else:
-                            policy = policy_factory(env)
-                    r = rollout(env, policy, options=options, on_step=pace)
-                outcome, reason = r["outcome"], r["reason"]
-                if ins.cls == NONE and outcome == "success":  # it grasped a box for words that name none
-                    outcome, reason = "wrong_pick", f"held box {r['held']} for an instruction that names no box"
-                counts[outcome] += 1
-                lat = r["latency_s"]
-                latencies.append(lat)
-                episodes.append({
-                    **record, "outcome": outcome, "reason": reason, "held": r["held"], "grasp_frame": r["grasp_frame"],
-                    "max_joint_speed": r["max_joint_speed"],
-                    "step_latency_median_s": float(np.median(lat)) if lat.size else None,
-                    "sim_frames": r["sim_frames"], "wall_s": r["wall_s"],  # the env's reset included
-                })
+                    if pool is not None:
+                        r = next(done)
+                    else:
+                        if env is None:
+                            env = make_grasp_env(s.config, s.gui)
+                        if policy is None:
+                            policy = _policy_for(block, s, env)
+                        r = rollout(env, policy, options=options, on_step=pace)
+                    latencies.append(r["latency_s"])
+                    episodes.append(_episode_record(record, r, block.instruction.cls))
+                counts[episodes[-1]["outcome"]] += 1
                 bar.update(1)
-            n = len(items)
-            good = counts["refused"] if ins.cls == NONE else counts["success"]  # none: success = refused
-            lo, hi = wilson_interval(good, n)
-            rows.append({
-                "class": ins.cls, "mode": mode, "noise": label, "noise_sigma_m": sigma,
-                "instruction_id": ins.id, "instruction": ins.text, "sequences": n,
-                "success": good / n, "success_ci": [lo, hi],
-                "wrong_pick": counts["wrong_pick"] / n, "fail_pick": counts["fail_pick"] / n,
-                "knocked": counts["knocked"] / n, "refused": counts["refused"] / n,
-                "counts": counts,
-                "test_sequences": sum(lb.startswith("test:") for lb in labels),
-                "fresh_episode_seeds": [record["episode_seed"] for record, _ in items
-                                        if record["episode"].startswith("fresh:")],
-            })
+            rows.append(_row(block, counts, s, label, sigma))
     finally:
         bar.close()
     return rows, episodes, env, latencies
@@ -412,16 +458,15 @@ def grasp_experiment(
     ccfg = config or ControllerConfig()
     lr = None
     if run_dir is not None:
-        lr = open_run(run_dir, "tabletop", device)
-        check_run(lr)
+        lr = _checked_run(run_dir, device)
     elif mode == "model":
         raise LadybotError("model mode needs a run")
     meta = _check_data(lr if mode == "model" else None, data_dir)  # gt and policy modes never read the model
     env = pool = None
     try:
         pool = _pool(workers, lr, device, ccfg, mode, gui)
-        rows, episodes, env, lat = _run_rows(lr, data_dir, mode, noise, ins, sequences, seed, ccfg, None, progress, gui,
-                                             policy_factory=factory, pool=pool)
+        settings = RowSettings(mode, noise, sequences, seed, ccfg, progress, gui, policy_factory=factory)
+        rows, episodes, env, lat = _run_rows(lr, data_dir, ins, settings, pool=pool)
     finally:
         if env is not None:
             env.close()
@@ -438,8 +483,7 @@ def grasp_experiment(
 def suite_setup(run_dir: str | Path, data_dir: str | Path, device: str) -> tuple[LoadedRun, dict, object, list]:
     """What every grasp suite starts from: the run (checked against the scene), the data's
     meta (checked against the run), the table-top bags and the canonical instruction of each class."""
-    lr = open_run(run_dir, "tabletop", device)
-    check_run(lr)
+    lr = _checked_run(run_dir, device)
     meta = _check_data(lr, data_dir)
     bags = load_bags("tabletop")
     return lr, meta, bags, [Instruction(c, bags.canonical[c], "canonical") for c in TARGET_CLASSES]
@@ -474,7 +518,8 @@ def grasp_suite(
     try:
         pool = _pool(workers, lr, device, ccfg)  # one pool for every column
         for mode, noise, ins in plan:
-            r, e, env, lat = _run_rows(lr, data_dir, mode, noise, ins, sequences, seed, ccfg, env, progress, pool=pool)
+            settings = RowSettings(mode, noise, sequences, seed, ccfg, progress)
+            r, e, env, lat = _run_rows(lr, data_dir, ins, settings, env, pool)
             rows += r
             episodes += e
             if mode == "model":
@@ -490,69 +535,7 @@ def grasp_suite(
     return {"rows": rows, "episodes": episodes, "config": cfg}
 
 
-# --------------------------------------------------------------------------- tables
-def grasp_column(row: dict) -> str | None:
-    """Paper column id of a row: ``gt``, ``none``/``low``/``high`` (canonical), ``NI1..4``."""
-    if row["mode"] == "gt":
-        return "gt"
-    if row["instruction_id"] == "canonical" and row["noise"] in ("none", "low", "high"):
-        return row["noise"]
-    if row["instruction_id"] in GRASP_NI and row["noise"] == "none":
-        return row["instruction_id"]
-    return None
-
-
-_HEADERS = {"gt": "GT poses", "none": "LB", "low": "LB + low noise", "high": "LB + high noise",
-            "NI1": "LB + NI 1", "NI2": "LB + NI 2", "NI3": "LB + NI 3", "NI4": "LB + NI 4"}
-
-
-def _one_table(title: str, rows: Sequence[dict], paper: dict, columns: Sequence[str]) -> str:
-    cells: dict[tuple[str, str], dict] = {}
-    for r in rows:
-        col = grasp_column(r)
-        if col in columns:
-            cells[(r["class"], col)] = r
-    lines = [f"**{title}** — success / wrong pick / fail pick per sequence (fail includes the target knocked "
-             "off its path); ours with (successes/n; Wilson 95 % interval of the success rate).", "",
-             "| | " + " | ".join(_HEADERS[c] for c in columns) + " |",
-             "|---|" + "---|" * len(columns)]
-    for cls in TARGET_CLASSES:
-        ours = []
-        for c in columns:
-            r = cells.get((cls, c))
-            if r is None:
-                ours.append("—")
-                continue
-            k = round(r["success"] * r["sequences"])
-            lo, hi = r["success_ci"]
-            knocked = r.get("knocked", 0.0)  # a fail pick by contact: counted in the fail column
-            kn = f"; {round(knocked * r['sequences'])} knocked" if knocked else ""
-            ours.append(f"{r['success']:.2f} / {r['wrong_pick']:.2f} / {r['fail_pick'] + knocked:.2f} "
-                        f"({k}/{r['sequences']}; {lo:.2f}–{hi:.2f}{kn})")
-        lines.append(f"| {cls} (ours) | " + " | ".join(ours) + " |")
-        ref = [" / ".join(f"{v:.1f}" for v in paper[cls][c]) if c in paper[cls] else "—" for c in columns]
-        lines.append(f"| {cls} (paper) | " + " | ".join(ref) + " |")
-    return "\n".join(lines)
-
-
-def grasp_tables(bag_rows: Sequence[dict] | None, nobag_rows: Sequence[dict] | None) -> str:
-    """Markdown Tables 3 (bag model, with GT poses) and 5 (no-bag model), ours beside the paper's."""
-    parts = ["### Grasping moving boxes (Tables 3 and 5)", ""]
-    n = sorted({r["sequences"] for r in (*(bag_rows or ()), *(nobag_rows or ()))})
-    nn = "/".join(map(str, n)) if n else "10"
-    parts += [f"Each cell is over {nn} unseen sequences per class. With so few sequences the rates are coarse "
-              f"and their 95 % (Wilson) intervals are wide: 10/10 is still compatible with a true rate of 0.72, "
-              f"9/10 with 0.60, so differences of one or two sequences between us and the paper are not "
-              f"significant.", ""]
-    if bag_rows is not None:
-        parts += [_one_table("Table 3 (model trained with the instruction bag)", bag_rows, TABLE3, GRASP_COLUMNS), ""]
-    if nobag_rows is not None:
-        cols = [c for c in GRASP_COLUMNS if c != "gt"]
-        parts += [_one_table("Table 5 (model trained without the bag, canonical instructions only)", nobag_rows,
-                             TABLE5, cols), ""]
-    return "\n".join(parts).rstrip() + "\n"
-
-
+# --------------------------------------------------------------------------- text
 def rows_text(rows: Sequence[dict]) -> str:
     """Plain-text summary of experiment rows (one line each) for the CLI."""
     out = []
@@ -591,10 +574,7 @@ def _traced_episode(
         ins = Instruction(cls, instruction, "user")
     else:
         ins = instruction
-    lr = None
-    if run_dir is not None:
-        lr = open_run(run_dir, "tabletop", device)
-        check_run(lr)
+    lr = _checked_run(run_dir, device) if run_dir is not None else None
     _check_data(lr if mode == "model" else None, data_dir)
     if mode == "model" and lr is None:
         raise LadybotError("model mode needs a run")
@@ -641,57 +621,39 @@ def _traced_episode(
             "instruction": ins, "target": target, "classes": test.classes[episode]}
 
 
-def record_gif(frames: Sequence[np.ndarray], out: str | Path, fps: float = 20.0) -> str:
-    """Write (H, W, 3) uint8 frames as an animated GIF; returns the path."""
-    import imageio.v2 as imageio
-
-    if not frames:
-        raise LadybotError("no frames to record")
-    out = Path(out)
-    atomic_write(out, lambda p: imageio.mimsave(p, list(frames), format="GIF", duration=1.0 / fps, loop=0))
-    return str(out)
-
-
-def record_episode(
-    run_dir: str | Path | None, data_dir: str | Path, out: str | Path, *, episode: int = 0,
-    instruction: Instruction | str | None = None, mode: str = "model", noise: str | float | None = "none",
-    seed: int = 0, device: str = "cpu", every: int = 4, size: tuple[int, int] = (240, 180),
+def record_grasp(
+    run_dir: str | Path | None, data_dir: str | Path, out: str | Path, *, instruction: Instruction | None = None,
+    mode: str = "model", noise: str | float | None = "none", seed: int = 0, device: str = "cpu", every: int = 4,
+    size: tuple[int, int] = (240, 180), config: ControllerConfig | None = None,
 ) -> dict:
-    """MP4 (``.mp4``) or GIF (``.gif``) of one test-split episode, run through the Gymnasium
-    environment (:mod:`ladybot.envs`) with the paper's controller, rendered headless at ``size``
-    (W, H) every ``every``-th frame, 4x slower than real time. The noise draw is the experiments'
-    (``default_rng([seed, episode])``)."""
-    import gymnasium as gym
-
-    from ladybot.envs import ENV_ID
-    from ladybot.envs.policy import ControllerPolicy, ground_truth_policy
-    from ladybot.envs.recording import record_episode as record_env_episode
-
-    if mode not in MODES:
-        raise LadybotError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
-    test = load_split(data_dir, "test")
-    check_episodes(test, f"{data_dir}/test.npz")
-    if not 0 <= episode < len(test):
-        raise LadybotError(f"episode {episode} out of range (the test split has {len(test)})")
-    cls = TARGET_CLASSES[int(test.target_class[episode])]
-    text = load_bags("tabletop").canonical[cls] if instruction is None else (
-        instruction if isinstance(instruction, str) else instruction.text)
-    lr = None
-    if run_dir is not None:
-        lr = open_run(run_dir, device)
-        check_run(lr)
-    _check_data(lr if mode == "model" else None, data_dir)
+    """MP4 (``.mp4``) or GIF (``.gif``) of the first sequence :func:`grasp_experiment` rolls out for
+    ``instruction`` (default: the canonical linear one), test-split or fresh, with the same reset
+    options (sequence, noise and noise draw ``[seed, 0]``) and the paper's controller (``model``
+    or ``gt`` mode), rendered headless at ``size`` (W, H) every ``every``-th frame, 4x slower than
+    real time (:func:`ladybot.envs.recording.record_episode`). The path is checked first."""
+    check_video_path(out)
+    if mode not in ("model", "gt"):
+        raise LadybotError(f"a grasp video shows the model or gt mode, got {mode!r}")
+    ins = instruction or default_instructions()[0]
+    if mode == "gt" and ins.cls == NONE:
+        raise LadybotError("gt mode needs a box to grasp; an instruction of class none names none")
+    lr = _checked_run(run_dir, device) if run_dir is not None else None
     if mode == "model" and lr is None:
         raise LadybotError("model mode needs a run")
-    env = gym.make(ENV_ID, render_mode="rgb_array", data_dir=data_dir, noise=noise, render_size=size)
+    _check_data(lr if mode == "model" else None, data_dir)
+    ccfg = config or ControllerConfig()
+    eps, labels = select_sequences(data_dir, ins.cls, 1, seed)
+    _, sigma = _noise_label(noise)
+    options = {"sequence": sequence_of(eps, 0, target_class_of(ins.cls), labels[0]), "instruction": ins.text,
+               "noise": sigma, "noise_seed": [seed, 0]}
+    env = make_grasp_env(ccfg, render_mode="rgb_array", render_size=size)
     try:
-        policy = ControllerPolicy(LaDyNetPredictor(lr, text)) if mode == "model" else ground_truth_policy(env)
-        r = record_env_episode(env, policy, out, options={"episode": episode, "instruction": text,
-                                                          "noise_seed": [seed, episode]},
-                               fps=FPS / every / 4, slowdown=4.0)
+        policy = ControllerPolicy(LaDyNetPredictor(lr, ins), ccfg) if mode == "model" else ground_truth_policy(env, ccfg)
+        r = record_episode(env, policy, out, options=options, fps=FPS / every / 4, slowdown=4.0)
     finally:
         env.close()
-    return {"path": r["path"], "frames": r["video_frames"], "outcome": r["outcome"], "reason": r["reason"]}
+    return {"path": r["path"], "frames": r["video_frames"], "sequence": labels[0], "outcome": r["outcome"],
+            "reason": r["reason"]}
 
 
 def figure3(
@@ -713,6 +675,8 @@ def figure3(
     final state after the lift) with the predicted future positions (current and recent) as white
     markers. Bottom: selection confidence per box (y) over the control steps (x), the target box
     marked, the snapshot steps as dashed lines. ``record``: also write a GIF of the episode."""
+    if record:
+        check_video_path(record)  # before the episode runs
     import matplotlib
 
     matplotlib.use("Agg")
@@ -758,14 +722,12 @@ def figure3(
     out = {"path": str(out_png), "episode": episode, "instruction": ins.text, "outcome": r["outcome"],
            "reason": r["reason"], "grasp_frame": r["grasp_frame"], "steps": [s for s in snap if s in t["snaps"]]}
     if record:
-        from ladybot.envs.recording import write_video
-
         out["record"] = write_video(t["gif"], record, fps=FPS / record_every / 4)  # .mp4 or .gif
     return out
 
 
 __all__ = [
     "instruction_for", "check_episodes", "select_sequences", "default_instructions",
-    "grasp_experiment", "grasp_suite", "grasp_column", "grasp_tables", "rows_text", "figure3",
-    "record_episode", "record_gif",
+    "grasp_experiment", "grasp_suite", "rows_text", "figure3",
+    "record_grasp", "make_grasp_env", "RowSettings",
 ]

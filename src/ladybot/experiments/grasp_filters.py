@@ -15,7 +15,7 @@ from pathlib import Path
 
 from ladybot.data.episodes import TARGET_CLASSES
 from ladybot.errors import LadybotError
-from ladybot.experiments.grasp import _config, _latency_summary, _run_rows, suite_setup
+from ladybot.experiments.grasp import RowSettings, _config, _latency_summary, _run_rows, suite_setup
 from ladybot.predictors.filters import FILTERS
 from ladybot.predictors.ladynet import LaDyNetPredictor
 from ladybot.predictors.tabletop_filters import FilterPredictor, fit_on_training, ground_class
@@ -60,8 +60,8 @@ def filter_grasp_suite(
                     fits[f"{sigma:g}"] = {"params": params.to_dict(), "fit": record}
                     return FilterPredictor(LaDyNetPredictor(run, ins), name, params, grounded[ins.text])
 
-                r, e, env, la = _run_rows(lr, data_dir, "model", noise, canonical, sequences, seed, ccfg, env,
-                                          progress, make_predictor=make)
+                settings = RowSettings("model", noise, sequences, seed, ccfg, progress, make_predictor=make)
+                r, e, env, la = _run_rows(lr, data_dir, canonical, settings, env)
                 rows += [{**x, "predictor": name} for x in r]
                 episodes += [{**x, "predictor": name} for x in e]
                 lat += la

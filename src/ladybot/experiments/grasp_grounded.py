@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from ladybot.experiments.grasp import _config, _latency_summary, _pool, _run_rows, suite_setup
+from ladybot.experiments.grasp import RowSettings, _config, _latency_summary, _pool, _run_rows, suite_setup
 from ladybot.language.grounding import NONE, canonical_texts
 from ladybot.language.instructions import Instruction
 from ladybot.sim.controller import ControllerConfig
@@ -61,7 +61,8 @@ def grounded_grasp_suite(
     try:
         pool = _pool(workers, lr, device, ccfg)
         for noise in noises:
-            r, e, env, la = _run_rows(lr, data_dir, "model", noise, ins, sequences, seed, ccfg, env, progress, pool=pool)
+            settings = RowSettings("model", noise, sequences, seed, ccfg, progress)
+            r, e, env, la = _run_rows(lr, data_dir, ins, settings, env, pool)
             rows, episodes, lat = rows + r, episodes + e, lat + la
     finally:
         if env is not None:
@@ -100,7 +101,7 @@ def grounded_grasp_table(rows: Sequence[dict]) -> str:
 def pooled_rows(per_seed: Sequence[Sequence[dict]]) -> list[dict]:
     """Rows of several seeds' suites pooled per instruction: counts summed, rates and the Wilson
     interval recomputed (one seed: its rows as they are)."""
-    from ladybot.sim.episode import wilson_interval
+    from ladybot.stats import wilson_interval
 
     if len(per_seed) == 1:
         return list(per_seed[0])

@@ -74,8 +74,8 @@ def _policy(job: Job, env):
 
 
 def _rollout(job: Job) -> dict:
+    from ladybot.envs.grasp_env import make_grasp_env
     from ladybot.envs.policy import rollout
-    from ladybot.experiments.grasp import make_grasp_env
 
     if _WORKER["env"] is None:
         _WORKER["env"] = make_grasp_env(_WORKER["recipe"].config)

@@ -35,13 +35,13 @@ from pathlib import Path
 import numpy as np
 
 from ladybot.data.episodes import TARGET_CLASSES, load_split, read_meta
-from ladybot.envs.policy import ControllerPolicy, rollout
+from ladybot.envs.grasp_env import make_grasp_env
+from ladybot.envs.policy import ControllerPolicy, EnvGroundTruth, rollout
 from ladybot.envs.sequences import Sequence
 from ladybot.errors import LadybotError
 from ladybot.language.instructions import load_bags
 from ladybot.sim.arm import JOINT_SPEED_LIMIT, SYNCHRONISED_REFERENCE
 from ladybot.sim.controller import ControllerConfig
-from ladybot.sim.episode import GroundTruthPredictor
 
 ALPHAS = (0.25, 0.5, 1.0)
 """eq. 6 gains tried [s/m]."""
@@ -56,12 +56,17 @@ TUNED = ("alpha", "beta", "descend_radius", "funnel_radius", "aim_smoothing")
 
 
 class PerturbedGroundTruth:
-    """The true target and its true future position plus N(0, sigma) [m] per axis and call."""
+    """The env's ground truth (:class:`~ladybot.envs.policy.EnvGroundTruth`: the true target and
+    its true future position) plus N(0, sigma) [m] per axis and call."""
 
-    def __init__(self, positions: np.ndarray, target: int, sigma: float, rng: np.random.Generator) -> None:
-        self.gt = GroundTruthPredictor(positions, target)
+    def __init__(self, env: object, sigma: float, rng: np.random.Generator) -> None:
+        self.gt = EnvGroundTruth(env)
         self.sigma = float(sigma)
         self.rng = rng
+
+    def reset(self) -> None:
+        """Read the episode's trajectories and target (after the env's reset)."""
+        self.gt.reset()
 
     def set_frame(self, frame: int) -> None:
         self.gt.set_frame(frame)
@@ -71,8 +76,8 @@ class PerturbedGroundTruth:
         return scores, future + self.rng.normal(0.0, self.sigma, 3)
 
 
-def _training_sequences(data_dir: str | Path, episodes: int) -> list[tuple[np.ndarray, int, str, Sequence]]:
-    """(positions, target index, class, the env's sequence) of the first ``episodes`` per class."""
+def _training_sequences(data_dir: str | Path, episodes: int) -> list[tuple[str, Sequence]]:
+    """(class, the env's sequence) of the first ``episodes`` per class."""
     from ladybot.experiments.grasp import check_episodes, sequence_of
 
     train = load_split(data_dir, "train")
@@ -82,9 +87,7 @@ def _training_sequences(data_dir: str | Path, episodes: int) -> list[tuple[np.nd
         idx = np.flatnonzero(train.target_class == ci)[:episodes]
         if len(idx) < episodes:
             raise LadybotError(f"{data_dir}: the training split has {len(idx)} {cls} episodes, {episodes} asked")
-        targets = train.box_of_class(ci)
-        out += [(train.positions[i], int(targets[i]), cls, sequence_of(train, int(i), ci, f"train:{int(i)}"))
-                for i in idx]
+        out += [(cls, sequence_of(train, int(i), ci, f"train:{int(i)}")) for i in idx]
     return out
 
 
@@ -132,8 +135,6 @@ def tune_grasp(
     seqs = _training_sequences(data_dir, episodes)
     base = ControllerConfig()
     grid = []
-    from ladybot.experiments.grasp import make_grasp_env
-
     canonical = load_bags("tabletop").canonical
     env = make_grasp_env(base)  # the tuned parameters leave the lift (the env's success check) alone
     try:
@@ -142,8 +143,8 @@ def tune_grasp(
             cfg = replace(base, alpha=a, beta=b, descend_radius=dr, funnel_radius=fr, aim_smoothing=sm)
             counts: dict[str, dict[str, int]] = {c: {} for c in TARGET_CLASSES}
             frames = []
-            for j, (pos, target, cls, seq) in enumerate(seqs):
-                pred = PerturbedGroundTruth(pos, target, noise, np.random.default_rng([seed, j]))
+            for j, (cls, seq) in enumerate(seqs):
+                pred = PerturbedGroundTruth(env, noise, np.random.default_rng([seed, j]))
                 r = rollout(env, ControllerPolicy(pred, cfg), options={"sequence": seq, "instruction": canonical[cls]})
                 outcome = r["outcome"]
                 if outcome == "success" and r["max_joint_speed"] > JOINT_SPEED_LIMIT:

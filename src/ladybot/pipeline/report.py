@@ -86,7 +86,7 @@ def write_full_report(out: Path, cfg, outcomes: dict) -> str:
 
 def grasp_section(results, cfg) -> str:
     """Tables 3 and 5 from the grasp stages, the control-step latency and Figure 3."""
-    from ladybot.experiments.grasp import grasp_tables
+    from ladybot.report.grasp import grasp_tables
 
     bag, nobag = results("grasp", "tabletop", "bag"), results("grasp", "tabletop", "no-bag")
     grounded = results("grasp_grounded", "tabletop", "grounded")

@@ -1,8 +1,9 @@
 """The paper's look-ahead feedback controller (eq. 6 and 7) and the approach-from-above logic.
 
 Everything here is pure numpy: state in, command out. The arm (``ladybot.sim.arm``) turns the
-commanded end-effector position into joint targets; the episode loop (``ladybot.sim.episode``) wires
-prediction, controller and scene together.
+commanded end-effector position into joint targets; the closed loop (the Gymnasium environment
+``ladybot.envs.grasp_env`` driven by ``ladybot.envs.policy.ControllerPolicy``) wires prediction,
+controller and scene together.
 
 Eq. 6, look-ahead time::
 
