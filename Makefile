@@ -20,14 +20,15 @@ $(VENV)/.installed: pyproject.toml requirements-mpnet.txt
 demo: install
 	$(VENV)/bin/ladybot reproduce --profile $(PROFILE) --out $(OUT)
 
+# two workers (one per core), work stealing so the long end-to-end tests spread; the 15 slowest are listed
 test: install
-	$(PY) -m pytest -ra
+	$(PY) -m pytest -ra -n 2 --dist worksteal --durations=15
 
 test-fast: install
-	$(PY) -m pytest -ra -m "not slow"
+	$(PY) -m pytest -ra -n 2 --dist worksteal -m "not slow"
 
 lint: install
-	$(VENV)/bin/ruff check src tests benchmarks
+	$(VENV)/bin/ruff check src tests benchmarks tools
 	$(VENV)/bin/lint-imports --no-cache
 
 bench: install
