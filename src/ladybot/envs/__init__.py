@@ -6,10 +6,13 @@
     env = gym.make("ladybot/GraspMovingBox-v0", render_mode="rgb_array", noise="low")
     obs, info = env.reset(seed=0)
 
-See :mod:`ladybot.envs.grasp_env` (spaces, rules), :mod:`ladybot.envs.policy` (the paper's
-controller as a policy, ``rollout``), :mod:`ladybot.envs.evaluate` (outcome rates of any
-policy), :mod:`ladybot.envs.recording` (MP4/GIF through the env) and
-:class:`FlattenObservation` (:mod:`ladybot.envs.flatten`: one float64 ``Box`` for RL libraries).
+This environment is the package's one closed loop. See :mod:`ladybot.envs.grasp_env` (the
+episode; ``make_grasp_env``, the experiments' env), :mod:`ladybot.envs.spaces` (observation and
+action spaces, their checks), :mod:`ladybot.envs.progress` (the rules applied step by step),
+:mod:`ladybot.envs.policy` (the paper's controller as a policy, the ground truth, ``rollout``),
+:mod:`ladybot.envs.evaluate` (outcome rates of any policy), :mod:`ladybot.envs.recording`
+(MP4/GIF through the env) and :class:`FlattenObservation` (:mod:`ladybot.envs.flatten`: one
+float64 ``Box`` for RL libraries).
 """
 
 from __future__ import annotations
