@@ -47,9 +47,9 @@ from ladybot.data.episodes import (
     load_split,
     read_meta,
 )
-from ladybot.envs.grasp_env import make_grasp_env
+from ladybot.envs.grasp_env import CAMERA, make_grasp_env
 from ladybot.envs.policy import ControllerPolicy, Policy, ground_truth_policy, rollout
-from ladybot.envs.recording import check_video_path, record_episode, write_video
+from ladybot.envs.recording import MARKER_RADIUS, check_video_path, record_episode, write_video
 from ladybot.envs.sequences import Sequence as EnvSequence
 from ladybot.errors import LadybotError
 from ladybot.experiments.parallel import Job, Recipe, RolloutPool
@@ -69,10 +69,6 @@ FRESH_SEED_BASE = 1_000_003
 MODES = ("model", "gt", "policy")
 """``model``: the paper's controller with LaDyNet; ``gt``: with the true target and future;
 ``policy``: a user's policy (``ladybot grasp --policy package.module:make_policy``)."""
-CAMERA = {"eye": (0.5, -1.0, 0.75), "target": (0.42, 0.0, 0.05), "fov": 45.0}
-"""Figure 3 / GIF camera: from the side of the belt, the arm on the left."""
-MARKER_RADIUS = 0.012
-"""Predicted-position markers [m]; drawn resting on the predicted box's top face."""
 GRASP_NI = ("NI1", "NI2", "NI3", "NI4")
 GRASP_OUTCOMES = (*OUTCOMES, "refused")
 """Outcomes of a closed-loop sequence: ``refused`` = the run refused the instruction and the arm
