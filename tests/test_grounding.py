@@ -59,8 +59,8 @@ def test_the_three_sets_are_disjoint_and_the_paper_ni_sentences_are_test_only():
     assert len(ni) == 8
 
 
-def _test_v2_texts() -> set[str]:
-    """The rows of the retired test v2 (set val since lang2), read from under their comment."""
+def _second_test_set_texts() -> set[str]:
+    """The rows of the second test set, retired into val, read from under their comment."""
     from importlib import resources
 
     raw = resources.files("ladybot").joinpath("language/grounding.tsv").read_text("utf-8").splitlines()
@@ -75,7 +75,7 @@ def _test_v2_texts() -> set[str]:
     return out
 
 
-def test_the_vocabulary_review_keeps_test_v2_words_and_ni_trigrams_out_of_training():
+def test_the_vocabulary_review_keeps_words_held_out_when_written_and_ni_trigrams_out_of_training():
     """grounding_vocab.tsv (ladybot.language.training_rows.vocab) is training-only and honours its guards."""
     base = load_sentences(with_vocab=False)
     vocab = [s for s in load_sentences(with_paper_bag=False) if s not in set(base)]
@@ -92,7 +92,7 @@ def test_the_vocabulary_review_keeps_test_v2_words_and_ni_trigrams_out_of_traini
     ni = set().union(*(trigrams(t) for c in paper.classes for t in paper.test[c]))
     # the guard was written while test v2 was the test set (it is now retired into val, under its
     # own comment); its words that no earlier sentence has stay out of the vocabulary rows
-    v2 = _test_v2_texts()
+    v2 = _second_test_set_texts()
     seen = set().union(*(set(words(s.text)) for s in base if s.set != "test" and s.text not in v2))
     test_only = set().union(*(set(words(t)) for t in v2)) - seen
     assert "inert" in test_only and "straightforward" not in test_only
