@@ -38,7 +38,7 @@ NORMALISER = ("in_mean", "in_std", "out_scale", "fitted")
 _EPOCH_FILE = re.compile(r"(weights|optimiser)-(\d+)\.(safetensors|pt)")
 # Files a run folder may hold before its first checkpoint (see check_run_folder).
 _HOUSEKEEPING = {".lock", ".key", CONFIG, LOG, "error.txt", "progress.json",
-                "grounder.json"}  # the grounded variant's text-side grounder (tasks.grounded.GROUNDER_FILE)
+                "grounder.json"}  # the grounded variant's text-side grounder (language.decisions.GROUNDER_FILE)
 
 # Called with the name of each write point ("weights", "optimiser", "log", "manifest",
 # "cleanup") just after it; the fault-injection tests raise there to simulate a kill.
