@@ -49,12 +49,9 @@ def _train_overrides(a: argparse.Namespace) -> dict:
     return {k: getattr(a, k) for k in FLAT_FIELDS if getattr(a, k, None) is not None}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _add_task_parsers(sub: argparse._SubParsersAction) -> None:
+    """``data``, ``train`` and ``eval``: one sub-command per task, each with the task's own flags."""
     from ladybot.tasks import TASKS
-
-    ap = argparse.ArgumentParser(prog="ladybot", description="Language-guided dynamics (LaDyBot).")
-    ap.add_argument("--version", action="version", version=f"ladybot {__version__}")
-    sub = ap.add_subparsers(dest="cmd", required=True)
 
     data = sub.add_parser("data", help="generate data sets").add_subparsers(dest="task", required=True)
     tr = sub.add_parser("train", help="train LaDyNet").add_subparsers(dest="task", required=True)
@@ -76,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
         e.add_argument("--device", default="auto")
         task.add_cli_args("eval", e)
 
+
+def _add_export_and_predict_parsers(sub: argparse._SubParsersAction) -> None:
+    """``export`` (a run as ONNX) and ``predict`` (one window, any instruction)."""
     x = sub.add_parser("export", help="a run's network as an ONNX file (needs the 'onnx' extra)")
     x.add_argument("--run", required=True)
     x.add_argument("--onnx", required=True, help="output file")
@@ -92,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")
 
+
+def _add_grasp_parsers(sub: argparse._SubParsersAction) -> None:
+    """``grasp`` (closed-loop grasping in PyBullet) and ``tune`` (its controller gains)."""
     g = sub.add_parser("grasp", help="closed-loop grasping of moving boxes in PyBullet (Tables 3 and 5)")
     g.add_argument("--run", help="trained table-top run (model mode; not needed with --mode gt or --policy)")
     g.add_argument("--data", required=True)
@@ -120,6 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--episodes", type=int, default=16, help="training episodes per class (default 16)")
     tu.add_argument("--noise", type=float, default=0.01, help="prediction noise sigma in m (default 0.01)")
 
+
+def _add_reproduce_parser(sub: argparse._SubParsersAction) -> None:
+    """``reproduce``: every stage, table and figure of a profile."""
     rp = sub.add_parser("reproduce", help="every stage, table and figure; resumable and content-addressed")
     rp.add_argument("--out", default="out/reproduce")
     rp.add_argument("--profile", choices=("quick", "paper"), default="quick")
@@ -134,6 +140,17 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--epochs", type=int, help=argparse.SUPPRESS)
     rp.add_argument("--sequences", type=int, help="grasp sequences per class (default: the profile's)")
     rp.add_argument("--fphab", help="your F-PHAB copy (folder holding Hand_pose_annotation_v1) instead of generated hands")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``ladybot`` parser: its sub-commands in the order ``--help`` lists them."""
+    ap = argparse.ArgumentParser(prog="ladybot", description="Language-guided dynamics (LaDyBot).")
+    ap.add_argument("--version", action="version", version=f"ladybot {__version__}")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    _add_task_parsers(sub)
+    _add_export_and_predict_parsers(sub)
+    _add_grasp_parsers(sub)
+    _add_reproduce_parser(sub)
     return ap
 
 

@@ -147,38 +147,21 @@ def _draw_hand(ax, joints: np.ndarray, color: str, alpha: float = 1.0, label: st
     ax.scatter(*joints.T, color=color, alpha=alpha, s=4)
 
 
-def figure4(
-    run_dir: str | Path,
-    data: str | Path,
-    out_png: str | Path,
-    fold: int | str | None = None,
-    action: str = "toast_wine",
-    sequence: int = 0,
-    instruction: str | None = None,
-    device: str = "auto",
-    encoder=None,
-) -> dict:
-    """Figure 4: the input window (frames 0-19) and the predicted hand at frames 20, 30, 40, 50
-    beside the true one, for a test sequence of ``fold``'s held-out subject.
-
-    sequence: index among that subject's ``action`` sequences with 51+ frames. instruction:
-    defaults to the action's canonical one. Returns the recognised action, its score, the
-    per-frame scores and MPJPE (mm) and the PNG path.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    run_dir = Path(run_dir)
+def _open_figure_fold(run_dir: Path, fold: int | str | None, action: str, device: str, encoder):
+    """The run's index, the fold to draw (default: the first trained) and its loaded network."""
     info = read_config(run_dir, RUN_INDEX)
-    wcfg = WindowSpec(**info["window"])
     fold = str(info["folds"][0] if fold is None else fold)
     if fold not in info["folds"]:
         raise LadybotError(f"{run_dir}: fold {fold} is not trained (folds: {', '.join(info['folds'])})")
     if action not in info["classes"]:
         raise LadybotError(f"unknown action {action!r} (choose from {', '.join(info['classes'])})")
     lr = open_run(run_dir / f"fold-{fold}", "hands", device, encoder=encoder, fold_record={"test_subject": int(fold)})
+    return info, fold, lr
+
+
+def _figure_sequence(data: str | Path, info: dict, fold: str, action: str, sequence: int, wcfg: WindowSpec):
+    """The held-out subject's ``sequence``-th ``action`` sequence long enough for every figure
+    frame, and those of ``FIGURE_FRAMES`` within the run's look-ahead."""
     ds = load_fphab(data, tuple(info["classes"]))
     _, test = leave_one_subject_out(ds, int(fold))
     k = wcfg.window - 1
@@ -188,22 +171,16 @@ def figure4(
     if not 0 <= sequence < len(seqs):
         raise LadybotError(f"subject {fold} has {len(seqs)} {action} sequences of "
                            f"{frames.max() + 1}+ frames; sequence {sequence} is out of range")
-    seq = seqs[sequence]
-    classes = tuple(info["classes"])
-    ks = np.full(frames.size, k)
-    Ls = frames - k
-    x, target, ref = hand_window_batch(seq.joints, ks, Ls, wcfg.window)
-    w = _assemble(x, target, ref, np.full(frames.size, classes.index(action)), len(classes),
-                  np.zeros(frames.size), ks, Ls, wcfg.fps)
-    text = instruction or load_bags("hands").canonical[action]
-    p = lr.predict(w, lr.embed([text])[0])
-    pred = (w.anchor[:, 0] + p.offset).reshape(-1, 21, 3) * 1000.0
-    true = seq.joints[frames] * 1000.0
-    window_mm = seq.joints[: k + 1] * 1000.0
-    err = pose_errors(pred.reshape(-1, POSE_DIM), true.reshape(-1, POSE_DIM))
-    mean_probs = p.probs.mean(axis=0)
-    recognised = classes[int(mean_probs.argmax())]
+    return seqs[sequence], frames
 
+
+def _draw_figure4(window_mm: np.ndarray, pred: np.ndarray, true: np.ndarray, p, err: np.ndarray,
+                  frames: np.ndarray, classes: tuple[str, ...]):
+    """Figure 4's panels: five input frames faded in, then the true and predicted hand at each
+    figure frame, all on one cube of axes (millimetres). Returns the figure, without its title."""
+    import matplotlib.pyplot as plt
+
+    k = window_mm.shape[0] - 1
     pts = np.concatenate([window_mm.reshape(-1, 3), pred.reshape(-1, 3), true.reshape(-1, 3)])
     centre, half = (pts.max(0) + pts.min(0)) / 2, (pts.max(0) - pts.min(0)).max() / 2 + 10
     fig = plt.figure(figsize=(3.2 * (frames.size + 1), 3.6))
@@ -231,6 +208,53 @@ def figure4(
         ax.set_ylabel("y (mm)", fontsize=6)
         ax.set_zlabel("z (mm)", fontsize=6)
     axes[1].legend(fontsize=6, loc="upper left")
+    return fig
+
+
+def figure4(
+    run_dir: str | Path,
+    data: str | Path,
+    out_png: str | Path,
+    fold: int | str | None = None,
+    action: str = "toast_wine",
+    sequence: int = 0,
+    instruction: str | None = None,
+    device: str = "auto",
+    encoder=None,
+) -> dict:
+    """Figure 4: the input window (frames 0-19) and the predicted hand at frames 20, 30, 40, 50
+    beside the true one, for a test sequence of ``fold``'s held-out subject.
+
+    sequence: index among that subject's ``action`` sequences with 51+ frames. instruction:
+    defaults to the action's canonical one. Returns the recognised action, its score, the
+    per-frame scores and MPJPE (mm) and the PNG path.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    info, fold, lr = _open_figure_fold(run_dir, fold, action, device, encoder)
+    wcfg = WindowSpec(**info["window"])
+    seq, frames = _figure_sequence(data, info, fold, action, sequence, wcfg)
+    k = wcfg.window - 1
+    classes = tuple(info["classes"])
+    ks = np.full(frames.size, k)
+    Ls = frames - k
+    x, target, ref = hand_window_batch(seq.joints, ks, Ls, wcfg.window)
+    w = _assemble(x, target, ref, np.full(frames.size, classes.index(action)), len(classes),
+                  np.zeros(frames.size), ks, Ls, wcfg.fps)
+    text = instruction or load_bags("hands").canonical[action]
+    p = lr.predict(w, lr.embed([text])[0])
+    pred = (w.anchor[:, 0] + p.offset).reshape(-1, 21, 3) * 1000.0
+    true = seq.joints[frames] * 1000.0
+    window_mm = seq.joints[: k + 1] * 1000.0
+    err = pose_errors(pred.reshape(-1, POSE_DIM), true.reshape(-1, POSE_DIM))
+    mean_probs = p.probs.mean(axis=0)
+    recognised = classes[int(mean_probs.argmax())]
+
+    fig = _draw_figure4(window_mm, pred, true, p, err, frames, classes)
     fig.suptitle(f"\"{text}\" → recognised {recognised} (score {mean_probs.max():.2f}); "
                  f"subject {fold}, {action} sequence {seq.name}, {info['train']['language']['variant']}",
                  fontsize=10)
