@@ -2,9 +2,10 @@
 
 The golden files were written by the code before the architecture refactor, with the commands
 below (CPU, one thread, fixed seeds). A refactor must reproduce them: counts, classes and every
-other value exactly, floats to :data:`REL` (another CPU's vector kernels move a float32 network's
-outputs in the ninth digit: a pose error of 0.17836788494655478 reads 0.17836788494487754 on this
-project's newer CI machine, with the same code). A change that is meant to move a number
+other value exactly, floats to :data:`REL`. The commands run in a subprocess with the CPU's
+vector kernels pinned (:data:`PINNED`): with the kernels a CPU picks for itself, a float32
+network's outputs move in the sixth digit between machines and a borderline grasp can flip, so
+an unpinned golden would test the machine, not the code. A change that is meant to move a number
 regenerates the file in a commit that says why.
 """
 
@@ -12,11 +13,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
-
-from ladybot.cli import main
 
 GOLDEN = Path(__file__).parent / "fixtures" / "golden"
 VOLATILE = {"config", "step_latency", "step_latency_median_s", "wall_s", "figure", "figure4"}
@@ -67,32 +69,47 @@ def _numbers(obj):
     return _without(obj, VOLATILE | ADDED)
 
 
-def _run_json(capsys, argv: list[str]) -> dict:
-    capsys.readouterr()
-    assert main(argv) == 0
-    return json.loads(capsys.readouterr().out)
+PINNED = {"ATEN_CPU_CAPABILITY": "default", "MKL_CBWR": "COMPATIBLE", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+"""The same scalar kernels on every x86 CPU: PyTorch's default (non-vector) kernels and MKL's
+conditional numerical reproducibility mode (both read once, when the process starts)."""
+SRC = str(Path(__file__).parents[1] / "src")
+
+
+def _ladybot(cwd: Path, *argv: str) -> str:
+    """``ladybot ARGV`` in a fresh process with :data:`PINNED` kernels; its standard output."""
+    env = {**os.environ, **PINNED, "PYTHONPATH": os.pathsep.join([SRC, os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-m", "ladybot.cli", *argv], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=1200)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout
+
+
+def _json(cwd: Path, *argv: str) -> dict:
+    return json.loads(_ladybot(cwd, *argv, "--json"))
+
+
+@pytest.fixture(scope="module")
+def tabletop_run(tmp_path_factory) -> Path:
+    """``data tabletop --episodes 10 --seed 3`` and the paper's ``bag`` variant trained 2 quick epochs."""
+    d = tmp_path_factory.mktemp("golden")
+    _ladybot(d, "data", "tabletop", "--out", "d", "--episodes", "10", "--seed", "3")
+    _ladybot(d, "train", "tabletop", "--data", "d", "--out", "r", "--profile", "quick", "--epochs", "2", "--seed", "1",
+             "--device", "cpu", "--threads", "1", "--variant", "bag")
+    return d
 
 
 @pytest.mark.slow
-def test_tabletop_eval_and_grasp_unchanged(tmp_path, capsys):
-    d, r = str(tmp_path / "d"), str(tmp_path / "r")
-    assert main(["data", "tabletop", "--out", d, "--episodes", "10", "--seed", "3"]) == 0
-    assert main(["train", "tabletop", "--data", d, "--out", r, "--profile", "quick", "--epochs", "2", "--seed", "1",
-                 "--device", "cpu", "--threads", "1", "--variant", "bag"]) == 0  # the paper's variant, as recorded
-    ev = _run_json(capsys, ["eval", "tabletop", "--run", r, "--data", d, "--json", "--device", "cpu"])
+def test_tabletop_eval_unchanged(tabletop_run):
+    ev = _json(tabletop_run, "eval", "tabletop", "--run", "r", "--data", "d", "--device", "cpu")
     assert _diff(_numbers(ev), _numbers(json.loads((GOLDEN / "eval.json").read_text()))) is None
-    for mode, name in (("model", "grasp.json"), ("gt", "grasp_gt.json")):
-        got = _run_json(capsys, ["grasp", "--run", r, "--data", d, "--sequences", "2", "--mode", mode, "--json"])
-        assert _diff(_numbers(got), _numbers(json.loads((GOLDEN / name).read_text()))) is None, mode
 
 
 @pytest.mark.slow
-def test_hands_eval_unchanged(tmp_path, capsys):
-    h, r = str(tmp_path / "h"), str(tmp_path / "hr")
-    assert main(["data", "hands", "--out", h, "--subjects", "2", "--sequences-per-action", "3", "--seed", "2"]) == 0
-    assert main(["train", "hands", "--data", h, "--out", r, "--profile", "quick", "--epochs", "1", "--seed", "1",
-                 "--device", "cpu", "--threads", "1"]) == 0
-    got = _run_json(capsys, ["eval", "hands", "--run", r, "--data", h, "--json", "--device", "cpu"])
+def test_hands_eval_unchanged(tmp_path):
+    _ladybot(tmp_path, "data", "hands", "--out", "h", "--subjects", "2", "--sequences-per-action", "3", "--seed", "2")
+    _ladybot(tmp_path, "train", "hands", "--data", "h", "--out", "hr", "--profile", "quick", "--epochs", "1",
+             "--seed", "1", "--device", "cpu", "--threads", "1")
+    got = _json(tmp_path, "eval", "hands", "--run", "hr", "--data", "h", "--device", "cpu")
     assert _diff(_numbers(got), _numbers(json.loads((GOLDEN / "hands.json").read_text()))) is None
 
 
@@ -104,15 +121,11 @@ def _untimed(obj):
     return _without(obj, TIMING_KEYS | ADDED)
 
 
-def test_grasp_unchanged(tmp_path, monkeypatch, capsys) -> None:
+@pytest.mark.parametrize("mode,name", [("model", "grasp.json"), ("gt", "grasp_gt.json")])
+def test_grasp_unchanged(tabletop_run, mode, name) -> None:
     """``grasp.json`` (model mode) and ``grasp_gt.json`` (gt mode), rows and config (controller
-    defaults, sequence counts) minus timings, from ``ladybot data tabletop --out d --episodes 10
-    --seed 3``, ``train ... --profile quick --epochs 2 --seed 1``, ``grasp --sequences 2 --json``."""
-    monkeypatch.chdir(tmp_path)
-    assert main(["data", "tabletop", "--out", "d", "--episodes", "10", "--seed", "3"]) == 0
-    assert main(["train", "tabletop", "--data", "d", "--out", "r", "--profile", "quick", "--epochs", "2",
-                 "--seed", "1", "--device", "cpu", "--threads", "1", "--variant", "bag"]) == 0
-    for mode, name in (("model", "grasp.json"), ("gt", "grasp_gt.json")):
-        got = _run_json(capsys, ["grasp", "--run", "r", "--data", "d", "--sequences", "2", "--mode", mode, "--json"])
-        want = json.loads((GOLDEN / name).read_text())
-        assert _untimed(got) == _untimed(want), name
+    defaults, sequence counts) minus timings: ``grasp --sequences 2 --json`` on the golden run.
+    Floats to :data:`REL`, as for the evaluation, and the rest exactly."""
+    got = _json(tabletop_run, "grasp", "--run", "r", "--data", "d", "--sequences", "2", "--mode", mode)
+    want = json.loads((GOLDEN / name).read_text())
+    assert _diff(_untimed(got), _untimed(want)) is None, name
