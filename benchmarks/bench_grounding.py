@@ -8,7 +8,7 @@ class, on negations, the share of ``none`` refused and of valid sentences refuse
     python benchmarks/bench_grounding.py --grid rules     # the shipped rules, each left out in turn
                                                           # -> results/grounding_rules_val.json
     python benchmarks/bench_grounding.py [--out FILE]     # encoder x method x L2
-    python benchmarks/bench_grounding.py --grid lang3 --stage rows    # then --stage scores --shapes 1 --zipf Z
+    python benchmarks/bench_grounding.py --grid shapes-scores --stage rows   # then --stage scores --shapes 1 --zipf Z
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from ladybot.language.grounding import calibrate_threshold, fit_grounder, ground
 OPTIONS = [(True, "prototype", 0.0, None), (True, "classifier", 1e-5, None)] + [
     (True, m, l2, None) for m in ("negation-rule", "phrase") for l2 in (1e-6, 1e-5, 1e-4, 1e-3)
 ] + [(True, "phrase", 1e-5, pm) for pm in (0.3, 0.7)]
-"""(with the vocabulary review's training rows, method, L2, PHRASE_MIN for method phrase); the
-earlier session's wider grid (without the review, L2 1e-2, PHRASE_MIN 0.9) lost on val to these
-and is in git history (commit 82efddb's results_grounding.json)."""
+"""(with the vocabulary review's training rows, method, L2, PHRASE_MIN for method phrase); a wider
+grid (without the review, L2 1e-2, PHRASE_MIN 0.9) lost on val to these and is in git history
+(commit 82efddb's results_grounding.json)."""
 ENCODER_NAMES = ("minilm", "mpnet")
 TYPO_LIMITS = (None, (4, 8), (5, 8), (4, 99))
 """Typo tolerance compared (grid ``improvements``): off, or (MIN_LEN_1, MIN_LEN_2) of
@@ -37,12 +37,12 @@ TYPO_LIMITS = (None, (4, 8), (5, 8), (4, 99))
 
 
 ZIPF_LIMITS = (None, 2.5, 3.0, 3.5, 4.0)
-"""Grid ``lang3``: the typo corrector's real-word guard (``typos.REAL_WORD_ZIPF``; None: off)."""
+"""Grid ``shapes-scores``: the typo corrector's real-word guard (``typos.REAL_WORD_ZIPF``; None: off)."""
 
 
 def block_texts(comment: str = "# bare verbs") -> set[str]:
     """The rows of grounding.tsv's block under the comment starting with ``comment`` (the bare-verb
-    block of lang2, the shape block or the val probes of lang3), to fit or score without them."""
+    block, the shape block or the val probes of retired test set 3), to fit or score without them."""
     from importlib import resources
 
     raw = resources.files("ladybot").joinpath("language/grounding.tsv").read_text("utf-8").splitlines()
@@ -62,37 +62,36 @@ def main() -> None:
                                                  "for --grid rules, results/grounding_<grid>.json otherwise)")
     ap.add_argument("--encoders", nargs="+", default=list(ENCODER_NAMES))
     ap.add_argument("--stage", choices=("rows", "scores"), default="rows",
-                    help="grid lang3: rows = shape rows x real-word guard (confidence score); scores = "
+                    help="grid shapes-scores: rows = shape rows x real-word guard (confidence score); scores = "
                          "the open-set scores with --shapes / --zipf fixed")
     ap.add_argument("--shapes", type=int, default=1)
     ap.add_argument("--zipf", type=float, default=None)
-    ap.add_argument("--rows", default="", help="grids v7/v8: only these option rows (comma-separated indices), "
-                                               "appended to --out")
-    ap.add_argument("--grid", choices=("rules", "encoders", "improvements", "lang3", "v7", "v8", "v9", "v10", "v11",
-                                       "v12"),
+    ap.add_argument("--rows", default="", help="grids frame-rows, frame-none-rows, near-miss-or: only these option "
+                                               "rows (comma-separated indices), appended to --out")
+    ap.add_argument("--grid", choices=("rules", "encoders", "improvements", "shapes-scores", *FRAME_GRIDS,
+                                       "negation-readings"),
                     default="encoders",
-                    help="encoders: encoder x method x L2 on the earlier training set (no bare verbs, no "
-                         "typo tolerance); improvements: method phrase, encoder x bare verbs x typo limits x L2; "
-                         "lang3: the shipped grounder x shape rows x real-word guard x open-set score; "
-                         "v7: method phrase or span x the frame review's rows; v8, v9: its none rows; "
-                         "v10: near-miss motion rows x the 'or' rule; v11: the v11 readings; v12: the v12 rules")
+                    help="rules: the shipped rules, each left out in turn; "
+                         "encoders: encoder x method x L2 on a training set without bare verbs or "
+                         "typo tolerance; improvements: method phrase, encoder x bare verbs x typo limits x L2; "
+                         "shapes-scores: the shipped grounder x shape rows x real-word guard x open-set score; "
+                         "frame-rows: method phrase or span x the frame review's rows; frame-none-rows: its none rows; "
+                         "near-miss-or: near-miss motion rows x the 'or' rule; negation-readings: the 'non' and "
+                         "'aint' cues, the clause-bound scope and MOVING_HEAD, each left out in turn")
     a = ap.parse_args()
-    if a.grid == "rules":  # the grid of the shipped rules (each left out in turn) under its plain name
-        a.grid = "v12"
-        a.out = a.out or "results/grounding_rules_val.json"
-    a.out = a.out or f"results/grounding_{a.grid}.json"
+    a.out = a.out or ("results/grounding_rules_val.json" if a.grid == "rules" else f"results/grounding_{a.grid}.json")
     torch.set_num_threads(1)
     sents = load_sentences()
     val = [s for s in sents if s.set == "val"]
     bare = block_texts()
-    if a.grid == "lang3":
-        lang3(a, sents, val)
+    if a.grid == "shapes-scores":
+        shapes_scores_grid(a, sents, val)
         return
-    if a.grid in ("v11", "v12"):
-        {"v11": v11, "v12": v12}[a.grid](a, val)
+    if a.grid in ("negation-readings", "rules"):
+        {"negation-readings": negation_readings_grid, "rules": rules_grid}[a.grid](a, val)
         return
-    if a.grid in ("v7", "v8", "v9", "v10"):
-        v7(a, val)
+    if a.grid in FRAME_GRIDS:
+        frames_grid(a, val)
         return
     rows = []
     default_min = grounding.PHRASE_MIN
@@ -122,8 +121,8 @@ def main() -> None:
     write_result(a.out, {"set": "val", "grid": a.grid, "n_val": len(val), "rows": rows})
 
 
-def lang3(a, sents, val) -> None:
-    """Grid ``lang3`` (MPNet, method phrase, L2 1e-5, bare verbs, typo limits 5 / 8): with or
+def shapes_scores_grid(a, sents, val) -> None:
+    """Grid ``shapes-scores`` (MPNet, method phrase, L2 1e-5, bare verbs, typo limits 5 / 8): with or
     without the shape rows, the real-word guard's Zipf threshold, the open-set score; the
     threshold is chosen on val for each row as always. Appends to ``--out`` when it exists."""
     import os
@@ -132,7 +131,7 @@ def lang3(a, sents, val) -> None:
 
     enc = make_encoder(a.encoders[0] if a.encoders != list(ENCODER_NAMES) else "mpnet")
     shape = block_texts("# shapes, sizes and colours")
-    probes = block_texts("# val probes (lang3")
+    probes = block_texts("# val probes of retired test set 3")
     options = ([(sh, z, "confidence") for sh in (False, True) for z in ZIPF_LIMITS] if a.stage == "rows"
                else [(bool(a.shapes), a.zipf, sc) for sc in grounding.SCORES])
     rows = []
@@ -156,29 +155,27 @@ def lang3(a, sents, val) -> None:
             f"{k}={m[k]:.3f}" for k in ("linear", "circular", "rest", "none", "negation", "valid_refused",
                                         "probes", "overall")), flush=True)
     old = json.load(open(a.out))["rows"] if os.path.exists(a.out) else []
-    write_result(a.out, {"set": "val", "grid": "lang3", "n_val": len(val), "rows": old + rows})
+    write_result(a.out, {"set": "val", "grid": a.grid, "n_val": len(val), "rows": old + rows})
 
 
-V7_OPTIONS = [("phrase", 0, (), 0), ("span", 0, (), 0), ("phrase", 160, grounding.BOX_CLASSES, 0)] + [
+FRAME_OPTIONS = [("phrase", 0, (), 0), ("span", 0, (), 0), ("phrase", 160, grounding.BOX_CLASSES, 0)] + [
     ("span", n, labels, 0) for labels in (grounding.BOX_CLASSES, (*grounding.BOX_CLASSES, "moving", "none"))
     for n in (60, 160)]
-"""Grid ``v7``: (method, frame-review rows per label, labels augmented, none rows of frames alone);
-each row records ``or_ambiguous`` False: the "or" rule (commit 27001e1) is not in this code."""
-V8_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n) for n in (0, 80, 160, 320)]
-"""Grid ``v8`` (val with test v7): the frame review's none rows of frames without a motion. (The
-fifth row of ``results_grounding_v8.json``, an "or" rule, ran at commit 27001e1: a sentence whose
-parts joined by "or" name two boxes refused as ambiguous; it gave the same val decisions and was
-removed.)"""
-V9_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n) for n in (0, 160)]
-"""Grid ``v9`` (val with test v8): none rows of frames alone (0, 160). ``results_grounding_v9.json``
-also holds, from commit 22e5e5a, each with a participle rule (a noun's words read alone only when
-they start with a participle): it lost on val (0.982 against 0.984 with 160 rows) and was removed."""
+"""Grid ``frame-rows``: (method, frame-review rows per label, labels augmented, none rows of frames
+alone); each row is read with ``grounding.DISJUNCTION`` off and records ``or_ambiguous`` False."""
+FRAME_NONE_OPTIONS = [("span", 160, grounding.BOX_CLASSES, n) for n in (0, 80, 160, 320)]
+"""Grid ``frame-none-rows``: the frame review's none rows of frames without a motion. An "or" rule
+compared with it at commit 27001e1 (a sentence whose parts joined by "or" name two boxes refused as
+ambiguous) gave the same val decisions, and a participle rule at commit 22e5e5a (a noun's words
+read alone only when they start with a participle) lost on val (0.982 against 0.984 with 160 rows);
+both were removed."""
 
 
-V10_OPTIONS = [("span", 160, grounding.BOX_CLASSES, 160, n, dis) for n in (0, 100, 200, 400) for dis in (False, True)]
-"""Grid ``v10`` (val with test v9): near-miss motion rows (``grounding_frames.NEAR_MISS_ROWS``: 0,
+NEAR_MISS_OPTIONS = [("span", 160, grounding.BOX_CLASSES, 160, n, dis) for n in (0, 100, 200, 400)
+                     for dis in (False, True)]
+"""Grid ``near-miss-or``: near-miss motion rows (``grounding_frames.NEAR_MISS_ROWS``: 0,
 100, 200, 400) x the "or" rule (``grounding.DISJUNCTION``); thresholds on a 0.005 grid (``step``).
-Compared on the same val before it by a dev script (same 0.005 threshold grid), with code since
+Compared on the same val sentences by a dev script (same 0.005 threshold grid), with code since
 removed: a part read alone stands for a refused sentence only when the whole sentence gives its box
 a probability >= 0.01 / 0.03 (the same decisions as without), 0.1 / 0.3 (overall 0.9813 -> 0.9806 /
 0.9782); each motion a negation's scope joins read in a frame, "That ..." / "the box that ..."
@@ -186,14 +183,18 @@ a probability >= 0.01 / 0.03 (the same decisions as without), 0.1 / 0.3 (overall
 with the "or" rule (0.9757 / 0.9788 / 0.9813 / 0.9825 / 0.9825 / 0.9825: 1 % stays). All rejected."""
 
 
-V11_RULES = ("non", "aint", "clause_scope", "moving_head")
-"""Grid ``v11`` (val with test v10): the v11 readings, each left out in turn, all, none. ``non``: the
+FRAME_GRIDS = {"frame-rows": FRAME_OPTIONS, "frame-none-rows": FRAME_NONE_OPTIONS, "near-miss-or": NEAR_MISS_OPTIONS}
+"""The grids of :func:`frames_grid`, by name."""
+
+
+READINGS = ("non", "aint", "clause_scope", "moving_head")
+"""Grid ``negation-readings``: these readings, each left out in turn, all, none. ``non``: the
 prefix as a negation cue ("the non-moving box"); ``aint``: "aint" read as "ain't"; ``clause_scope``:
 a negation's scope ends at the next clause break; ``moving_head``: ``grounding.MOVING_HEAD`` (a
 negated motion names the other moving box only when the words before the cue name the moving boxes),
 0.05 / 0.1 / 0.2. Thresholds on a 0.005 grid."""
-V11_OPTIONS = [(), *[tuple(r for r in V11_RULES if r != x) for x in V11_RULES], V11_RULES] + [
-    (*V11_RULES[:3], f"moving_head={t}") for t in (0.1, 0.2)]
+READING_OPTIONS = [(), *[tuple(r for r in READINGS if r != x) for x in READINGS], READINGS] + [
+    (*READINGS[:3], f"moving_head={t}") for t in (0.1, 0.2)]
 
 
 def _shipped_grounder(enc):
@@ -205,7 +206,7 @@ def _shipped_grounder(enc):
 
 
 def _rules_row(g, val, enc, rules, base: str) -> dict:
-    """One row of a rule grid (v11, v12): the threshold on a 0.005 grid, the val metrics, printed."""
+    """One row of a rule grid (negation-readings, rules): the threshold on a 0.005 grid, the val metrics, printed."""
     t0 = time.perf_counter()
     g.threshold = calibrate_threshold(g, val, enc.encode, step=0.005)
     m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
@@ -216,40 +217,41 @@ def _rules_row(g, val, enc, rules, base: str) -> dict:
             "fit_s": time.perf_counter() - t0}
 
 
-def v11(a, val) -> None:
-    """Grid ``v11``: the shipped grounder (fitted once) read with and without each v11 reading; the
-    readings left out are the v10 ones, re-created here (cue and contraction patterns, scope to
-    the end of the sentence, MOVING_HEAD None)."""
+def negation_readings_grid(a, val) -> None:
+    """Grid ``negation-readings``: the shipped grounder (fitted once) read with and without each of
+    :data:`READINGS`; a reading left out is re-created here without it (cue and contraction patterns
+    without "non" and "aint", scope to the end of the sentence, MOVING_HEAD None)."""
     import re
 
     enc = make_encoder("mpnet")
     g = _shipped_grounder(enc)
     shipped = (grounding.NEGATION, grounding.CONTRACTION, grounding.split_negation, grounding.MOVING_HEAD)
-    v10_negation = re.compile(shipped[0].pattern.split("|\\bnon")[0], re.IGNORECASE)
-    v10_contraction = re.compile(shipped[1].pattern.replace("|ai)nt", ")nt"), re.IGNORECASE)
+    negation_without_non = re.compile(shipped[0].pattern.split("|\\bnon")[0], re.IGNORECASE)
+    contraction_without_aint = re.compile(shipped[1].pattern.replace("|ai)nt", ")nt"), re.IGNORECASE)
 
-    def v10_split(text):
+    def split_to_sentence_end(text):
         m = grounding.NEGATION.search(text)
         return None if m is None else (text[: m.start()].strip(" ,;.-"), text[m.end():].strip(" ,;.?!-"))
 
     rows = []
-    for rules in V11_OPTIONS:
+    for rules in READING_OPTIONS:
         head = next((float(r.split("=")[1]) for r in rules if r.startswith("moving_head=")), shipped[3])
-        grounding.NEGATION = shipped[0] if "non" in rules else v10_negation
-        grounding.CONTRACTION = shipped[1] if "aint" in rules else v10_contraction
-        grounding.split_negation = shipped[2] if "clause_scope" in rules else v10_split
+        grounding.NEGATION = shipped[0] if "non" in rules else negation_without_non
+        grounding.CONTRACTION = shipped[1] if "aint" in rules else contraction_without_aint
+        grounding.split_negation = shipped[2] if "clause_scope" in rules else split_to_sentence_end
         grounding.MOVING_HEAD = head if any(r.startswith("moving_head") for r in rules) else None
-        rows.append(_rules_row(g, val, enc, rules, "v10 readings"))
-    write_result(a.out, {"set": "val", "grid": "v11", "n_val": len(val), "rows": rows})
+        rows.append(_rules_row(g, val, enc, rules, "none of these readings"))
+    write_result(a.out, {"set": "val", "grid": a.grid, "n_val": len(val), "rows": rows})
 
 
-V12_RULES = ("unknown_motion", "double_negation", "min_len_1=4")
-V12_OPTIONS = [(), *[(x,) for x in V12_RULES], *[tuple(r for r in V12_RULES if r != x) for x in V12_RULES], V12_RULES,
-               *[(*V12_RULES, f"moving_head={t}") for t in (0.1, 0.15, 0.2)]]
+RULES = ("unknown_motion", "double_negation", "min_len_1=4")
+RULE_OPTIONS = [(), *[(x,) for x in RULES], *[tuple(r for r in RULES if r != x) for x in RULES], RULES,
+                *[(*RULES, f"moving_head={t}") for t in (0.1, 0.15, 0.2)]]
+"""Grid ``rules``: none of :data:`RULES`, each alone, each left out, all, and all with a higher MOVING_HEAD."""
 
 
-def v12(a, val) -> None:
-    """Grid ``v12``: the shipped grounder (fitted once) with and without each v12 rule: the words of
+def rules_grid(a, val) -> None:
+    """Grid ``rules``: the shipped grounder (fitted once) with and without each of :data:`RULES`: the words of
     motions no box makes (``grounding.UNKNOWN_MOTION``), a negated stop read as "keeps"
     (``grounding.DOUBLE_NEGATION``) and one-edit typo correction from four letters on
     (``typos.MIN_LEN_1`` 4, was 5), and with all three a higher ``grounding.MOVING_HEAD``; the module
@@ -259,20 +261,20 @@ def v12(a, val) -> None:
     shipped = (grounding.UNKNOWN_MOTION, grounding.DOUBLE_NEGATION, typos.MIN_LEN_1, grounding.MOVING_HEAD)
     rows = []
     try:
-        for rules in V12_OPTIONS:
+        for rules in RULE_OPTIONS:
             grounding.UNKNOWN_MOTION = shipped[0] if "unknown_motion" in rules else None
             grounding.DOUBLE_NEGATION = "double_negation" in rules
             typos.MIN_LEN_1 = 4 if "min_len_1=4" in rules else 5
             grounding.MOVING_HEAD = next((float(r.split("=")[1]) for r in rules if r.startswith("moving_head=")), 0.05)
-            rows.append(_rules_row(g, val, enc, rules, "v11 readings"))
+            rows.append(_rules_row(g, val, enc, rules, "none of these rules"))
     finally:
         grounding.UNKNOWN_MOTION, grounding.DOUBLE_NEGATION, typos.MIN_LEN_1, grounding.MOVING_HEAD = shipped
-    write_result(a.out, {"set": "val", "grid": "v12", "n_val": len(val), "rows": rows})
+    write_result(a.out, {"set": "val", "grid": a.grid, "n_val": len(val), "rows": rows})
 
 
-def v7(a, val) -> None:
-    """Grid ``v7`` (the shipped grounder otherwise: MPNet, L2 1e-5, typos, margin score): method
-    ``phrase`` (lang3 and after) or ``span`` (motion phrases after an object noun, in each clause),
+def frames_grid(a, val) -> None:
+    """Grids ``frame-rows``, ``frame-none-rows``, ``near-miss-or`` (the shipped grounder otherwise: MPNet,
+    L2 1e-5, typos, margin score): method ``phrase`` or ``span`` (motion phrases after an object noun, in each clause),
     with or without the frame review's rows (:mod:`ladybot.language.training_rows.frames`), how many per
     label and for which labels; the threshold is chosen on val for each row as always."""
     from ladybot.language.training_rows import frames as grounding_frames
@@ -283,7 +285,7 @@ def v7(a, val) -> None:
     rows = []
     import os
 
-    options = {"v7": V7_OPTIONS, "v8": V8_OPTIONS, "v9": V9_OPTIONS, "v10": V10_OPTIONS}[a.grid]
+    options = FRAME_GRIDS[a.grid]
     keep = [int(i) for i in a.rows.split(",")] if a.rows else range(len(options))
     fitted = {}
     for method, n, labels, none_rows, *more in [options[i] for i in keep]:
@@ -298,7 +300,7 @@ def v7(a, val) -> None:
                                         score=GROUNDING_SCORE), len(frames))
         g, n_frames = fitted[key]
         grounding.DISJUNCTION = disjunction  # read at grounding time
-        g.threshold = calibrate_threshold(g, val, enc.encode, step=0.005 if a.grid == "v10" else None)
+        g.threshold = calibrate_threshold(g, val, enc.encode, step=0.005 if a.grid == "near-miss-or" else None)
         m = grounding_metrics(g.ground([s.text for s in val], enc.encode), val)
         rows.append({"method": method, "frame_rows_per_label": n, "frame_labels": list(labels), "none_rows": none_rows,
                      "near_miss_rows": near, "or_ambiguous": disjunction,

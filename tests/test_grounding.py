@@ -64,10 +64,10 @@ def _second_test_set_texts() -> set[str]:
     from importlib import resources
 
     raw = resources.files("ladybot").joinpath("language/grounding.tsv").read_text("utf-8").splitlines()
-    start = next(i for i, line in enumerate(raw) if line.startswith("# test v2"))
+    start = next(i for i, line in enumerate(raw) if line.startswith("# retired test set 2:"))
     out = set()
     for line in raw[start + 1:]:
-        if line.startswith("# test v3"):
+        if line.startswith("# retired test set 3:"):
             break
         if line.strip() and not line.startswith("#"):
             out.add(" ".join(line.split("\t")[3].split()))
@@ -90,11 +90,11 @@ def test_the_vocabulary_review_keeps_words_held_out_when_written_and_ni_trigrams
 
     paper = load_bags("tabletop")
     ni = set().union(*(trigrams(t) for c in paper.classes for t in paper.test[c]))
-    # the guard was written while test v2 was the test set (it is now retired into val, under its
-    # own comment); its words that no earlier sentence has stay out of the vocabulary rows
-    v2 = _second_test_set_texts()
-    seen = set().union(*(set(words(s.text)) for s in base if s.set != "test" and s.text not in v2))
-    test_only = set().union(*(set(words(t)) for t in v2)) - seen
+    # the guard was written while the second test set was the test set (it is now retired into val,
+    # under its own comment); its words that no earlier sentence has stay out of the vocabulary rows
+    second_set = _second_test_set_texts()
+    seen = set().union(*(set(words(s.text)) for s in base if s.set != "test" and s.text not in second_set))
+    test_only = set().union(*(set(words(t)) for t in second_set)) - seen
     assert "inert" in test_only and "straightforward" not in test_only
     assert not [s.text for s in vocab if trigrams(s.text) & ni or set(words(s.text)) & test_only]
     assert any("straightforward" in words(s.text) for s in vocab)  # the NI 4 review, as the README says
@@ -174,7 +174,7 @@ def test_v12_rules_refuse_motions_no_box_makes_and_read_a_negated_stop_as_keeps(
     assert got[4].reason.startswith("ambiguous: it fits both moving boxes")  # "keeps moving"
     assert got[3].reason.endswith("('never stops' read as 'keeps')") and got[3].text == texts[3]
     assert restore_apostrophes("the one that won't stop, it never ceases") == "the one that keeps, it keeps"
-    monkeypatch.setattr(grounding, "UNKNOWN_MOTION", None)  # up to test v11: the embedding alone decides
+    monkeypatch.setattr(grounding, "UNKNOWN_MOTION", None)  # without the rule: the embedding alone decides
     assert g.ground(texts[:1], _keyword_embed)[0].cls == "circular"
     monkeypatch.setattr(grounding, "DOUBLE_NEGATION", False)  # "never" negates "stops going round"
     assert g.ground(texts[3:4], _keyword_embed)[0].refused
@@ -189,7 +189,7 @@ def test_one_negated_motion_names_the_other_box_only_among_the_moving_ones(monke
     got = g.ground(texts, _keyword_embed)
     assert [r.cls for r in got] == [None, "linear", "rest"]
     assert got[0].reason.startswith("ambiguous: not circular fits the linear box and the box at rest")
-    monkeypatch.setattr(grounding, "MOVING_HEAD", None)  # up to test v10: any words before the cue
+    monkeypatch.setattr(grounding, "MOVING_HEAD", None)  # without the guard: any words before the cue
     assert g.ground(texts[:1], _keyword_embed)[0].cls == "linear"
 
 
@@ -305,7 +305,7 @@ def test_sides_around_or_naming_different_boxes_are_refused_as_ambiguous(monkeyp
     assert [r.cls for r in got] == [None, None, "circular", "rest"]
     assert got[0].reason == "ambiguous: its sides around 'or' name circular and linear"
     assert got[1].reason == "ambiguous: its sides around 'or' name circular and moving"
-    monkeypatch.setattr(grounding, "DISJUNCTION", False)  # as test v9 read them: the whole sentence decides
+    monkeypatch.setattr(grounding, "DISJUNCTION", False)  # without the rule: the whole sentence decides
     assert g.ground(texts[:1], _keyword_embed)[0].cls is not None
 
 
@@ -346,7 +346,7 @@ def test_open_set_scores_are_the_probability_its_margin_or_the_logit(tmp_path):
 
 
 def test_the_shape_rows_are_training_none_rows_that_copy_no_held_out_wording():
-    """lang3: a shape, size or colour is not a motion; the rows share no word trigram with val or test."""
+    """A shape, size or colour is not a motion; the rows share no word trigram with val or test."""
     from importlib import resources
 
     raw = resources.files("ladybot").joinpath("language/grounding.tsv").read_text("utf-8").splitlines()
@@ -364,9 +364,9 @@ def test_the_shape_rows_are_training_none_rows_that_copy_no_held_out_wording():
         w = normalise(t).split()
         return {tuple(w[i:i + 3]) for i in range(len(w) - 2)}
 
-    # the held-out sentences that existed when the rows were drawn (up to test v4); later sets were
+    # the held-out sentences that existed when the rows were drawn (up to retired test set 4); later sets were
     # written after them and may share a frame ("bring me the")
-    end = next(i for i, line in enumerate(raw) if line.startswith("# val probes (lead, after lang3)"))
+    end = next(i for i, line in enumerate(raw) if line.startswith("# val probes of retired test set 4's errors"))
     held = set().union(*(trigrams(line.split("\t")[3]) for line in raw[:end]
                          if line.startswith(("val\t", "test\t"))))
     assert len(held) > 1000 and not [r[3] for r in block if trigrams(r[3]) & held]

@@ -18,7 +18,7 @@ The grounder works on sentence embeddings only (the grounded variant: MPNet), on
 3. refusal: ``moving`` and ``none`` are refused, and so is any decision whose open-set score
    (``score``: by default the decided label's probability, :data:`SCORES`) is below
    ``threshold``, chosen on the validation set (:func:`calibrate_threshold`);
-4. disjunction (:data:`DISJUNCTION`, since test v10): a grounded sentence without negation whose
+4. disjunction (:data:`DISJUNCTION`): a grounded sentence without negation whose
    sides around "or" name different boxes ("straight or round") is refused as ambiguous.
 
 Methods compared on the validation set (``benchmarks/bench_grounding.py``): ``prototype``
@@ -76,11 +76,11 @@ NEGATION = re.compile(
     re.IGNORECASE,
 )
 """Negation cues; the scope is the rest of the clause after the first cue (:func:`split_negation`).
-"non" as a prefix ("the non-moving box", not "non-stop") since v11."""
+"non" as a prefix ("the non-moving box", not "non-stop") is a cue too."""
 CONTRACTION = re.compile(r"\b(do|does|did|is|are|was|were|has|have|had|wo|would|should|could|ca|ai)nt\b", re.IGNORECASE)
-"""A negated auxiliary written without its apostrophe ("doesnt", "isnt", "wont", since v11 "aint"):
-read as "n't" before anything else (val probes of the lead's session after lang3: 18 of 20 wrong
-without it)."""
+"""A negated auxiliary written without its apostrophe ("doesnt", "isnt", "wont", "aint"):
+read as "n't" before anything else (the val probes of retired test set 4's errors in ``grounding.tsv``:
+18 of 20 wrong without it)."""
 ALTERNATIVE = re.compile(r"\b(?:or|nor)\b|\band\b(?=\s+(?:not|never|no|doesn't|isn't|don't|won't)\b)", re.IGNORECASE)
 """Where a negation's scope names two motions, both negated: "not straight or around", "neither
 sliding nor spinning", "not rotating and not sliding" (an "and" only before another cue: "not
@@ -107,8 +107,9 @@ which a motion phrase may start without a relative marker ("the box *gliding alo
 DISJUNCTION = True
 """A grounded sentence without negation whose sides around "or" (:data:`OR`) name different boxes,
 or one a box and the other the moving boxes, is refused as ambiguous ("the one that goes straight
-or round"). Chosen on val with test v9 in it (``bench_grounding.py --grid v10``): overall 0.9813 ->
-0.9825, none refused 0.965 -> 0.970, no valid sentence lost; False reads such sentences as test v9 did."""
+or round"). Chosen on the validation sentences (1,602 then; ``bench_grounding.py --grid near-miss-or``):
+overall 0.9813 -> 0.9825, none refused 0.965 -> 0.970, no valid sentence lost. False: no such rule, the
+whole sentence decides."""
 OR = re.compile(r"\bor\b(?!\s+so\b)", re.IGNORECASE)
 MOVING_HEAD: float | None = 0.15
 """The least probability of a motion label for a negation's *head* (its words before the negation
@@ -116,8 +117,9 @@ cue) to count as naming the moving boxes. A negation of one motion ("the box tha
 circling") names the other moving box only when its head names the moving boxes ("the *moving*
 one that is not circling"): the head's probability of a motion label (:data:`MOTION_LABELS`) is at
 least this; otherwise it fits that box and the box at rest, and is refused as ambiguous. None: any
-head will do. Chosen on val 2,002 with the other shipped rules (``benchmarks/bench_grounding.py``:
-overall 0.9885 at 0.05, 0.9895 at 0.1, 0.9900 at 0.15, 0.9895 at 0.2)."""
+head will do. Chosen on the 2,002 validation sentences with the other shipped rules
+(``benchmarks/bench_grounding.py --grid rules``, ``results/grounding_rules_val.json``: overall 0.9885 at 0.05,
+0.9895 at 0.1, 0.9900 at 0.15, 0.9895 at 0.2)."""
 UNKNOWN_MOTION: re.Pattern | None = re.compile(
     r"\b(?:fl(?:y|ies|ying|ew|own)|float(?:s|ing)?|hover(?:s|ing)?|levitat\w*|soar(?:s|ing)?"  # airborne
     r"|fall(?:s|ing|en)?(?!\s+off)|fell|sink(?:s|ing)|sank|sunk|plummet\w*|ris(?:e|es|ing)|ascend\w*|descend\w*"
@@ -129,19 +131,20 @@ UNKNOWN_MOTION: re.Pattern | None = re.compile(
     r"|tumbl\w*|somersault\w*|cartwheel\w*|accelerat\w*|decelerat\w*|teleport\w*"  # turning over, speed
     r"|up\s+and\s+down|figure[-\s]+(?:eight|8)"
     r"|(?:speed|slow)(?:s|ing)?\s+(?:up|down))\b", re.IGNORECASE)
-"""Words of a motion no box makes (since v12): a grounded sentence using one outside a negation's
+"""Words of a motion no box makes: a grounded sentence using one outside a negation's
 scope ("the box zigzagging across the belt", "the one moving along a spiral") is refused, since the
 embedding reads such near misses as the nearest known motion. Written as a list of motion kinds
-(airborne, vertical, to-and-fro, irregular paths, turning over, changes of speed) before test v12
-was read; kept on val (``bench_grounding.py --grid v12``: none refused 0.962 -> 0.981, overall 0.9820
+(airborne, vertical, to-and-fro, irregular paths, turning over, changes of speed) before the current
+test set was read; kept on the validation sentences (``bench_grounding.py --grid rules``,
+``results/grounding_rules_val.json``: none refused 0.962 -> 0.981, overall 0.9820
 -> 0.9875 alone), where "back and forth", "to and fro" and "side to side" were dropped from it: val
-has three linear sentences "back and forth along a line". None: no such rule (as up to test v11)."""
+has three linear sentences "back and forth along a line". None: no such rule."""
 KEEPS = re.compile(r"\b(?:\w+n't|not|never|no\s+longer)\s+(?:stop|stops|stopped|cease|ceases|quit|quits)\b",
                    re.IGNORECASE)
 DOUBLE_NEGATION = True
-"""A negated stop is read as "keeps" before anything else (since v12): "the box that never stops
+"""A negated stop is read as "keeps" before anything else: "the box that never stops
 going round" is the circular box, "the one that doesn't stop moving" the moving boxes (ambiguous).
-Kept on val (``bench_grounding.py --grid v12``)."""
+Kept on the validation sentences (``bench_grounding.py --grid rules``, ``results/grounding_rules_val.json``)."""
 MOTION_LABELS = ("linear", "circular", "moving")
 NEGATE = {"linear": "circular", "circular": "linear", "moving": "rest", "rest": "moving", NONE: NONE}
 """What "not <label>" names among the three boxes."""
@@ -284,7 +287,7 @@ def clauses_of(text: str) -> list[str]:
 
 def split_negation(text: str) -> tuple[str, str] | None:
     """``(head, scope)`` around the first negation cue, or None without one. The scope ends at the
-    next clause break (:data:`CLAUSE`, since v11): "The moving box, not the straight one, grab it"
+    next clause break (:data:`CLAUSE`): "The moving box, not the straight one, grab it"
     negates "the straight one"."""
     m = NEGATION.search(text)
     if m is None:

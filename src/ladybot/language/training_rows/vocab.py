@@ -84,12 +84,12 @@ def _rows(cls: str, rng: random.Random) -> list[tuple[str, str]]:
     if cls in ("linear", "circular"):
         verbs, paths, adjs = ((LINEAR_VERBS, LINEAR_PATHS, LINEAR_ADJ) if cls == "linear"
                               else (CIRCULAR_VERBS, CIRCULAR_PATHS, CIRCULAR_ADJ))
-        for v3, ving in verbs:
+        for third_person, ving in verbs:
             for p in paths:
-                c.append(("phrase", f"That {v3} {p}"))
+                c.append(("phrase", f"That {third_person} {p}"))
                 c.append(("phrase", f"{ving.capitalize()} {p}"))
                 for _ in range(2):
-                    c.append(("plain", f"{rng.choice(VERBS)} the {rng.choice(OBJECTS)} that {v3} {p}"))
+                    c.append(("plain", f"{rng.choice(VERBS)} the {rng.choice(OBJECTS)} that {third_person} {p}"))
                     c.append(("plain", f"{rng.choice(VERBS)} the {rng.choice(OBJECTS)} {ving} {p}"))
         for a in adjs:
             for noun in ("motion", "movement", "path", "trajectory", "course", "route"):
