@@ -22,7 +22,7 @@ smallest median grasp frame, then by the grid order. (This tie-break was set aft
 
 The committed defaults of :class:`~ladybot.sim.controller.ControllerConfig` equal the output of
 ``ladybot tune grasp --data <the default 120-episode data set> --episodes 48`` (every training
-episode; ``benchmarks/results_tune_grasp.json``).
+episode; ``results/tune_grasp.json``).
 """
 
 from __future__ import annotations

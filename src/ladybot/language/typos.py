@@ -29,8 +29,8 @@ MIN_LEN_2 = 8
 """Words of at least this many letters may be corrected by two edits (val: ties with never)."""
 REAL_WORD_ZIPF: float | None = 2.0
 """A word at least this frequent in English (Zipf scale, ``wordfreq``) is a real word and is never
-corrected; None: no guard. Chosen on val (the real-word grid of commit 0eab067's
-``benchmarks/results_grounding_lang3.json``): 1.5 and 2.0 give the same val decisions (none refused 0.981 with
+corrected; None: no guard. Chosen on val (``bench_grounding.py --grid shapes-scores``, the real-word grid;
+its output is in git history, commit 0eab067): 1.5 and 2.0 give the same val decisions (none refused 0.981 with
 the margin score, against 0.974 at 2.5 and 0.955 without the guard); misspellings have Zipf below
 1.5 ("stright" 1.5, "straigth" 0), the real words they were mistaken for do not ("swaying" 3.1,
 "slanting" 2.25, "burning" 4.5). "stationery" (3.3) is kept as written; MPNet reads it."""

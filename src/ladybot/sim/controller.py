@@ -38,7 +38,7 @@ contact query finds the cup touching a box; then the cup lifts straight up.
 Chosen values and how: ``alpha = 0.25 s/m``, ``beta = 0.05 s`` (a 0.2 m lead),
 ``descend_radius = 0.025 m``, ``funnel_radius = 0.08 m``, ``aim_smoothing = 0.9``: the output of
 ``ladybot tune grasp --data <default 120-episode data set> --episodes 48``
-(``ladybot.experiments.tune``; ``benchmarks/results_tune_grasp.json`` holds its grid). It runs on
+(``ladybot.experiments.tune``; ``results/tune_grasp.json`` holds its grid). It runs on
 the training split only, all 48 episodes per class, with the ground-truth predictor whose
 prediction carries N(0, 1 cm) per step, the low end of the quick bag model's measured
 step-to-step jitter at the high noise on training episodes (0.8 cm per axis on linear boxes,
