@@ -77,3 +77,37 @@ def test_a_changed_figure_changes_the_page(tmp_path: Path) -> None:
     (copy / name).write_text(json.dumps(d))
     after = gen.generate(copy)
     assert after != before and "0.123" in after and "0.123" not in before
+
+
+def _bench_env_output(evaluate: bool) -> dict:
+    """A result with the keys benchmarks/bench_env.py writes now: the env alone (no bare loop),
+    ``repeats_agree``, and ``gt_policy_eval`` only with ``--evaluate``."""
+    committed = json.loads((RESULTS / "env_overhead.json").read_text())
+    env = {"episode_median_s": 0.1, "per_frame_median_ms": 0.34, "cpu_per_frame_median_ms": 0.1717,
+           "real_time_factor": 12.31, "control_steps": 6072, "step_latency_median_ms": 0.0468,
+           "step_latency_p99_ms": 4.1}
+    d = {"command": "python benchmarks/bench_env.py --episodes 2", "commit": "abc1234", "ladybot_version": "0.1.0",
+         "python": "3.11.7", "cpus": 2, "loadavg_before": [1.5, 1.0, 0.5], "loadavg_after": [1.6, 1.0, 0.5],
+         "episodes": 2, "repeats": 1, "noise": "high", "torch_threads": 1, "env": env, "repeats_agree": True,
+         "success": 2, "render": {"64x48_ms": 30.0, "320x240_ms": 80.0},
+         "mp4_10s": {"wall_s": 2.5, "bytes": 14000, "video_frames": 240, "slowdown": 9.0, "size": [64, 48], "hold": 4}}
+    if evaluate:
+        d["gt_policy_eval"] = committed["gt_policy_eval"]
+    return d
+
+
+@pytest.mark.parametrize("evaluate", [False, True])
+def test_the_env_section_renders_what_bench_env_writes_now(evaluate: bool) -> None:
+    section = _generator().render("env_overhead", _bench_env_output(evaluate))
+    assert "bare loop" not in section and "0.172" in section and "12.3" in section
+    assert "2 of 2 grasped; every repeat of an episode gives the same outcome: yes" in section
+    assert ("Wilson 95 %" in section) == evaluate
+
+
+def test_the_env_section_of_a_file_with_the_bare_loop_shows_both_columns() -> None:
+    d = json.loads((RESULTS / "env_overhead.json").read_text())
+    if "run_episode" not in d:
+        pytest.skip("the committed file has no bare-loop figures")
+    section = _generator().render("env_overhead", d)
+    assert "| figure | env | bare loop |" in section
+    assert f"{d['run_episode']['cpu_per_frame_median_ms']:.3f}" in section

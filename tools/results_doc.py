@@ -241,23 +241,37 @@ def inference(d: dict) -> tuple[str, str, str]:
     return "Inference latency", what, table(["path", "median (µs)", "p99 (µs)"], rows)
 
 
+ENV_FIGURES = (("CPU per simulated frame (ms)", "cpu_per_frame_median_ms", "{:.3f}"),
+               ("control step median (ms)", "step_latency_median_ms", "{:.3f}"),
+               ("real-time factor (wall)", "real_time_factor", "{:.1f}"))
+
+
 def env_overhead(d: dict) -> tuple[str, str, str]:
-    """bench_env: the Gymnasium env's cost per frame, rendering, and the GT policy's rates."""
-    a, b = d["run_episode"], d["env"]
-    rows = [["CPU per simulated frame (ms)", f"{b['cpu_per_frame_median_ms']:.3f}", f"{a['cpu_per_frame_median_ms']:.3f}"],
-            ["control step median (ms)", f"{b['step_latency_median_ms']:.3f}", f"{a['step_latency_median_ms']:.3f}"],
-            ["real-time factor (wall)", f"{b['real_time_factor']:.1f}", f"{a['real_time_factor']:.1f}"]]
-    r = d["env_over_run_episode_cpu_per_frame"]
-    ev = [[noise, f"{e['counts']['success']}/{e['n']}", f"{e['success_ci'][0]:.3f}–{e['success_ci'][1]:.3f}",
-           "; ".join(f["reason"] for f in e["failures"]) or "–"] for noise, e in d["gt_policy_eval"].items()]
-    what = (f"The Gymnasium environment against a bare loop on the same {d['episodes']} ground-truth episodes "
-            f"(×{d['repeats']}, interleaved; 1-min load {d['loadavg_before'][0]:.1f}): paired CPU-time ratio median "
-            f"{r['median']:.2f} (p10 {r['p10']:.2f}, p90 {r['p90']:.2f}); every outcome equal: "
-            f"{'yes' if d['outcomes_agree'] else 'no'}. A 10 s MP4 takes {d['mp4_10s']['wall_s']:.1f} s. Then the GT "
-            "policy through the env on generated seeds:")
-    body = "\n".join([table(["figure", "env", "bare loop"], rows), "",
-                      table(["noise", "success", "Wilson 95 %", "failures"], ev)])
-    return "Cost of the Gymnasium environment", what, body
+    """bench_env: the Gymnasium env's cost per frame, rendering, and (with ``--evaluate``) the GT
+    policy's rates. A file written while a bare simulation loop existed (``run_episode``) also
+    shows that loop beside the env and their paired CPU-time ratio; bench_env.py writes the env
+    alone now, with ``repeats_agree``."""
+    env, bare = d["env"], d.get("run_episode")
+    rows = [[name, fmt.format(env[k])] + ([fmt.format(bare[k])] if bare else []) for name, k, fmt in ENV_FIGURES]
+    load = f"1-min load {d['loadavg_before'][0]:.1f}"
+    if bare:
+        r = d["env_over_run_episode_cpu_per_frame"]
+        what = (f"The Gymnasium environment against a bare loop on the same {d['episodes']} ground-truth episodes "
+                f"(×{d['repeats']}, interleaved; {load}): paired CPU-time ratio median "
+                f"{r['median']:.2f} (p10 {r['p10']:.2f}, p90 {r['p90']:.2f}); every outcome equal: "
+                f"{'yes' if d['outcomes_agree'] else 'no'}.")
+    else:
+        what = (f"The Gymnasium environment on {d['episodes']} ground-truth episodes (×{d['repeats']}; {load}): "
+                f"{d['success']} of {d['episodes']} grasped; every repeat of an episode gives the same outcome: "
+                f"{'yes' if d['repeats_agree'] else 'no'}.")
+    what += f" A 10 s MP4 takes {d['mp4_10s']['wall_s']:.1f} s."
+    tables = [table(["figure", "env"] + (["bare loop"] if bare else []), rows)]
+    if "gt_policy_eval" in d:
+        what += " Then the GT policy through the env on generated seeds:"
+        ev = [[noise, f"{e['counts']['success']}/{e['n']}", f"{e['success_ci'][0]:.3f}–{e['success_ci'][1]:.3f}",
+               "; ".join(f["reason"] for f in e["failures"]) or "–"] for noise, e in d["gt_policy_eval"].items()]
+        tables += ["", table(["noise", "success", "Wilson 95 %", "failures"], ev)]
+    return "Cost of the Gymnasium environment", what, "\n".join(tables)
 
 
 def refusal_latency(d: dict) -> tuple[str, str, str]:
