@@ -93,8 +93,9 @@ def test_fast_fitres_applies_the_quality_floor(sigma):
     """With the network's floor on the fit quality, noise-free windows (whose residuals are
     rounding noise, below the floor) match too: both paths read them as the floor. The offset
     differs where the chosen box's best circle speeds tie (a straight line fits +w and -w alike)
-    and rounding picks one: a few per cent of the windows here, an untrained gate mixing in that
-    circle."""
+    and rounding picks one, an untrained gate mixing in that circle: which windows tie depends on
+    the CPU's kernels (a few of 100 where this test was written, 11 of 100 on an AVX2 EPYC), so at least 80 of the
+    100 must match."""
     model = _model(floor=-11.0)
     emb = np.random.default_rng(3).standard_normal(8).astype(np.float32)
     fast = FastFitRes(model)
@@ -107,7 +108,7 @@ def test_fast_fitres_applies_the_quality_floor(sigma):
         dl.append(np.abs(got_l - want_l).max())
         do.append(np.abs(got_o - want_o).max())
     assert max(dl) < 1e-4
-    assert np.median(do) < 1e-7 and np.mean(np.array(do) < 1e-6) >= 0.9
+    assert np.median(do) < 1e-7 and np.mean(np.array(do) < 1e-6) >= 0.8
     assert np.all(fast._q >= np.log(2 * 51 * np.exp(-11.0)) - 1e-5)  # the floor binds (in _fits' units)
 
 
