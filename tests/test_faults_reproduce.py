@@ -30,8 +30,8 @@ def _start(out: Path) -> subprocess.Popen:
 
 def _kill_when(proc: subprocess.Popen, ready, timeout_s: float = 900) -> None:
     """Kill ``proc`` once ``ready()``; ``timeout_s`` only bounds a hung run. A run resumed after the
-    first kill refits the grounded variant's grounder (MPNet, the threshold calibrated on every val
-    sentence), minutes on a loaded 2-core machine before evaluation starts."""
+    first kill refits the grounded variant's grounder (MPNet on every training and val sentence):
+    seconds with a warm embedding cache, a few minutes with a cold one on a loaded 2-core machine."""
     t0 = time.monotonic()
     while not ready():
         assert proc.poll() is None, "finished before the chosen moment"
