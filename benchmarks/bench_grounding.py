@@ -127,7 +127,7 @@ def shapes_scores_grid(a, sents, val) -> None:
     threshold is chosen on val for each row as always. Appends to ``--out`` when it exists."""
     import os
 
-    from ladybot.tasks.grounded import GROUNDING_L2, GROUNDING_METHOD
+    from ladybot.language.decisions import GROUNDING_L2, GROUNDING_METHOD
 
     enc = make_encoder(a.encoders[0] if a.encoders != list(ENCODER_NAMES) else "mpnet")
     shape = block_texts("# shapes, sizes and colours")
@@ -199,7 +199,7 @@ READING_OPTIONS = [(), *[tuple(r for r in READINGS if r != x) for x in READINGS]
 
 def _shipped_grounder(enc):
     """The grounded variant's grounder fitted on the training sentences (threshold 0), for the rule grids."""
-    from ladybot.tasks.grounded import GROUNDING_L2, GROUNDING_METHOD, GROUNDING_SCORE
+    from ladybot.language.decisions import GROUNDING_L2, GROUNDING_METHOD, GROUNDING_SCORE
 
     return fit_grounder([s for s in load_sentences() if s.set == "train"], enc.encode, GROUNDING_METHOD,
                         GROUNDING_L2, typos=True, score=GROUNDING_SCORE)
@@ -277,8 +277,8 @@ def frames_grid(a, val) -> None:
     L2 1e-5, typos, margin score): method ``phrase`` or ``span`` (motion phrases after an object noun, in each clause),
     with or without the frame review's rows (:mod:`ladybot.language.training_rows.frames`), how many per
     label and for which labels; the threshold is chosen on val for each row as always."""
+    from ladybot.language.decisions import GROUNDING_L2, GROUNDING_SCORE
     from ladybot.language.training_rows import frames as grounding_frames
-    from ladybot.tasks.grounded import GROUNDING_L2, GROUNDING_SCORE
 
     enc = make_encoder("mpnet")
     base = [s for s in load_sentences(with_frames=False) if s.set == "train"]

@@ -20,10 +20,10 @@ import time
 import torch
 from record import write_result
 
+from ladybot.language.decisions import GROUNDING_L2, GROUNDING_METHOD, GROUNDING_SCORE, GROUNDING_TYPOS, fit_run_grounder
 from ladybot.language.encoders import make_encoder
 from ladybot.language.grounding import grounding_metrics, load_sentences
 from ladybot.language.instructions import load_bags
-from ladybot.tasks.grounded import GROUNDING_L2, GROUNDING_METHOD, GROUNDING_SCORE, GROUNDING_TYPOS, fit_run_grounder
 from ladybot.training.config import LanguageConfig
 
 

@@ -12,6 +12,8 @@ import torch
 
 from ladybot.data.episodes import TabletopDataConfig, generate_episodes
 from ladybot.errors import LadybotError
+from ladybot.evaluation.metrics import score_decision
+from ladybot.language.decisions import decide
 from ladybot.language.grounding import (
     BOX_CLASSES,
     CLASSES,
@@ -35,7 +37,7 @@ from ladybot.language.instructions import load_bags, read_instruction_file
 from ladybot.model.ladynet import ModelSpec, build_model
 from ladybot.predictors.network import LoadedRun
 from ladybot.tasks import get_task
-from ladybot.tasks.grounded import decide, grounded_bags, score_decision
+from ladybot.tasks.grounded import grounded_bags
 from ladybot.training.config import resolve_config
 from ladybot.training.loop import train
 from ladybot.training.runs import Run
@@ -490,8 +492,8 @@ def test_only_the_bag_variant_records_augmentation(tmp_path, fake_encoder, small
 @pytest.mark.slow
 def test_minilm_grounder_on_the_validation_sentences():
     """MiniLM with the shipped method, on validation (the set it was chosen on)."""
+    from ladybot.language.decisions import fit_run_grounder
     from ladybot.language.encoders import make_encoder
-    from ladybot.tasks.grounded import fit_run_grounder
 
     g = fit_run_grounder(make_encoder("minilm"))
     val = g.info["val"]
@@ -502,8 +504,9 @@ def test_minilm_grounder_on_the_validation_sentences():
 @pytest.mark.slow
 def test_the_shipped_mpnet_grounder_on_the_validation_sentences(tmp_path):
     """The grounded variant's default (MPNet), through a run's prepare/load path, on validation."""
+    from ladybot.language.decisions import run_grounder
     from ladybot.language.encoders import make_encoder
-    from ladybot.tasks.grounded import prepare_run, run_grounder
+    from ladybot.tasks.grounded import prepare_run
     from ladybot.training.config import LanguageConfig
 
     rec = prepare_run(tmp_path, make_encoder("minilm"), LanguageConfig(variant="grounded"))

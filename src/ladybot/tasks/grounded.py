@@ -27,28 +27,11 @@ import numpy as np
 
 from ladybot.errors import LadybotError
 from ladybot.evaluation.metrics import score_decision
-from ladybot.language.decisions import (
-    GROUNDER_FILE,
-    GROUNDING_L2,
-    GROUNDING_METHOD,
-    GROUNDING_SCORE,
-    GROUNDING_TYPOS,
-    VARIANT,
-    Decision,
-    decide,
-    fit_run_grounder,
-    grounding_encoder,
-    run_grounder,
-)
+from ladybot.language.decisions import GROUNDER_FILE, VARIANT, decide, fit_run_grounder, grounding_encoder
 from ladybot.language.grounding import BOX_CLASSES, NONE, canonical_texts, load_sentences, save_grounder
 from ladybot.language.instructions import Instruction, InstructionBags, load_bags, read_instruction_file
 from ladybot.tasks.tabletop import TabletopTask
 from ladybot.windows.base import NOISE_LEVELS, TABLETOP_WINDOW, Windows
-
-__all__ = ["GROUNDER_FILE", "GROUNDING_L2", "GROUNDING_METHOD", "GROUNDING_SCORE", "GROUNDING_TYPOS", "VARIANT",
-           "Decision", "GroundedTabletopTask", "decide", "evaluate_language", "fit_run_grounder", "grounded_bags",
-           "grounding_encoder", "language_rows", "language_sentences", "language_summary", "prepare_run",
-           "run_grounder", "score_decision"]
 
 TRAIN_NOISE_LEVELS = tuple(NOISE_LEVELS.values())
 """The grounded variant trains on windows at every noise condition of the paper (none, low,
