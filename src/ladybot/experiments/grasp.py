@@ -725,5 +725,5 @@ def figure3(
 __all__ = [
     "instruction_for", "check_episodes", "select_sequences", "default_instructions",
     "grasp_experiment", "grasp_suite", "rows_text", "figure3",
-    "record_grasp", "make_grasp_env", "RowSettings",
+    "record_grasp", "RowSettings",
 ]
