@@ -78,6 +78,14 @@ PROPERTIES = ("red", "green", "blue", "white", "black", "orange", "purple", "hea
               "square", "oldest", "newest", "dirty", "clean", "soft", "empty", "full", "open")
 
 
+def _clause_rows(clause: str, phrase_kind: str, plain_kind: str, rng: random.Random) -> list[tuple[str, str]]:
+    """"That <clause>" alone, then three requests for an object "that <clause>"."""
+    out = [(phrase_kind, f"That {clause}")]
+    for _ in range(3):
+        out.append((plain_kind, f"{rng.choice(VERBS)} the {rng.choice(OBJECTS)} that {clause}"))
+    return out
+
+
 def _rows(cls: str, rng: random.Random) -> list[tuple[str, str]]:
     """``(kind, text)`` candidates of one class, shuffled."""
     c = []
@@ -99,21 +107,15 @@ def _rows(cls: str, rng: random.Random) -> list[tuple[str, str]]:
                 c.append(("plain", f"{rng.choice(VERBS)} the {rng.choice(OBJECTS)} whose {noun} is {a}"))
     elif cls == "rest":
         for s in REST_STATES:
-            c.append(("phrase", f"That is {s}"))
-            for _ in range(3):
-                c.append(("plain", f"{rng.choice(VERBS)} the {rng.choice(OBJECTS)} that is {s}"))
+            c += _clause_rows(f"is {s}", "phrase", "plain", rng)
         for v in REST_VERBS:
-            c.append(("phrase", f"That {v}"))
-            for _ in range(3):
-                c.append(("plain", f"{rng.choice(VERBS)} the {rng.choice(OBJECTS)} that {v}"))
+            c += _clause_rows(v, "phrase", "plain", rng)
         for a in REST_ADJ:
             for _ in range(3):
                 c.append(("plain", f"{rng.choice(VERBS)} the {a} {rng.choice(OBJECTS)}"))
     else:
         for u in UNKNOWN:
-            c.append(("unknown", f"That is {u}"))
-            for _ in range(3):
-                c.append(("unknown", f"{rng.choice(VERBS)} the {rng.choice(OBJECTS)} that is {u}"))
+            c += _clause_rows(f"is {u}", "unknown", "unknown", rng)
         for p in PROPERTIES:
             for _ in range(2):
                 c.append(("unknown", f"{rng.choice(VERBS)} the {p} {rng.choice(OBJECTS)}"))
