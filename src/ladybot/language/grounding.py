@@ -401,7 +401,7 @@ class Grounder:
         first; the reason says so (``text`` stays the user's)."""
         texts = [" ".join(t.split()) for t in texts]
         limits = (typos.MIN_LEN_1, typos.MIN_LEN_2, typos.REAL_WORD_ZIPF, DOUBLE_NEGATION)  # settings a grid may change
-        for t in texts:  # calibration grounds the same texts at every candidate threshold: correct each once
+        for t in texts:  # calibration grounds each text at several thresholds: correct each once
             if (t, limits) not in self.corrected:
                 fixed, typo_made = correct_text(restore_apostrophes(t), self.vocab)
                 self.corrected[t, limits] = fixed, negated_stops(t) + typo_made
