@@ -6,29 +6,42 @@ from __future__ import annotations
 
 import json
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 from ladybot.cli import main
-from ladybot.envs.policy import ground_truth_policy
+from ladybot.envs.policy import ControllerPolicy
+from ladybot.envs.spaces import to_normalised
 from ladybot.experiments.grasp import grasp_experiment
 from ladybot.sim.arm import HOME
 
 HERE = __name__
+SEEN: list[tuple] = []
+"""What the user policy factories below were called with."""
 
 
 # ------------------------------------------------------------------------------------------ user policies
-def make_gt_policy(env):
-    """A user's policy that happens to be the paper's controller with the true poses."""
-    return ground_truth_policy(env)
+class _LastSeen:
+    """A predictor from the observation alone: the box named by nothing (box 0), where it is now."""
+
+    def predict(self, observed, lookahead_s):
+        return np.array([1.0, 0.0, 0.0]), np.asarray(observed[0, -1], float)
 
 
-def make_home_policy(env):
+def make_observing_policy(*args, **kwargs):
+    """A user's policy that is the paper's controller on the observed poses only (no truth)."""
+    SEEN.append((args, kwargs))
+    return ControllerPolicy(_LastSeen())
+
+
+def make_home_policy(*args, **kwargs):
     """A user's policy that never leaves home."""
-    return lambda obs: {"target": np.asarray(HOME, float), "suction": 0}
+    SEEN.append((args, kwargs))
+    return lambda obs: {"target": to_normalised("cup", HOME)[0], "suction": 0}
 
 
-def make_nothing(env):
+def make_nothing(observation_space, action_space):
     return 42
 
 
@@ -67,20 +80,26 @@ def test_experiment_episodes_are_the_bare_loop_s(small_data):
 
 
 def test_cli_grasp_runs_a_user_policy(small_data, capsys):
-    """--policy: the user's policy drives every sequence; one that is the GT controller scores
-    exactly as --mode gt, one that stays home fails every sequence at the deadline."""
+    """--policy: the user's factory receives the env's observation and action spaces and nothing
+    else (no env, so no scene, no true paths, no target); its policy drives every sequence; one
+    that stays home fails every sequence at the deadline."""
     d = str(small_data[0])
     base = ["grasp", "--data", d, "--sequences", "2", "--json"]
     capsys.readouterr()
-    assert main([*base, "--mode", "gt"]) == 0
-    gt = json.loads(capsys.readouterr().out)
-    assert main([*base, "--policy", f"{HERE}:make_gt_policy"]) == 0
+    SEEN.clear()
+    assert main([*base, "--policy", f"{HERE}:make_observing_policy"]) == 0
     mine = json.loads(capsys.readouterr().out)
     assert [r["mode"] for r in mine["rows"]] == ["policy", "policy"]
-    assert mine["config"]["policy"] == f"{HERE}:make_gt_policy"
-    keep = ("class", "success", "wrong_pick", "fail_pick", "knocked", "counts", "fresh_episode_seeds")
-    assert [{k: r[k] for k in keep} for r in mine["rows"]] == [{k: r[k] for k in keep} for r in gt["rows"]]
-    assert mine["config"]["step_latency"]["steps"] == gt["config"]["step_latency"]["steps"] > 0
+    assert mine["config"]["policy"] == f"{HERE}:make_observing_policy"
+    assert mine["config"]["step_latency"]["steps"] > 0 and sum(r["sequences"] for r in mine["rows"]) == 4
+    assert len(SEEN) == 1  # one factory call for the experiment
+    args, kwargs = SEEN[0]
+    assert kwargs == {} and len(args) == 2 and all(isinstance(a, gym.spaces.Dict) for a in args)
+    obs_space, act_space = args
+    assert set(act_space) == {"target", "suction"} and act_space["target"].low.min() == -1.0
+    assert set(obs_space) == {"poses", "cup", "q", "dq", "held", "touching", "frame", "instruction"}
+    for a in args:  # a space holds no way back to the env or its truth
+        assert not any(hasattr(a, name) for name in ("positions", "target_index", "scene", "unwrapped", "episode_truth"))
 
     assert main([*base, "--policy", f"{HERE}:make_home_policy"]) == 0
     home = json.loads(capsys.readouterr().out)

@@ -17,9 +17,10 @@ from gymnasium.utils.env_checker import check_env
 import ladybot.envs
 from ladybot.data.episodes import load_split
 from ladybot.envs.evaluate import evaluate_policy
-from ladybot.envs.grasp_env import TARGET_HIGH, TARGET_LOW
+from ladybot.envs.grasp_env import TARGET_HIGH, TARGET_LOW, max_episode_steps
 from ladybot.envs.policy import ControllerPolicy, ground_truth_policy, ladynet_policy, rollout
 from ladybot.envs.recording import check_video_path, record_episode, write_video
+from ladybot.envs.spaces import to_metric, to_normalised
 from ladybot.errors import LadybotError
 from ladybot.language.instructions import load_bags
 from ladybot.model.ladynet import ModelSpec, build_model
@@ -30,6 +31,8 @@ from ladybot.windows.base import TABLETOP_WINDOW
 
 torch.set_num_threads(1)
 ENV = ladybot.envs.ENV_ID
+HOME_ACTION = {"target": to_normalised("cup", HOME)[0], "suction": 0}
+"""Stay at home, suction off (HOME in the normalised action)."""
 
 
 @pytest.fixture(scope="module")
@@ -56,9 +59,9 @@ def test_make_and_check_env_pass():
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             check_env(e.unwrapped)
-        # the one remaining advice: metres are not a [-1, 1] action range (by design)
-        other = [str(w.message) for w in caught if "symmetric and normalized" not in str(w.message)]
-        assert other == []
+        assert [str(w.message) for w in caught] == []  # no warning at all (the action space is [-1, 1])
+        assert e.spec.max_episode_steps == max_episode_steps() == 566  # the TimeLimit: the longest episode
+        assert isinstance(e, gym.wrappers.TimeLimit) or "TimeLimit" in str(e)
         e.reset(seed=0)
         img = e.render()
         assert img.shape == (24, 32, 3) and img.dtype == np.uint8 and img.std() > 0
@@ -74,7 +77,9 @@ def test_reset_observation_is_the_simulated_window(env):
     # the newest pose is the box as simulated (noise none), not the script
     assert np.array_equal(obs["poses"][:, -1], u.scene.observe().boxes)
     assert info["instruction"] == obs["instruction"] == load_bags("tabletop").canonical["linear"]
-    assert info["sequence"] == "generated:seed=4:0" and info["target_class"] == "linear"
+    truth = u.episode_truth()  # the harness's accessor, not the info
+    assert truth.source == "generated:seed=4:0" and truth.target_class == "linear"
+    assert info["is_success"] is False and info["outcome"] is None
     assert int(np.sum(obs["held"])) == 0
     # same seed, same episode; another seed, another one
     again, _ = env.reset(seed=4)
@@ -96,7 +101,7 @@ def test_staying_home_is_truncated_at_the_deadline(env):
     obs, info = env.reset(seed=0)
     steps, reward = 0, 0.0
     while True:
-        obs, r, terminated, truncated, info = env.step({"target": HOME, "suction": 0})
+        obs, r, terminated, truncated, info = env.step(HOME_ACTION)
         steps += 1
         reward += r
         if terminated or truncated:
@@ -105,47 +110,121 @@ def test_staying_home_is_truncated_at_the_deadline(env):
     assert info["outcome"] == "fail_pick" and info["reason"] == "no box grasped by frame 399"
     assert obs["frame"] == 400 and steps == 350
     with pytest.raises(LadybotError, match="reset"):
-        env.step({"target": HOME, "suction": 0})
+        env.step(HOME_ACTION)
 
 
 def test_blocking_the_target_s_path_knocks_it(env):
     """A cup parked on the target's path at box height: the box runs into it and is knocked."""
     obs, info = env.reset(seed=0)
-    u = env.unwrapped
-    block = u.positions[u.target_index, 220].copy()
+    truth = env.unwrapped.episode_truth()
+    block = truth.positions[truth.target_index, 220].copy()
     block[2] = 0.0175
     while True:
-        obs, reward, terminated, truncated, info = env.step({"target": block, "suction": 0})
+        obs, reward, terminated, truncated, info = env.step({"target": to_normalised("cup", block)[0], "suction": 0})
         if terminated or truncated:
             break
     assert terminated and reward == 0.0 and info["outcome"] == "knocked"
-    assert info["reason"].startswith(f"box {u.target_index} knocked off its path") and "by the arm" in info["reason"]
+    assert info["reason"].startswith(f"box {truth.target_index} knocked off its path") and "by the arm" in info["reason"]
     assert obs["frame"] < 220  # it ended when the box left its path, before the box reached the cup's frame
 
 
-def test_actions_are_clipped_and_checked(env):
+def test_actions_are_checked_against_the_space(env):
+    """Every action the space does not contain is refused, clearly; none is clipped."""
     env.reset(seed=0)
-    _, _, terminated, _, info = env.step({"target": HOME + [0.0, 0.0, 1.0], "suction": 0})  # z 1.3 -> 0.6 m
-    assert info["action_clipped"] and not terminated
-    _, _, _, _, info = env.step({"target": HOME, "suction": 0})
-    assert not info["action_clipped"]
-    with pytest.raises(LadybotError, match="target"):
-        env.step({"target": [np.nan, 0, 0], "suction": 0})
-    with pytest.raises(LadybotError, match="dict"):
-        env.step([0.4, 0.0, 0.2])
-    assert np.all(TARGET_LOW < HOME) and np.all(HOME < TARGET_HIGH)
+    assert np.all(TARGET_LOW < HOME) and np.all(HOME <= TARGET_HIGH)
+    u, clipped = to_normalised("cup", HOME)
+    assert not clipped and np.allclose(to_metric("cup", u), HOME, atol=1e-15)
+    assert np.allclose(to_metric("cup", [-1, -1, -1]), TARGET_LOW) and np.allclose(to_metric("cup", [1, 1, 1]), TARGET_HIGH)
+    assert to_normalised("cup", HOME + [0.0, 0.0, 1.0])[1]  # z 1.3 m: outside, clipped by the policy's helper
+    bad = [
+        ({"target": u, "suction": 7}, "suction"), ({"target": u, "suction": 0.5}, "suction"),
+        ({"target": u, "suction": -1}, "suction"), ({"target": u + [0.0, 0.0, 1.5], "suction": 0}, r"\[-1, 1\]"),
+        ({"target": [np.nan, 0, 0], "suction": 0}, r"\[-1, 1\]"), ({"target": [0.0, 0.0], "suction": 0}, "target"),
+        ({"target": u}, "dict"), ({"target": u, "suction": 0, "speed": 1}, "dict"), ([0.4, 0.0, 0.2], "dict"),
+    ]
+    for action, match in bad:
+        with pytest.raises(LadybotError, match=match):
+            env.step(action)
+    _, _, terminated, truncated, _ = env.step({"target": u, "suction": np.int64(1)})  # a sampled action's types
+    assert not (terminated or truncated)
+    assert not env.action_space.contains({"target": u, "suction": 7})  # the space agrees
+
+
+def test_random_actions_do_not_fault():
+    """20 episodes of 50 uniformly random actions each (the normalised space maps onto the reachable
+    workspace): no scene fault, no refused action."""
+    e = gym.make(ENV)
+    try:
+        e.action_space.seed(0)
+        for ep in range(20):
+            e.reset(seed=ep)
+            for _ in range(50):
+                _, _, terminated, truncated, info = e.step(e.action_space.sample())
+                assert info["fault"] is None, info["fault"]
+                if terminated or truncated:
+                    assert info["outcome"] in ("knocked", "fail_pick", "wrong_pick", "success") and info["fault"] is None
+                    break
+    finally:
+        e.close()
+
+
+def test_render_modes_are_served_or_refused(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    from ladybot.envs.grasp_env import GraspMovingBoxEnv
+
+    assert GraspMovingBoxEnv.metadata["render_modes"] == ["rgb_array", "human"]
+    e = gym.make(ENV)
+    assert e.unwrapped.metadata["render_modes"] == ["rgb_array"]  # what this display-less process serves
+    e.close()
+    with pytest.raises(LadybotError, match="needs a display"):
+        gym.make(ENV, render_mode="human")
+    with pytest.raises(LadybotError, match="render_mode"):
+        gym.make(ENV, render_mode="ansi")
+
+
+def test_async_vector_env_runs_two_processes():
+    """gymnasium.vector.AsyncVectorEnv: two env processes, a few steps of batched actions."""
+    venv = gym.vector.AsyncVectorEnv([lambda: gym.make(ENV)] * 2, shared_memory=False)
+    try:
+        obs, infos = venv.reset(seed=[0, 1])
+        assert obs["poses"].shape == (2, 3, 51, 3) and list(obs["frame"]) == [50, 50]
+        assert not np.array_equal(obs["poses"][0], obs["poses"][1])
+        assert "target_index" not in infos and "target_class" not in infos
+        home = np.stack([HOME_ACTION["target"]] * 2)
+        for _ in range(5):
+            obs, rewards, terminated, truncated, infos = venv.step({"target": home, "suction": np.zeros(2, np.int64)})
+        assert list(obs["frame"]) == [55, 55] and not terminated.any() and not truncated.any()
+        assert list(infos["is_success"]) == [False, False]
+    finally:
+        venv.close()
+
+
+def test_no_truth_in_observations_or_info(env):
+    """Neither the observation nor the info holds the target or the true paths (the harness reads
+    them through episode_truth(); the truth's trajectories are read-only)."""
+    obs, info = env.reset(seed=1)
+    leaks = {"target_index", "target_class", "sequence", "episode_seed", "positions"}
+    assert not leaks & set(obs) and not leaks & set(info)
+    _, _, _, _, info = env.step(HOME_ACTION)
+    assert not leaks & set(info) and info["is_success"] is False
+    u = env.unwrapped
+    assert not hasattr(u, "positions") and not hasattr(u, "target_index")
+    with pytest.raises(ValueError):
+        u.episode_truth().positions[0, 0, 0] = 1.0
 
 
 def test_joint_command_mode():
     e = gym.make(ENV, action_mode="joints")
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # the [-1, 1] action advice, checked above
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
             check_env(e.unwrapped, skip_render_check=True)
+        assert [str(w.message) for w in caught] == []
         obs, _ = e.reset(seed=0)
         goal = obs["q"] + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])  # swing the base by 0.3 rad
         for _ in range(120):  # 0.5 s
-            obs, _, terminated, truncated, _ = e.step({"q": goal, "suction": 0})
+            obs, _, terminated, truncated, _ = e.step({"q": to_normalised("joints", goal)[0], "suction": 0})
             assert not (terminated or truncated)
         assert np.abs(obs["q"] - goal).max() < 0.01
         assert abs(np.arctan2(obs["cup"][1], obs["cup"][0])) > 0.25  # the cup swung with it
@@ -171,9 +250,10 @@ def test_reset_options(env, small_data, tmp_path):
     try:
         obs, info = e.reset(options={"episode": 1, "target_class": "circular", "instruction": "grab  the spinning one"})
         test = load_split(d, "test")
-        assert np.array_equal(e.unwrapped.positions, test.positions[1])
-        assert info["sequence"] == "test:1" and info["target_class"] == "circular"
-        assert info["target_index"] == int(test.box_of_class(1)[1])
+        truth = e.unwrapped.episode_truth()
+        assert np.array_equal(truth.positions, test.positions[1])
+        assert truth.source == "test:1" and truth.target_class == "circular"
+        assert truth.target_index == int(test.box_of_class(1)[1])
         assert obs["instruction"] == "grab the spinning one"
         with pytest.raises(LadybotError, match="out of range"):
             e.reset(options={"episode": len(test)})
@@ -183,16 +263,15 @@ def test_reset_options(env, small_data, tmp_path):
 
 # ------------------------------------------------------------------------------------------ equivalence
 def _logged_rollout(env, policy, **kw):
-    """rollout, keeping every control step's prediction and whether the env clipped the action."""
-    pred, clipped = [], []
+    """rollout, keeping every control step's prediction and whether the policy clipped a target."""
+    pred = []
 
     def on_step(e, obs, info):
         if policy.predicted is not None:
             pred.append(policy.predicted)
-        clipped.append(bool(info.get("action_clipped", False)))
 
     r = rollout(env, policy, on_step=on_step, **kw)
-    return r, np.array(pred), any(clipped)
+    return r, np.array(pred), policy.clipped > 0
 
 
 def _same_episode(r: dict, pred: np.ndarray, want: dict) -> None:
@@ -243,7 +322,7 @@ def test_a_user_policy_plugs_in(env):
 
     def policy(obs):
         calls.append(obs["frame"])
-        return {"target": np.array([0.45, 0.0, 0.25]), "suction": 0}
+        return {"target": to_normalised("cup", [0.45, 0.0, 0.25])[0], "suction": 0}
 
     r = rollout(env, policy, seed=3)
     assert r["truncated"] and r["outcome"] == "fail_pick" and calls[0] == 50 and len(calls) == r["steps"]
@@ -255,7 +334,7 @@ def test_evaluate_policy_scores_the_paper_policy_and_a_user_s(env, small_data):
     gt = evaluate_policy(env, ground_truth_policy(env), seeds=[0, 1], options={"noise": "low"})
     assert gt["n"] == 2 and gt["counts"]["success"] == 2 and gt["success_ci"][0] > 0.3
     assert [r["sequence"] for r in gt["episodes"]] == ["generated:seed=0:0", "generated:seed=1:1"]
-    home = evaluate_policy(env, lambda obs: {"target": HOME, "suction": 0}, seeds=[0])
+    home = evaluate_policy(env, lambda obs: HOME_ACTION, seeds=[0])
     assert home["counts"]["fail_pick"] == 1 and home["success"] == 0.0
     d, _, _ = small_data
     e = gym.make(ENV, data_dir=d)
@@ -354,7 +433,7 @@ def test_flatten_observation_is_one_box_holding_every_entry():
             if terminated or truncated:
                 break
         assert flat[e.slices["held"]].sum() == 1.0  # the GT controller holds its box within 200 steps
-        r = rollout(e, lambda v: {"target": HOME, "suction": 0}, seed=0)  # a policy of flat vectors
+        r = rollout(e, lambda v: HOME_ACTION, seed=0)  # a policy of flat vectors
         assert r["outcome"] == "fail_pick" and r["truncated"] and r["held"] is None and r["latency_s"].size == r["steps"]
     finally:
         e.close()

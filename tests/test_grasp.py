@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from ladybot.envs.grasp_env import make_grasp_env
-from ladybot.envs.policy import ControllerPolicy, EnvGroundTruth, ground_truth_policy, rollout
+from ladybot.envs.policy import ControllerPolicy, ground_truth_policy, rollout
+from ladybot.envs.privileged import EnvGroundTruth
 from ladybot.envs.sequences import Sequence
 from ladybot.errors import LadybotError
 from ladybot.sim.controller import ControllerConfig

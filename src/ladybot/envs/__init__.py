@@ -5,6 +5,7 @@
 
     env = gym.make("ladybot/GraspMovingBox-v0", render_mode="rgb_array", noise="low")
     obs, info = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())  # info["is_success"]
 
 This environment is the package's one closed loop. See :mod:`ladybot.envs.grasp_env` (the
 episode; ``make_grasp_env``, the experiments' env), :mod:`ladybot.envs.spaces` (observation and
@@ -24,6 +25,9 @@ from ladybot.envs.flatten import FlattenObservation
 ENV_ID = "ladybot/GraspMovingBox-v0"
 
 if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point="ladybot.envs.grasp_env:GraspMovingBoxEnv")
+    # the TimeLimit, 566 steps (grasp_env.max_episode_steps(), a test checks): the longest episode the
+    # env's own rules allow (approach to the deadline, lift, hold) with the paper controller's lift;
+    # a longer lift_frames needs make(..., max_episode_steps=)
+    gym.register(id=ENV_ID, entry_point="ladybot.envs.grasp_env:GraspMovingBoxEnv", max_episode_steps=566)
 
 __all__ = ["ENV_ID", "FlattenObservation"]

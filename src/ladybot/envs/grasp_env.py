@@ -25,16 +25,25 @@ Observation (``Dict``):
 
 Action (``Dict``), by ``action_mode``:
 
-- ``cup`` (default): ``target`` (3,) float64 cup-tip position [m], within :data:`TARGET_LOW` ..
-  :data:`TARGET_HIGH` (the workspace + 0.15 m in x and y, -0.05..0.6 m in z; outside it is
-  clipped and ``info["action_clipped"]`` says so), reached through IK (tool pointing down) and
-  the speed- and acceleration-limited joint reference; an unreachable target ends the episode
-  as a scene fault;
-- ``joints``: ``q`` (6,) float64 joint goal [rad] in [-pi, pi] (the URDF's limits), tracked by
-  the same limited reference (no IK);
+- ``cup`` (default): ``target`` (3,) float64 in [-1, 1], the cup-tip position normalised over
+  the reachable workspace :data:`TARGET_LOW` .. :data:`TARGET_HIGH` (x 0.25..0.70, y
+  -0.45..0.45, z 0..0.30 m; :func:`ladybot.envs.spaces.to_metric` and ``to_normalised``
+  convert), reached through IK (tool pointing down) and the speed- and acceleration-limited
+  joint reference;
+- ``joints``: ``q`` (6,) float64 in [-1, 1], the joint goal over [-pi, pi] rad (the URDF's
+  limits), tracked by the same limited reference (no IK);
 
 and in both ``suction`` 0/1: off (release) or on (seal a box the cup face touches, or keep
-holding).
+holding). An action the space does not contain (a value outside [-1, 1], ``suction: 7``, a
+missing key) is refused with a :class:`~ladybot.errors.LadybotError`; nothing is clipped.
+
+Info carries what a real cell would report: ``is_success``, ``outcome`` and ``reason`` (None,
+False and "" until the last step), the instruction, the noise sigma, the frame a seal formed on
+(``grasp_frame``), why a seal broke, a scene fault, the boxes knocked off their paths and the
+largest joint speed. The evaluation truth (the target box and class, the true trajectories, the
+sequence and its seed) is never in the observation or the info: the harness that scores an
+episode reads it from :meth:`GraspMovingBoxEnv.episode_truth` (an :class:`EpisodeTruth`), and
+only the harness's own ground-truth policy (:mod:`ladybot.envs.privileged`) uses it.
 
 Outcome (``info["outcome"]``, with ``info["reason"]``, at the last step), as in the experiments:
 
@@ -60,6 +69,7 @@ episode's), ``instruction`` (text; default the target class's canonical instruct
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -72,8 +82,6 @@ from ladybot.envs.sequences import Sequence, from_data, generated, parse_target_
 from ladybot.envs.spaces import (
     ACTION_MODES,
     INSTRUCTION_CHARSET,
-    JOINT_HIGH,
-    JOINT_LOW,
     MAX_INSTRUCTION,
     N_BOXES,
     POSITION_BOUND,
@@ -91,7 +99,7 @@ from ladybot.language.instructions import load_bags
 from ladybot.sim.controller import ControllerConfig
 from ladybot.sim.rules import DEADLINE_FRAME, HELD_DISTANCE, HOLD_S, WINDOW
 from ladybot.sim.scene import Command, Observation, Scene
-from ladybot.sim.world import BOX_HALF_HEIGHT, DT, FPS
+from ladybot.sim.world import BOX_HALF_HEIGHT, DT, FPS, has_display
 from ladybot.windows.base import parse_noise
 
 CAMERA = {"eye": (0.5, -1.0, 0.75), "target": (0.42, 0.0, 0.05), "fov": 45.0}
@@ -99,32 +107,58 @@ CAMERA = {"eye": (0.5, -1.0, 0.75), "target": (0.42, 0.0, 0.05), "fov": 45.0}
 CUP_MAX_DISTANCE = HELD_DISTANCE
 """A held box counts as lifted only within this distance of the cup tip [m] (the experiments' rule,
 :data:`ladybot.sim.rules.HELD_DISTANCE`: the seal may sit anywhere on the top face)."""
+RENDER_MODES = ("rgb_array", "human")
+"""``rgb_array``: ``render()`` returns the camera image; ``human``: the PyBullet GUI window shows
+the cell as it runs. The class's ``metadata`` lists both (so ``gymnasium.make`` hands ``human`` to
+the env instead of wrapping it); an instance's lists ``human`` only where a display exists (so
+``check_env`` checks what is served); without one, ``render_mode="human"`` is a LadybotError."""
 CLASS_NAMES = ("linear", "circular", "rest")
 """Motion class names of a sequence's boxes (a ``sequence`` option may target the box at rest)."""
 RESET_OPTIONS = ("episode", "sequence", "target_class", "instruction", "noise", "noise_seed")
 
 __all__ = [
     "ACTION_MODES", "CAMERA", "CLASS_NAMES", "CUP_MAX_DISTANCE", "INSTRUCTION_CHARSET", "MAX_INSTRUCTION",
-    "N_BOXES", "POSITION_BOUND", "SPEED_BOUND", "TARGET_HIGH", "TARGET_LOW", "GraspMovingBoxEnv", "episode_noise",
-    "make_grasp_env",
+    "N_BOXES", "POSITION_BOUND", "RENDER_MODES", "SPEED_BOUND", "TARGET_HIGH", "TARGET_LOW", "EpisodeTruth",
+    "GraspMovingBoxEnv", "episode_noise", "make_grasp_env", "max_episode_steps",
 ]
+
+
+@dataclass(frozen=True)
+class EpisodeTruth:
+    """What only the harness that scores an episode may know (never a policy's input).
+
+    target_index: the box the instruction names; target_class: its motion class name;
+    positions: (N, T, 3) the true box-centre trajectories [m] (a read-only array); source: where
+    the sequence came from (``test:3``, ``generated:seed=7:0``); episode_seed: its generator seed.
+    """
+
+    target_index: int
+    target_class: str
+    positions: np.ndarray
+    source: str
+    episode_seed: int
+
+
+def max_episode_steps(lift_frames: int = ControllerConfig.lift_frames) -> int:
+    """The most steps an episode can take after its reset: the approach until the deadline
+    (frames WINDOW+1..DEADLINE_FRAME+1), then the lift and the hold (the registration's TimeLimit)."""
+    return DEADLINE_FRAME + 1 - WINDOW + int(lift_frames) + int(round(HOLD_S / DT))
 
 
 class GraspMovingBoxEnv(gym.Env):
     """The grasp cell as a Gymnasium environment (see the module docstring).
 
-    render_mode: None or ``rgb_array`` (``render()`` -> (H, W, 3) uint8 from the scene's camera);
+    render_mode: None, ``rgb_array`` (``render()`` -> (H, W, 3) uint8 from the scene's camera) or
+    ``human`` (the PyBullet GUI; needs a display);
     data_dir: a written table-top data set for ``options={"episode": i}`` (and the training-seed
     check of generated sequences); split: its split (default ``test``); noise: the default noise
     condition; render_size: (W, H) pixels; camera: view kwargs of
     :func:`ladybot.sim.camera.render`; lift_height [m] and lift_frames: the lift the success
     check expects (the paper controller's defaults); action_mode: ``cup`` (cup-tip targets) or
-    ``joints`` (joint goals); clip_actions: clip cup targets to the action bounds (default; False
-    passes them to the IK unchanged, as the paper's loop does; ``info["action_clipped"]`` then
-    says a target was outside); gui: show the PyBullet GUI.
+    ``joints`` (joint goals); gui: show the PyBullet GUI (as ``render_mode="human"``).
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": int(FPS)}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": int(FPS)}
 
     def __init__(
         self,
@@ -137,15 +171,17 @@ class GraspMovingBoxEnv(gym.Env):
         lift_height: float = ControllerConfig.lift_height,
         lift_frames: int = ControllerConfig.lift_frames,
         action_mode: str = "cup",
-        clip_actions: bool = True,
         gui: bool = False,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise LadybotError(f"render_mode must be None or rgb_array, got {render_mode!r}")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise LadybotError(f"render_mode must be None, {' or '.join(RENDER_MODES)}, got {render_mode!r}")
+        if render_mode == "human" and not has_display():
+            raise LadybotError("render_mode='human' opens the PyBullet GUI and needs a display (no DISPLAY or "
+                               "WAYLAND_DISPLAY is set); use render_mode='rgb_array' headless, or run under xvfb-run")
+        self.metadata = {**self.metadata, "render_modes": list(RENDER_MODES if has_display() else RENDER_MODES[:1])}
         self.action_space = action_space(action_mode)
         self.action_mode = action_mode
-        self.clip_actions = bool(clip_actions)
-        self.gui = bool(gui)
+        self.gui = bool(gui) or render_mode == "human"
         if lift_height <= 0 or lift_frames < 1:
             raise LadybotError("lift_height > 0 and lift_frames >= 1 needed")
         self.render_mode = render_mode
@@ -170,12 +206,12 @@ class GraspMovingBoxEnv(gym.Env):
         self._done = True
 
     # ----------------------------------------------------------------- episode
-    @property
-    def positions(self) -> np.ndarray:
-        """(N, T, 3) true trajectories of the current episode [m] (for ground-truth policies)."""
+    def episode_truth(self) -> EpisodeTruth:
+        """The current episode's evaluation truth, for the harness that scores it (and its
+        ground-truth policy), never for a policy under test (see the module docstring)."""
         if self.sequence is None:
             raise LadybotError("call reset() first")
-        return self.sequence.positions
+        return self._truth
 
     @property
     def frame(self) -> int:
@@ -195,11 +231,14 @@ class GraspMovingBoxEnv(gym.Env):
         opts = dict(options or {})
         seq, tc = _sequence_for(opts, seed, self)
         self.sequence = seq
-        self.target_class = seq.target_class if tc is None else tc
-        self.target_index = seq.target_index(self.target_class)
-        if not opts.get("instruction") and self.target_class >= len(TARGET_CLASSES):
-            raise LadybotError(f"a {CLASS_NAMES[self.target_class]} target needs options['instruction']")
-        text = opts.get("instruction") or self._canonical[TARGET_CLASSES[self.target_class]]
+        target_class = seq.target_class if tc is None else tc
+        target_index = seq.target_index(target_class)
+        if not opts.get("instruction") and target_class >= len(TARGET_CLASSES):
+            raise LadybotError(f"a {CLASS_NAMES[target_class]} target needs options['instruction']")
+        positions = seq.positions.view()
+        positions.flags.writeable = False
+        self._truth = EpisodeTruth(target_index, CLASS_NAMES[target_class], positions, seq.source, seq.episode_seed)
+        text = opts.get("instruction") or self._canonical[TARGET_CLASSES[target_class]]
         self.instruction = check_instruction(text)
         sigma = parse_noise(opts.get("noise"), self.noise_sigma)
         self.episode_noise_sigma = sigma
@@ -214,7 +253,7 @@ class GraspMovingBoxEnv(gym.Env):
         else:
             self.scene.reset(seq.positions)
         self._history = np.zeros_like(self._noise)
-        self._progress = GraspProgress(self.target_index, self.min_height, self.deadline, self.hold_frames,
+        self._progress = GraspProgress(target_index, self.min_height, self.deadline, self.hold_frames,
                                        self.lift_frames)
         self._done = False
         self._obs = self._wait_at_home()
@@ -246,18 +285,18 @@ class GraspMovingBoxEnv(gym.Env):
         if self._pending is not None:
             outcome, reason, trunc = self._pending
             return self._finish(self._obs, outcome, reason, trunc, {})
+        command, suction = parse_action(action, self.action_mode)
         if self.action_mode == "cup":
-            target, suction, clipped = parse_action(action, "target", TARGET_LOW, TARGET_HIGH, self.clip_actions)
+            target = command
         else:
-            q, suction, clipped = parse_action(action, "q", JOINT_LOW, JOINT_HIGH)
-            self.scene.arm.command_joints(q)  # the joint goal; target None below keeps it
+            self.scene.arm.command_joints(command)  # the joint goal; target None below keeps it
             target = None
         obs, terminated, _, info = self.scene.step(Command(target, suction))
         if obs.frame < self._history.shape[1]:
             self._history[:, obs.frame] = obs.boxes
         self._obs = obs
         timing["ik_s"] = info["ik_s"]
-        extra = {"action_clipped": clipped, "seal_broke": info["seal_broke"], "fault": info["fault"]}
+        extra = {"seal_broke": info["seal_broke"], "fault": info["fault"]}
         end = self._progress.stepped(obs, terminated, info, suction)
         if end is not None:
             return self._finish(obs, *end, extra)
@@ -275,19 +314,19 @@ class GraspMovingBoxEnv(gym.Env):
         return observation(obs, self._history, self._noise, self.instruction, self.max_frames)
 
     def _info(self, outcome: str | None, reason: str, extra: dict) -> dict:
-        seq, progress = self.sequence, self._progress
+        progress = self._progress
         return {
-            "outcome": outcome, "reason": reason, "instruction": self.instruction,
-            "target_index": self.target_index, "target_class": CLASS_NAMES[self.target_class],
-            "sequence": seq.source, "episode_seed": seq.episode_seed, "noise_sigma_m": self.episode_noise_sigma,
-            "grasp_frame": progress.grasp_frame, "knocked": dict(progress.knocked), "max_joint_speed": progress.max_speed,
+            "is_success": outcome == "success", "outcome": outcome, "reason": reason, "instruction": self.instruction,
+            "noise_sigma_m": self.episode_noise_sigma, "grasp_frame": progress.grasp_frame,
+            "knocked": dict(progress.knocked), "max_joint_speed": progress.max_speed,
             **extra,
         }
 
     # ----------------------------------------------------------------- rendering, lifetime
     def render(self) -> np.ndarray | None:
-        """(H, W, 3) uint8 camera image in ``rgb_array`` mode (None without a render mode)."""
-        if self.render_mode is None:
+        """(H, W, 3) uint8 camera image in ``rgb_array`` mode (None without a render mode, and in
+        ``human`` mode, whose GUI window shows every step)."""
+        if self.render_mode in (None, "human"):
             return None
         if self.scene is None:
             raise LadybotError("call reset() before render()")
@@ -345,9 +384,7 @@ def episode_noise(positions: np.ndarray, sigma: float, rng: np.random.Generator,
 
 def make_grasp_env(config: ControllerConfig | None = None, gui: bool = False, **options: Any) -> GraspMovingBoxEnv:
     """The experiments' environment: ``gymnasium.make("ladybot/GraspMovingBox-v0")`` with the
-    controller's lift, and the controller's targets passed to the IK unclipped (the paper's loop
-    bounds none; ``info["action_clipped"]`` still says when one was outside the action space);
-    ``options``: more constructor arguments (``render_mode``, ``render_size``).
+    controller's lift; ``options``: more constructor arguments (``render_mode``, ``render_size``).
     Unwrapped: ``make``'s checker and order wrappers cost ~3 us a step and check nothing the env
     does not (it refuses a step before a reset itself)."""
     from ladybot.envs import ENV_ID
@@ -356,5 +393,5 @@ def make_grasp_env(config: ControllerConfig | None = None, gui: bool = False, **
     if config.dt != DT or config.box_half_height != BOX_HALF_HEIGHT:
         raise LadybotError(f"the controller's dt ({config.dt}) and box half height ({config.box_half_height}) must be "
                            f"the scene's ({DT}, {BOX_HALF_HEIGHT})")
-    return gym.make(ENV_ID, lift_height=config.lift_height, lift_frames=config.lift_frames, clip_actions=False,
+    return gym.make(ENV_ID, lift_height=config.lift_height, lift_frames=config.lift_frames,
                     gui=gui, **options).unwrapped

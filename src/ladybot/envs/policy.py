@@ -9,10 +9,13 @@ on. Call ``reset()`` after every ``env.reset()``.
 Predictors: anything with ``predict(observed (N, W+1, 3), lookahead_s) -> (scores (N,),
 position (3,))`` (the closed-loop predictor protocol; ``reset()`` and ``set_frame(k)`` are called
 when present), or a factory ``instruction text -> predictor`` (one predictor per instruction,
-cached), e.g. :func:`ladynet_policy`. :class:`EnvGroundTruth` is the paper's "GT poses" mode
-read from the environment. A user's own policy is any callable ``obs -> action``; :func:`rollout`
-runs one episode of either (the grasp experiments run every sequence through it), and
-:func:`load_policy_factory` reads ``ladybot grasp --policy package.module:make_policy``.
+cached), e.g. :func:`ladynet_policy`. The policy's actions are the env's normalised actions
+(:func:`ladybot.envs.spaces.to_normalised` of the controller's cup-tip target in metres). The
+paper's "GT poses" mode (:func:`ground_truth_policy`) is the harness's reference: its predictor
+reads the episode's truth and lives apart (:mod:`ladybot.envs.privileged`). A user's own policy is any callable ``obs -> action``;
+:func:`rollout` runs one episode of either (the grasp experiments run every sequence through
+it), and :func:`load_policy_factory` reads ``ladybot grasp --policy package.module:make_policy``;
+:func:`make_user_policy` builds the policy from the env's spaces only (never the env).
 """
 
 from __future__ import annotations
@@ -23,13 +26,14 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from ladybot.envs.privileged import EnvGroundTruth
+from ladybot.envs.spaces import to_normalised
 from ladybot.errors import LadybotError
 from ladybot.predictors.base import ClosedLoopPredictor as Predictor
 from ladybot.sim.controller import (
     ControllerConfig,
     Phase,
     grasp_command,
-    lookahead_frames,
     lookahead_time,
     smooth_aim,
 )
@@ -50,7 +54,10 @@ class ControllerPolicy:
 
     config: controller parameters (its lift must be the env's: same ``lift_height``).
     After each call, ``scores`` (N,), ``predicted`` (3,) and ``lookahead_s`` hold the step's
-    prediction and its look-ahead [s] (None while lifting), for figures, videos and benchmarks.
+    prediction and its look-ahead [s] (None while lifting), for figures, videos and benchmarks;
+    ``command`` the cup-tip target [m] it sent (normalised in the action) and ``clipped`` the
+    number of steps of the episode whose target lay outside the action space's workspace (clipped
+    to it: the env refuses actions outside its space).
     """
 
     def __init__(self, predictor: Predictor | Callable[[str], Predictor], config: ControllerConfig | None = None) -> None:
@@ -77,7 +84,16 @@ class ControllerPolicy:
         self.predicted: np.ndarray | None = None
         self.lookahead_s: float | None = None
         self.home: np.ndarray | None = None  # the cup at the episode's first step
+        self.command: np.ndarray | None = None
+        self.clipped = 0
         self._reset_pending = True
+
+    def _action(self, target: np.ndarray, suction: int) -> dict:
+        """The env's action for the cup-tip ``target`` [m]: normalised, clipped to the space."""
+        self.command = target
+        u, clipped = to_normalised("cup", target)
+        self.clipped += clipped
+        return {"target": u, "suction": suction}
 
     def _predictor_for(self, instruction: str) -> Predictor:
         if self._fixed is not None:
@@ -87,7 +103,7 @@ class ControllerPolicy:
         return self._cache[instruction]
 
     def __call__(self, obs: dict) -> dict:
-        """One control step: observation dict -> ``{"target": (3,) [m], "suction": 0/1}``."""
+        """One control step: observation dict -> ``{"target": (3,) in [-1, 1], "suction": 0/1}``."""
         cfg = self.config
         p_ee = np.asarray(obs["cup"], dtype=float)
         if self.phase is Phase.APPROACH and any_set(obs["held"]):
@@ -96,13 +112,13 @@ class ControllerPolicy:
             self._lift_target = grasp_command(Phase.LIFT, p_ee, self.lift_from, 1.0, True, self.lift_from, cfg).position
         if self.phase is Phase.LIFT:
             self.scores = self.predicted = self.lookahead_s = None
-            return {"target": self._lift_target.copy(), "suction": 1}
+            return self._action(self._lift_target.copy(), 1)
         if self.home is None:
             self.home = p_ee.copy()
         pred = self._predictor_for(str(obs["instruction"]))
         if getattr(pred, "refused", False):  # a refused instruction (grounded run): stay at home, no suction
             self.predictor, self.scores, self.predicted, self.lookahead_s = pred, None, None, None
-            return {"target": self.home.copy(), "suction": 0}
+            return self._action(self.home.copy(), 0)
         if self._reset_pending:
             if hasattr(pred, "reset"):
                 pred.reset()
@@ -126,46 +142,13 @@ class ControllerPolicy:
         cmd = grasp_command(Phase.APPROACH, p_ee, self.aim, t_l, False, None, cfg, self.prev_command)
         self.prev_command = cmd.position
         self.scores, self.predicted, self.lookahead_s = scores, future, t_l
-        return {"target": cmd.position, "suction": int(any_set(obs["touching"]))}
-
-
-class EnvGroundTruth:
-    """The paper's "GT poses" predictor read from an env: the true target, its true future.
-
-    env: the environment (wrapped or not); each ``reset()`` (the policy calls it at the first
-    step of an episode) reads the current episode's trajectories (N, T, 3) and target box.
-    Frames past the end of the trajectory read its last position (the boxes stop there).
-    """
-
-    def __init__(self, env: Any) -> None:
-        self.env = env.unwrapped
-        self.positions: np.ndarray | None = None
-        self.target_index = 0
-        self.frame = 0
-
-    def reset(self) -> None:
-        """Read the current episode's trajectories and target from the env."""
-        self.positions = np.asarray(self.env.positions, dtype=float)
-        self.target_index = int(self.env.target_index)
-        self.frame = 0
-
-    def set_frame(self, frame: int) -> None:
-        """Current frame k."""
-        self.frame = int(frame)
-
-    def predict(self, observed: np.ndarray, lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """One-hot scores (N,) on the target and its true position (3,) at k + look-ahead."""
-        if self.positions is None:
-            raise LadybotError("EnvGroundTruth: reset() after env.reset() first")
-        n, t = self.positions.shape[:2]
-        scores = np.zeros(n)
-        scores[self.target_index] = 1.0
-        k = min(self.frame + lookahead_frames(lookahead_s), t - 1)
-        return scores, self.positions[self.target_index, k].copy()
+        return self._action(cmd.position, int(any_set(obs["touching"])))
 
 
 def ground_truth_policy(env: Any, config: ControllerConfig | None = None) -> ControllerPolicy:
-    """The controller with the ground-truth predictor of ``env`` (the paper's GT mode)."""
+    """The controller with the ground-truth predictor of ``env`` (the paper's GT mode): the
+    harness's reference, privileged (it reads the episode's truth, see
+    :mod:`ladybot.envs.privileged`); never a policy under test."""
     return ControllerPolicy(EnvGroundTruth(env), config)
 
 
@@ -188,7 +171,9 @@ def rollout(
     (S,): per control step before the grasp (each step whose observation holds no box), the env
     building that observation + the policy + the step's IK [s].
     ``policy.reset()`` is called after ``env.reset`` when it exists; ``on_step(env, obs, info)``
-    after the reset and after every step."""
+    after the reset and after every step. The harness's record adds ``sequence`` (where the
+    episode came from, from the env's :meth:`~ladybot.envs.grasp_env.GraspMovingBoxEnv.episode_truth`;
+    the policy never sees it)."""
     tic0 = time.perf_counter()
     base = env.unwrapped
     obs, info = env.reset(seed=seed, options=options)
@@ -213,7 +198,9 @@ def rollout(
         if on_step is not None:
             on_step(env, obs, info)
         if terminated or truncated:
-            return {**info, "steps": steps, "return": total, "terminated": bool(terminated),
+            truth = base.episode_truth() if hasattr(base, "episode_truth") else None
+            return {**info, "sequence": None if truth is None else truth.source,
+                    "steps": steps, "return": total, "terminated": bool(terminated),
                     "truncated": bool(truncated), "held": getattr(base, "held", None),
                     "sim_frames": int(getattr(base, "frame", steps)), "wall_s": time.perf_counter() - tic0 - build_s,
                     "latency_s": np.array(latency, dtype=float)}
@@ -262,3 +249,4 @@ def _checked(pred: tuple[np.ndarray, np.ndarray], n: int) -> tuple[np.ndarray, n
     if scores.shape != (n,) or future.shape != (3,):
         raise LadybotError(f"predictor must return scores ({n},) and a position (3,), got {scores.shape}, {future.shape}")
     return scores, future
+

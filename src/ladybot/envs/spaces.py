@@ -19,12 +19,17 @@ from ladybot.sim.world import WORKSPACE_X, WORKSPACE_Y
 
 N_BOXES = 3
 """Boxes in the scene (one linear, one circular, one at rest)."""
-TARGET_LOW = np.array([WORKSPACE_X[0] - 0.15, WORKSPACE_Y[0] - 0.15, -0.05])
-TARGET_HIGH = np.array([WORKSPACE_X[1] + 0.15, WORKSPACE_Y[1] + 0.15, 0.6])
-"""Bounds of the action's cup-tip target [m]."""
+TARGET_LOW = np.array([WORKSPACE_X[0] - 0.05, WORKSPACE_Y[0] - 0.05, 0.0])
+TARGET_HIGH = np.array([WORKSPACE_X[1], WORKSPACE_Y[1] + 0.05, 0.30])
+"""The reachable workspace of the cup tip [m] that the action's ``target`` in [-1, 1]^3 maps onto
+(linearly, -1 -> TARGET_LOW, +1 -> TARGET_HIGH): x 0.25..0.70, y -0.45..0.45, z 0 (the belt)
+..0.30 (home height). Every point of it is reachable with the tool pointing down (the closed-form
+IK solved 15 x 15 x 8 grid points over it; x 0.72 already misses two corners at z 0.30), and it
+holds every target the paper's controller commanded on 16 GT episodes (x 0.33..0.64, y
+-0.36..0.36, z 0.035..0.22), so a target in the space never faults the IK."""
 JOINT_LOW = np.full(6, -np.pi)
 JOINT_HIGH = np.full(6, np.pi)
-"""Bounds of the action's joint goal [rad] (the URDF's limits)."""
+"""Joint goals [rad] (the URDF's limits) that the ``joints`` action's ``q`` in [-1, 1]^6 maps onto."""
 INSTRUCTION_CHARSET = "".join(
     c for c in map(chr, (*range(0x20, 0x250), *range(0x2010, 0x2070))) if c.isprintable() or c == " "
 )
@@ -56,14 +61,32 @@ def observation_space(max_frames: int) -> spaces.Dict:
 
 
 def action_space(action_mode: str) -> spaces.Dict:
-    """The action ``Dict``: a cup-tip ``target`` (``cup``) or a joint goal ``q`` (``joints``), and ``suction``."""
+    """The action ``Dict``: a cup-tip ``target`` (``cup``) or a joint goal ``q`` (``joints``),
+    normalised to [-1, 1] (see :func:`to_metric`), and ``suction`` 0/1."""
     if action_mode not in ACTION_MODES:
         raise LadybotError(f"action_mode must be one of {', '.join(ACTION_MODES)}, got {action_mode!r}")
-    if action_mode == "cup":
-        command = {"target": spaces.Box(TARGET_LOW, TARGET_HIGH, (3,), np.float64)}
-    else:
-        command = {"q": spaces.Box(JOINT_LOW, JOINT_HIGH, (6,), np.float64)}
-    return spaces.Dict({**command, "suction": spaces.Discrete(2)})
+    key, dim = ACTION_KEYS[action_mode]
+    return spaces.Dict({key: spaces.Box(-1.0, 1.0, (dim,), np.float64), "suction": spaces.Discrete(2)})
+
+
+ACTION_KEYS = {"cup": ("target", 3), "joints": ("q", 6)}
+"""The command entry of each action mode and its length."""
+_BOUNDS = {"cup": (TARGET_LOW, TARGET_HIGH), "joints": (JOINT_LOW, JOINT_HIGH)}
+
+
+def to_metric(action_mode: str, value: Any) -> np.ndarray:
+    """A normalised command in [-1, 1] -> metres (``cup``: the cup-tip target) or radians (``joints``)."""
+    lo, hi = _BOUNDS[action_mode]
+    return lo + (np.asarray(value, dtype=np.float64) + 1.0) * 0.5 * (hi - lo)
+
+
+def to_normalised(action_mode: str, value: Any) -> tuple[np.ndarray, bool]:
+    """Metres (``cup``) or radians (``joints``) -> the action's [-1, 1] command, clipped to the
+    space, and whether it had to be clipped (a policy's helper: the env refuses what is outside)."""
+    lo, hi = _BOUNDS[action_mode]
+    u = 2.0 * (np.asarray(value, dtype=np.float64) - lo) / (hi - lo) - 1.0
+    inside = bool(np.all(u >= -1.0) and np.all(u <= 1.0))
+    return (u if inside else np.clip(u, -1.0, 1.0)), not inside
 
 
 def observation(obs: Observation, history: np.ndarray, noise: np.ndarray, instruction: str, max_frames: int) -> dict:
@@ -99,17 +122,24 @@ def check_instruction(text: Any) -> str:
     return text
 
 
-def parse_action(action: Any, key: str, low: np.ndarray, high: np.ndarray,
-                 clip: bool = True) -> tuple[np.ndarray, bool, bool]:
-    """(action[key] clipped to [low, high] (unless not ``clip``), suction, whether it was outside)."""
+def parse_action(action: Any, action_mode: str) -> tuple[np.ndarray, bool]:
+    """(the command in metres or radians, suction) of an action of ``action_mode``'s space;
+    anything the space does not contain (a missing or extra key, a wrong shape, a value outside
+    [-1, 1] or not finite, a suction other than the integer 0 or 1) is a LadybotError."""
+    key, dim = ACTION_KEYS[action_mode]
+    want = f"a dict with {key!r} ({dim},) in [-1, 1] and 'suction' 0 or 1"
+    if not isinstance(action, dict) or set(action) != {key, "suction"}:
+        keys = sorted(action) if isinstance(action, dict) else type(action).__name__
+        raise LadybotError(f"action must be {want}, got {keys}")
     try:
-        value = np.asarray(action[key], dtype=np.float64).reshape(len(low))
-        s = action["suction"]
-        suction = bool(s) if type(s) is int else bool(int(np.asarray(s).reshape(())))
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
-        raise LadybotError(f"action must be a dict with {key!r} ({len(low)},) and 'suction' 0/1 ({exc})") from None
-    if all(lo <= x <= hi for lo, x, hi in zip(low.tolist(), value.tolist(), high.tolist())):  # NaN fails it
-        return value, suction, False  # the usual case: a Python check is cheaper than numpy's for 3 to 6 numbers
-    if not np.isfinite(value).all():
-        raise LadybotError(f"action {key} must be finite, got {value}")
-    return (np.clip(value, low, high) if clip else value), suction, True
+        value = np.asarray(action[key], dtype=np.float64).reshape(dim)
+    except (TypeError, ValueError) as exc:
+        raise LadybotError(f"action {key!r} must be ({dim},) floats in [-1, 1] ({exc})") from None
+    values = value.tolist()
+    if not all(-1.0 <= x <= 1.0 for x in values):  # NaN fails it; a Python check is cheaper than numpy's here
+        raise LadybotError(f"action {key!r} must lie in [-1, 1] (the normalised workspace), got {values}")
+    s = action["suction"]
+    arr = np.asarray(s)
+    if isinstance(s, float) or arr.shape != () or arr.dtype.kind not in "iub" or int(arr) not in (0, 1):
+        raise LadybotError(f"action 'suction' must be the integer 0 or 1, got {s!r}")
+    return to_metric(action_mode, value), bool(int(arr))
