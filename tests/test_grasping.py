@@ -374,7 +374,7 @@ def test_cli_record_path_is_checked_before_any_sequence_runs(small_data, tmp_pat
     monkeypatch.setattr(grasp, "grasp_experiment", lambda *a, **k: pytest.fail("the experiment ran"))
     base = ["grasp", "--data", str(small_data[0]), "--mode", "gt", "--sequences", "1", "--record"]
     assert main([*base, str(tmp_path / "ep.avi")]) == 2
-    assert "video format must be one of .mp4, .gif" in _err(capsys)
+    assert "video is written as .mp4 or .gif" in _err(capsys)
     (tmp_path / "file").write_text("x")
     assert main([*base, str(tmp_path / "file" / "ep.mp4")]) == 2
-    assert "not a writable folder" in _err(capsys)
+    assert "is a file, not a folder" in _err(capsys)

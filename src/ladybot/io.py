@@ -32,12 +32,15 @@ def _umask() -> int:
 _MODE = 0o666 & ~_umask()
 
 
-def atomic_write(path: str | Path, write: Callable[[Path], None], sync_dir: bool = True) -> Path:
+def atomic_write(path: str | Path, write: Callable[[Path], None], sync_dir: bool = True,
+                 keep_suffix: bool = False) -> Path:
     """Call ``write(tmp_path)``, flush it to disk, then rename it onto ``path``.
 
     ``sync_dir=False`` skips flushing the folder entry: for files that a later write in the
     same folder commits (a checkpoint's weights before its manifest), whose own folder flush
-    then covers them.
+    then covers them. ``keep_suffix``: the temporary name ends in ``path``'s suffix (for writers
+    that choose the format by the name, as ffmpeg does). Whatever ``write`` raises (a full disk,
+    a writer that died, Ctrl-C), the temporary file is removed and ``path`` is left as it was.
     """
     path = Path(path)
     if path.is_dir():
@@ -45,7 +48,8 @@ def atomic_write(path: str | Path, write: Callable[[Path], None], sync_dir: bool
     if path.parent.exists() and not path.parent.is_dir():
         raise LadybotError(f"{path.parent}: is a file, not a folder")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    suffix = f".tmp{path.suffix}" if keep_suffix else ".tmp"
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(fd)
     try:
         write(Path(tmp))
@@ -54,9 +58,37 @@ def atomic_write(path: str | Path, write: Callable[[Path], None], sync_dir: bool
         os.replace(tmp, path)
         if sync_dir:
             _fsync_dir(path.parent)
+    except OSError as e:  # name the file the user asked for, not its temporary name
+        if e.filename == tmp:
+            e.filename = str(path)
+        raise
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+    return path
+
+
+def check_output_path(path: str | Path, what: str = "output", suffixes: tuple[str, ...] | None = None) -> Path:
+    """``path`` as a :class:`~pathlib.Path`, refused before any work starts unless a file can be
+    written there: not a folder, its suffix one of ``suffixes`` (lower case, with the dot) when
+    given, and its nearest existing parent a folder this process can create files in (tried
+    with a temporary file, so a read-only file system or a full inode table is caught too;
+    missing parents are made when the file is written)."""
+    path = Path(path)
+    if path.is_dir() or str(path).endswith(("/", os.sep)):
+        raise LadybotError(f"{path}: is a folder; name the {what} file")
+    if suffixes is not None and path.suffix.lower() not in suffixes:
+        raise LadybotError(f"{path}: the {what} is written as {' or '.join(suffixes)} (by the file's suffix)")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise LadybotError(f"{path}: cannot write the {what}, {parent} is a file, not a folder")
+    try:
+        with tempfile.TemporaryFile(prefix=".ladybot-probe.", dir=parent):
+            pass
+    except OSError as e:
+        raise LadybotError(f"{path}: cannot write the {what} under {parent} ({e.strerror or e})") from None
     return path
 
 

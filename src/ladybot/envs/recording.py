@@ -13,8 +13,12 @@ reported, not hidden (``frames_simulated`` vs ``frames_expected``).
 
 from __future__ import annotations
 
-import os
+import io
+import re
+import subprocess
+import tempfile
 from collections.abc import Sequence
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +26,7 @@ import numpy as np
 
 from ladybot.envs.policy import Policy, rollout
 from ladybot.errors import LadybotError
-from ladybot.io import atomic_write
+from ladybot.io import atomic_write, check_output_path
 from ladybot.sim.world import BOX_HALF_HEIGHT, FPS
 
 VIDEO_FORMATS = (".mp4", ".gif")
@@ -32,55 +36,119 @@ MARKER_RADIUS = 0.012
 
 def check_video_path(out: str | Path) -> Path:
     """``out`` as a path, refused (before any work) unless it ends in ``.mp4`` or ``.gif``, is not
-    a folder, and its nearest existing parent is a writable folder (missing ones are made)."""
-    out = Path(out)
-    if out.suffix.lower() not in VIDEO_FORMATS:
-        raise LadybotError(f"{out}: video format must be one of {', '.join(VIDEO_FORMATS)}")
-    if out.is_dir():
-        raise LadybotError(f"{out} is a folder: name a video file")
-    parent = out.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise LadybotError(f"{out}: cannot write a video under {parent} (not a writable folder)")
-    return out
+    a folder, and its nearest existing parent is a folder a file can be created in (missing
+    ones are made when the video is written)."""
+    return check_output_path(out, "video", VIDEO_FORMATS)
 
 
-def write_gif(frames: Sequence[np.ndarray], out: str | Path, fps: float = 20.0) -> str:
-    """Write (H, W, 3) uint8 frames as an animated GIF, looping; returns the path."""
-    import imageio.v2 as imageio
-
-    if not frames:
-        raise LadybotError("no frames to record")
-    out = Path(out)
-    atomic_write(out, lambda p: imageio.mimsave(p, list(frames), format="GIF", duration=1.0 / fps, loop=0))
-    return str(out)
-
-
-def write_video(frames: Sequence[np.ndarray], out: str | Path, fps: float = 24.0) -> str:
-    """Write (H, W, 3) uint8 frames to ``out``: ``.mp4`` (H.264, yuv420p; H and W must be even)
-    or ``.gif``. Returns the path."""
-    out = check_video_path(out)
-    suffix = out.suffix.lower()
+def _frames(frames: Sequence[np.ndarray], fps: float) -> list[np.ndarray]:
     if not frames:
         raise LadybotError("no frames to record")
     if not (np.isfinite(fps) and fps > 0):
         raise LadybotError(f"fps must be positive, got {fps}")
-    if suffix == ".gif":
-        return write_gif(frames, out, fps=fps)
-    h, w = np.asarray(frames[0]).shape[:2]
-    if h % 2 or w % 2:
-        raise LadybotError(f"MP4 (yuv420p) needs an even frame size, got {w}x{h}")
+    out = [np.ascontiguousarray(f, dtype=np.uint8) for f in frames]
+    if out[0].ndim != 3 or out[0].shape[2] != 3 or any(f.shape != out[0].shape for f in out):
+        raise LadybotError(f"frames must all be (H, W, 3) uint8, got {out[0].shape} first")
+    return out
+
+
+def _failed(out: Path, e: BaseException) -> LadybotError:
+    """One line for a writer's failure (a full disk, a read-only folder, a writer that died)."""
+    text = str(e).strip()
+    reason = getattr(e, "strerror", None) or (text.splitlines()[0] if text else type(e).__name__)
+    return LadybotError(f"{out}: the video could not be written ({reason}); no file was left")
+
+
+def write_gif(frames: Sequence[np.ndarray], out: str | Path, fps: float = 20.0) -> str:
+    """Write (H, W, 3) uint8 frames as an animated GIF, looping, atomically; returns the path."""
     import imageio.v2 as imageio
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    writer = imageio.get_writer(out, format="FFMPEG", fps=fps, codec="libx264", pixelformat="yuv420p",
-                                macro_block_size=2, ffmpeg_log_level="error")
+    frames = _frames(frames, fps)
+    out = Path(out)
+    buf = io.BytesIO()  # encoded in memory: a full disk fails the one plain write below, not the encoder
+    imageio.mimsave(buf, frames, format="GIF", duration=1.0 / fps, loop=0)
     try:
-        for f in frames:
-            writer.append_data(np.asarray(f, dtype=np.uint8))
-    finally:
-        writer.close()
+        atomic_write(out, lambda p: p.write_bytes(buf.getvalue()))
+    except (OSError, RuntimeError, ValueError) as e:
+        raise _failed(out, e) from e
+    return str(out)
+
+
+def _ffmpeg_mp4(frames: list[np.ndarray], path: Path, fps: float) -> None:
+    """Encode ``frames`` as H.264 (yuv420p, crf 25) into the MP4 ``path`` with the ffmpeg binary
+    that ``imageio-ffmpeg`` bundles. ffmpeg's own messages are kept out of the terminal; its
+    failure (it died, a broken pipe, a non-zero exit, a file with no index) is a LadybotError
+    naming ffmpeg's last line."""
+    import imageio_ffmpeg
+
+    h, w = frames[0].shape[:2]
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-f", "rawvideo", "-vcodec", "rawvideo", "-s", f"{w}x{h}",
+           "-pix_fmt", "rgb24", "-r", str(Fraction(fps).limit_denominator()), "-i", "-", "-an",
+           "-vcodec", "libx264", "-pix_fmt", "yuv420p", "-crf", "25", "-v", "error", "-f", "mp4", str(path)]
+    with tempfile.TemporaryFile() as log:
+        # its own session: a Ctrl-C reaches this process, which stops ffmpeg (below)
+        p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=log,
+                             start_new_session=True)
+        try:
+            try:
+                for f in frames:
+                    p.stdin.write(f.tobytes())
+                p.stdin.close()
+            except BrokenPipeError:  # ffmpeg stopped early: its exit status and log say why
+                pass
+            code = p.wait()
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        if code != 0:
+            log.seek(0)
+            lines = [ln.strip() for ln in log.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+            last = re.sub(r"^\[[^\]]*\]\s*", "", lines[-1]) if lines else f"exit status {code}"
+            raise LadybotError(f"ffmpeg failed: {last}")
+    _check_mp4(path)
+
+
+def _check_mp4(path: Path) -> None:
+    """Refuse an MP4 whose top-level boxes do not add up to the file (cut short) or that lacks
+    its index (``moov``) or data (``mdat``)."""
+    size = path.stat().st_size
+    kinds, pos = set(), 0
+    with open(path, "rb") as f:
+        while pos < size:
+            f.seek(pos)
+            head = f.read(16)
+            if len(head) < 8:
+                break
+            n, kind = int.from_bytes(head[:4], "big"), head[4:8]
+            if n == 1 and len(head) == 16:
+                n = int.from_bytes(head[8:16], "big")
+            elif n == 0:
+                n = size - pos
+            if n < 8:
+                break
+            kinds.add(kind)
+            pos += n
+    if pos != size or not {b"moov", b"mdat"} <= kinds:
+        raise LadybotError("ffmpeg wrote an incomplete MP4 (cut short)")
+
+
+def write_video(frames: Sequence[np.ndarray], out: str | Path, fps: float = 24.0) -> str:
+    """Write (H, W, 3) uint8 frames to ``out``: ``.mp4`` (H.264, yuv420p; H and W must be even)
+    or ``.gif``, through a temporary file renamed onto ``out`` only once the whole video is
+    written. Any failure of the writer is a one-line LadybotError and leaves no file. Returns
+    the path."""
+    out = check_video_path(out)
+    frames = _frames(frames, fps)
+    if out.suffix.lower() == ".gif":
+        return write_gif(frames, out, fps=fps)
+    h, w = frames[0].shape[:2]
+    if h % 2 or w % 2:
+        raise LadybotError(f"MP4 (yuv420p) needs an even frame size, got {w}x{h}")
+    try:
+        atomic_write(out, lambda p: _ffmpeg_mp4(frames, p, fps), keep_suffix=True)
+    except (LadybotError, OSError) as e:
+        raise _failed(out, e) from e
     return str(out)
 
 

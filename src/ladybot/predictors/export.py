@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 
 from ladybot.errors import LadybotError
+from ladybot.io import atomic_write, check_output_path
 from ladybot.training.runs import load_run
 
 
@@ -37,7 +38,10 @@ def example_inputs(spec, batch: int = 2, seed: int = 0) -> tuple[torch.Tensor, .
 
 
 def export_onnx(run_dir: str | Path, out: str | Path) -> dict:
-    """Write the run's network to ``out`` (ONNX); returns the path and the input/output names."""
+    """Write the run's network to ``out`` (ONNX, named ``*.onnx``; checked before the run is
+    loaded), through a temporary file renamed onto ``out`` once written; returns the path and
+    the input/output names."""
+    out = check_output_path(out, "ONNX file", (".onnx",))
     try:
         import onnxscript  # noqa: F401  (the dynamo exporter needs it)
     except ImportError:
@@ -51,12 +55,8 @@ def export_onnx(run_dir: str | Path, out: str | Path) -> dict:
     dynamic = {"pose": {0: batch}, "lookahead_s": {0: batch}}
     if spec.embed_dim:
         dynamic["embedding"] = {0: batch}
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     with torch.no_grad():
         program = torch.onnx.export(graph, args, dynamo=True, input_names=names, output_names=["logits", "offset"],
                                     dynamic_shapes=dynamic, verbose=False)
-    tmp = out.with_name(out.name + ".tmp")
-    program.save(str(tmp))
-    tmp.replace(out)
+    atomic_write(out, lambda p: program.save(str(p)), keep_suffix=True)
     return {"path": str(out), "inputs": names, "outputs": ["logits", "offset"], "arch": spec.arch}
