@@ -12,6 +12,7 @@ are in metres, shape ``(T, 21, 3)``, in the order of :data:`JOINTS`.
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -290,7 +291,20 @@ def load_fphab(
             f"no usable {', '.join(actions)} sequences in {tree}: {n_empty} empty files, "
             f"{n_short} shorter than {min_frames} frames"
         )
+    counts = {a: sum(s.action == a for s in sequences) for a in actions}
+    missing = [a for a, n in counts.items() if n == 0]
+    if missing:  # a task trained on fewer actions than it names would score the missing one as never seen
+        raise LadybotError(
+            f"{tree}: no usable {' or '.join(missing)} sequence (every requested action needs at least one; "
+            f"found {', '.join(f'{a} {n}' for a, n in counts.items())})"
+        )
     return HandDataset(sequences, actions, str(tree), n_empty, n_short, min_frames)
+
+
+def missing_actions(sequences: Sequence[HandSequence], actions: Sequence[str]) -> list[str]:
+    """The ``actions`` no sequence of ``sequences`` shows, in their order."""
+    have = {s.action for s in sequences}
+    return [a for a in actions if a not in have]
 
 
 def leave_one_subject_out(

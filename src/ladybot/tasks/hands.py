@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ladybot.data.fphab import ACTIONS, HandDataset, leave_one_subject_out, load_fphab
+from ladybot.data.fphab import ACTIONS, HandDataset, leave_one_subject_out, load_fphab, missing_actions
 from ladybot.errors import LadybotError
 from ladybot.evaluation.metrics import mean_std, pose_errors
 from ladybot.evaluation.references import constant_velocity
@@ -188,6 +188,13 @@ class HandsTask(TaskBase):
             if f not in subjects:
                 raise LadybotError(f"fold {f}: subject {f} is not in the hand data (subjects: "
                                    f"{', '.join(map(str, subjects))})")
+        for s in chosen:  # every fold trains on every action the task names, or no fold runs
+            train, _ = leave_one_subject_out(dataset, s)
+            missing = missing_actions(train.sequences, self.classes)
+            if missing:
+                raise LadybotError(f"fold {s}: the training subjects ({', '.join(map(str, train.subjects()))}) hold no "
+                                   f"{' or '.join(missing)} sequence; each fold's training set needs at least one per "
+                                   f"action ({', '.join(self.classes)})")
         return [Fold(str(s), {"test_subject": s, "train_subjects": [t for t in subjects if t != s]}) for s in chosen]
 
     def train_windows(self, dataset: HandDataset, fold: Fold, rng: np.random.Generator, spec: WindowSpec) -> Windows:
@@ -195,6 +202,10 @@ class HandsTask(TaskBase):
         seqs, _ = usable_sequences(train.sequences, spec)
         if not seqs:
             raise LadybotError(f"fold {fold.name}: no training sequence of {spec.window + spec.lookahead_max}+ frames")
+        missing = missing_actions(seqs, self.classes)
+        if missing:
+            raise LadybotError(f"fold {fold.name}: no {' or '.join(missing)} training sequence of "
+                               f"{spec.window + spec.lookahead_max}+ frames (each action needs at least one)")
         return hand_windows(seqs, self.classes, rng, spec, "sample", spec.train_stride)[0]
 
     def eval_windows(self, dataset: HandDataset, fold: Fold, spec: WindowSpec, sigma: float) -> tuple[Windows, dict]:
@@ -286,6 +297,10 @@ class HandsTask(TaskBase):
         return {"folds": args.fold if args.fold == "all" else int(args.fold)}
 
     def cli_eval_options(self, args) -> dict:
+        if args.figure:  # refused before the evaluation runs: a folder-less, unwritable or wrong-format path
+            from ladybot.io import check_output_path, figure_path
+
+            check_output_path(figure_path(args.figure, "figure4.png"), "figure")
         return {"paraphrases": args.paraphrases}
 
     def cli_eval_figure(self, args, result: dict) -> str | None:
