@@ -206,7 +206,7 @@ def _hold_box_1(scene: Scene):
 
 
 def test_pulling_a_held_box_beyond_the_seal_force_drops_it(scene: Scene) -> None:
-    from ladybot.sim.gripper import SEAL_FORCE
+    from ladybot.sim.gripper import AXIAL_LIMIT as SEAL_FORCE
 
     _hold_box_1(scene)
     body = scene.boxes.bodies[1]
@@ -224,7 +224,7 @@ def test_pulling_a_held_box_beyond_the_seal_force_drops_it(scene: Scene) -> None
     for _ in range(10):
         obs, _, _, info = pull(1.5 * SEAL_FORCE)
         broke = broke or info["seal_broke"]
-    assert broke is not None and "pull" in broke and obs.held is None
+    assert broke is not None and "axial pull" in broke and obs.held is None
     for _ in range(60):
         obs, *_ = scene.step(Command(target, True))
     assert obs.boxes[1, 2] < Z + 0.01, "the dropped box fell back onto the belt"

@@ -1,43 +1,93 @@
-"""The suction cup: its link geometry, the contact query, the seal (as Ravens' Suction, stricter).
+"""The suction cup: its link geometry, the contact query, and a seal modelled on a real bellows cup.
 
-The cup is a rigid 5 cm cylinder of radius 2 cm fixed to the UR5's ``tool0``; its origin, the IK
-point, is the centre of the cup's face (the tip), its z axis the cup axis, pointing out of the
-face. With suction on, a seal forms only through the face: a contact point of the cup with a box
-that lies on the face (within :data:`FACE_TOLERANCE` of its plane, inside its disc of radius
-:data:`CUP_RADIUS` + :data:`FACE_TOLERANCE`) and whose normal is within :data:`SEAL_ANGLE` of the cup axis. A side-wall
-contact never seals. The seal is a fixed constraint (the cup stops colliding with the box it
-holds); it breaks when the force it transmits along the cup axis (a pull, not a push) exceeds
-:data:`SEAL_FORCE` or the sealed face tilts more than :data:`SEAL_TILT` against the cup face,
+The cup is a 5 cm cylinder of radius :data:`CUP_RADIUS` = 20 mm (a Ø40 mm cup) fixed to the
+UR5's ``tool0``; its origin, the IK point, is the centre of the cup's face (the tip), its z axis
+the cup axis, pointing out of the face.
+
+**Source of the figures.** Typical catalogue figures of a Ø40 mm 1.5-fold NBR bellows cup
+(vendors' sizing guides, e.g. Schmalz's and Piab's, give the theoretical holding force as
+vacuum x suction area): at the -0.6 bar (60 kPa) working vacuum of an ejector, 60 kPa x pi
+(0.02 m)^2 = 75 N (a Ø20 mm cup gives 18.8 N by the same formula). No single data sheet is
+copied: each number below is that formula or a stated, typical assumption, and says which.
+
+**Forming a seal** (suction on, :meth:`SuctionGripper.activate`): the cup must touch the box
+(a contact within :data:`TOUCH_TOLERANCE`), its axis within :data:`SEAL_ANGLE` of the face
+normal, and the face must lie under the lip: of :data:`DISC_POINTS` points spread evenly over
+the cup's disc, a point is covered when its projection falls inside the box's top face and its
+air gap to the face is at most :data:`LIP_BRIDGE` (what the soft lip folds over). The seal
+forms only when the covered share, the seal quality q, is at least :data:`MIN_COVERAGE`. A
+contact on the side wall, a cup whose centre lies past the face's edge by more than the
+:data:`EDGE_MARGIN` that 70 % coverage allows, or a uniform gap of 1.5 mm never seals.
+
+**Holding** (:meth:`SuctionGripper.apply`, every step): the cup is compliant, a spring-damper
+between the cup tip and the sealed point of the box (axial :data:`AXIAL_STIFFNESS`, lateral
+:data:`LATERAL_STIFFNESS`, tilt and twist :data:`ROTATION_STIFFNESS`, each damped near
+critically), applied as a force and a torque on the box; the cup stops colliding with the box
+it holds. Their reaction on the arm is left out: an explicit spring against the light wrist
+links goes unstable at 240 Hz (the wrist's effective mass is a fifth of the box's), and the arm's
+position servos hold the tip against loads of a few newtons anyway. The seal transmits what the spring carries, and it breaks
+(:meth:`SuctionGripper.check_seal`, with the reason recorded) when, for quality q:
+
+- the axial pull exceeds q x :data:`AXIAL_LIMIT` (a push never breaks it);
+- the shear force (across the face) exceeds q x :data:`SHEAR_LIMIT`;
+- the peel moment (about an axis in the face) exceeds q x :data:`PEEL_LIMIT`;
+
 and on suction off.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pybullet as pb
 
+from ladybot.sim.world import BOX_MASS, BOX_SIZE, DT, GRAVITY
+
 CUP_RADIUS = 0.02
-"""Suction cup radius [m]."""
+"""Suction cup radius [m] (a Ø40 mm cup)."""
 CUP_LENGTH = 0.05
 """Suction cup length from ``tool0`` to the tip [m]."""
 CUP_MASS = 0.05
 """Suction cup mass [kg]."""
-SEAL_FORCE = 40.0
-"""Largest force the seal holds [N]: a 2 cm cup at 60 kPa vacuum holds 75 N ideally
-(pi 0.02^2 m^2 x 60 kPa); derated by half for leakage over a cardboard face. The box weighs 1.8 N."""
-SEAL_TILT = math.radians(15.0)
-"""Largest tilt of the sealed face against the cup face before the lip opens [rad]."""
+VACUUM = 60e3
+"""Working vacuum [Pa]: -0.6 bar, the typical operating point of a vacuum ejector in catalogues."""
+THEORETICAL_FORCE = VACUUM * math.pi * CUP_RADIUS**2
+"""Theoretical holding force [N], vacuum x disc area: 75.4 N (the catalogues' formula)."""
+POROUS_DERATING = 0.5
+"""Share of the theoretical force held on a cardboard face (assumed: cardboard is porous and
+its print uneven, for which vendors advise derating; half is a typical figure, not a measured one)."""
+AXIAL_LIMIT = POROUS_DERATING * THEORETICAL_FORCE
+"""Largest axial pull of a full-quality seal [N]: 37.7 N (the box weighs 1.83 N)."""
+FRICTION = 0.5
+"""Friction coefficient of the NBR lip on the face (typical dry-surface value of sizing guides)."""
+SHEAR_LIMIT = FRICTION * AXIAL_LIMIT
+"""Largest force across the face of a full-quality seal [N]: lip friction x the held force, 18.8 N."""
+PEEL_LIMIT = AXIAL_LIMIT * CUP_RADIUS
+"""Largest peel moment of a full-quality seal [N m]: the held force about the lip's far edge,
+37.7 N x 0.02 m = 0.75 N m (the lip lifts on one side once the moment passes it)."""
+MIN_COVERAGE = 0.70
+"""Least share of the cup's disc over the face, with no gap the lip cannot bridge, for a seal."""
+LIP_BRIDGE = 0.001
+"""Largest air gap [m] between the lip and the face that still seals (assumed: the soft lip of a
+bellows cup folds over about 1 mm; a catalogue gives no figure)."""
+EDGE_MARGIN = 0.0064
+"""How far inside the face's edge the cup centre must lie [m] for 70 % of the disc to cover a
+straight edge (the circular segment beyond the edge is 30 % of the disc at 0.32 r)."""
 SEAL_ANGLE = math.radians(20.0)
-"""Largest angle between a contact normal and the cup axis for the face to seal [rad]."""
-FACE_TOLERANCE = 0.002
-"""Distance of a contact point from the face plane, and beyond the disc's radius, for it to lie
-on the face [m]: Bullet reports a flat face's contacts at its rim, up to ~2 mm outside it (its
-collision margin), so a disc of exactly CUP_RADIUS misses most face-on contacts."""
-SEAL_CONSTRAINT_FORCE = 2.0 * SEAL_FORCE
-"""Force limit of the seal constraint itself [N]: above the seal force, so that the seal
-breaks by the rule above, not by the solver giving way."""
+"""Largest angle between the cup axis and the face normal for a seal [rad] (the bellows'
+angle compensation; the lip-gap rule above is the stricter one past a few degrees)."""
+AXIAL_STIFFNESS = 4000.0
+"""Axial stiffness of the bellows [N/m] (assumed, typical order: a Ø40 bellows compresses some
+mm under tens of N): the held box sags 0.46 mm under its weight."""
+LATERAL_STIFFNESS = 2000.0
+"""Lateral stiffness of the bellows [N/m] (assumed: about half the axial one)."""
+ROTATION_STIFFNESS = 3.0
+"""Tilt and twist stiffness [N m/rad] (assumed): the box tilts ~14 deg at the peel limit, inside
+the ~15-20 deg angle compensation catalogues give for bellows cups."""
+DAMPING_RATIO = 0.7
+"""Damping of each spring, as a share of its critical damping with the box's mass or inertia."""
 CUP_LINK = "suction_cup"
 """Name of the cup link in the arm's URDF."""
 TOUCH_TOLERANCE = 0.002
@@ -46,6 +96,73 @@ TOUCH_RANGE = 0.15
 """Cup-tip to box-centre distance [m] beyond which the cup cannot touch a box, so the contact
 query is skipped: every point of the cup lies within 0.054 m of its tip, every point of a box
 within 0.073 m of its centre, plus :data:`TOUCH_TOLERANCE` (0.129 m), rounded up."""
+_HALF = np.asarray(BOX_SIZE, dtype=float) / 2
+GRAVITY_VECTOR = np.array([0.0, 0.0, GRAVITY])
+
+
+def _disc_points(n: int = 41) -> np.ndarray:
+    """(P, 2) points of an n x n square grid over [-1, 1]^2 that lie in the unit disc (each
+    stands for the same area)."""
+    g = np.linspace(-1.0, 1.0, n)
+    x, y = np.meshgrid(g, g)
+    keep = x**2 + y**2 <= 1.0
+    return np.stack([x[keep], y[keep]], axis=1)
+
+
+DISC = _disc_points() * CUP_RADIUS
+"""(P, 2) sample points of the cup's disc in the cup frame [m] (the 1253 points of a 41 x 41 grid, 1 mm apart, in the disc)."""
+DISC_POINTS = len(DISC)
+
+
+def coverage(tip: np.ndarray, rot: np.ndarray, box_pos: np.ndarray, box_rot: np.ndarray,
+             half: np.ndarray = _HALF) -> tuple[float, float, float]:
+    """(quality, centre gap [m], angle [rad]) of the cup at ``tip`` (3,) with rotation ``rot``
+    (3, 3) over the face of a box (centre ``box_pos``, rotation ``box_rot``, half extents
+    ``half``) that faces the cup: the share of the disc's points over the face within the lip's
+    bridge, the gap at the cup centre, and the angle between the cup axis and the face normal."""
+    axis = rot[:, 2]
+    local_axis = box_rot.T @ axis
+    k = int(np.argmax(np.abs(local_axis)))
+    sign = -math.copysign(1.0, float(local_axis[k]))  # the face whose outward normal opposes the axis
+    normal_local = np.zeros(3)
+    normal_local[k] = sign
+    angle = math.acos(min(1.0, abs(float(local_axis[k]))))
+    pts = tip + DISC @ rot[:, :2].T  # (P, 3) world points of the disc
+    local = (pts - box_pos) @ box_rot  # in the box frame
+    gap = sign * local[:, k] - half[k]  # height above the face plane (< 0: pressed into it)
+    inplane = [j for j in range(3) if j != k]
+    inside = np.all(np.abs(local[:, inplane]) <= half[inplane], axis=1)
+    covered = inside & (gap <= LIP_BRIDGE)
+    centre_gap = float(sign * ((tip - box_pos) @ box_rot)[k] - half[k])
+    return float(covered.mean()), centre_gap, angle
+
+
+@dataclass
+class Seal:
+    """A formed seal: box index and body, its quality q, the sealed point in the box frame
+    (3,) and the box's rotation in the cup frame at sealing (3, 3); ``loads``: the last step's
+    axial pull [N] (> 0 pulls the box off), shear [N] and peel moment [N m]."""
+
+    index: int
+    body: int
+    quality: float
+    point: np.ndarray
+    rel_rot: np.ndarray
+    loads: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def limits(self) -> tuple[float, float, float]:
+        """(axial, shear, peel) limits of this seal: the full-quality ones x q."""
+        q = self.quality
+        return q * AXIAL_LIMIT, q * SHEAR_LIMIT, q * PEEL_LIMIT
+
+
+def _rotvec(r: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) of a rotation matrix (axis x angle) [rad]."""
+    c = min(1.0, max(-1.0, (float(np.trace(r)) - 1.0) / 2.0))
+    angle = math.acos(c)
+    v = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    s = math.sin(angle)
+    return 0.5 * v if s < 1e-9 else v * (angle / (2.0 * s))
 
 
 def cup_urdf(parent: str = "tool0") -> str:
@@ -79,18 +196,28 @@ class SuctionGripper:
     """Suction on the cup link ``cup_link`` of body ``robot`` in ``client``.
 
     ``targets`` (box body ids, index = box number) is what the cup may attach; the scene fills
-    it once the boxes exist. ``held`` is the attached box's index, None when nothing is held.
+    it once the boxes exist. ``held`` is the attached box's index, None when nothing is held;
+    ``seal`` the :class:`Seal` (None when off); ``broke`` why the last seal broke.
     """
 
-    def __init__(self, client: int, robot: int, cup_link: int) -> None:
+    def __init__(self, client: int, robot: int, cup_link: int, box_mass: float = BOX_MASS) -> None:
         self.client = client
         self.robot = robot
         self.cup_link = cup_link
         self.targets: list[int] = []
-        self.held: int | None = None
         self.broke: str | None = None
-        self._constraint: int | None = None
-        self._face_normal: np.ndarray | None = None  # sealed face's normal in the box frame
+        self.seal: Seal | None = None
+        size2 = np.asarray(BOX_SIZE, dtype=float) ** 2
+        self._mass = float(box_mass)
+        self._inertia = box_mass * (size2.sum() - size2) / 12.0  # the box's principal moments [kg m^2]
+        k = np.array([LATERAL_STIFFNESS, LATERAL_STIFFNESS, AXIAL_STIFFNESS])
+        self._k, self._d = k, 2 * DAMPING_RATIO * np.sqrt(k * box_mass)
+        self._d_rot = 2 * DAMPING_RATIO * math.sqrt(ROTATION_STIFFNESS * float(self._inertia.min()))
+
+    @property
+    def held(self) -> int | None:
+        """The held box's index (None if none)."""
+        return None if self.seal is None else self.seal.index
 
     def cup_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """Cup-tip position (3,) [m] and rotation matrix (3, 3) (columns: cup x, y, axis)."""
@@ -99,22 +226,17 @@ class SuctionGripper:
         rot = np.array(pb.getMatrixFromQuaternion(st[5])).reshape(3, 3)
         return np.array(st[4]), rot
 
-    def face_contacts(self, i: int) -> list[tuple]:
-        """Contact points of the cup with box ``i`` that can seal (see the module docstring)."""
+    def _box_state(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        return np.array(pos), np.array(pb.getMatrixFromQuaternion(orn)).reshape(3, 3)
+
+    def seal_quality(self, i: int) -> float:
+        """The seal quality q the cup would have on box ``i`` now (0 if the face is not under the
+        lip: see the module docstring); a seal needs q >= :data:`MIN_COVERAGE`."""
         tip, rot = self.cup_frame()
-        axis = rot[:, 2]
-        out = []
-        for p in pb.getContactPoints(self.robot, self.targets[i], linkIndexA=self.cup_link,
-                                     physicsClientId=self.client):
-            if p[8] > TOUCH_TOLERANCE:
-                continue
-            local = rot.T @ (np.array(p[5]) - tip)
-            normal = np.array(p[7])  # on the box, pointing from the box to the cup
-            on_face = (abs(local[2]) <= FACE_TOLERANCE
-                       and math.hypot(local[0], local[1]) <= CUP_RADIUS + FACE_TOLERANCE)
-            if on_face and float(-normal @ axis) >= math.cos(SEAL_ANGLE):
-                out.append(p)
-        return out
+        pos, box_rot = self._box_state(self.targets[i])
+        q, _, angle = coverage(tip, rot, pos, box_rot)
+        return q if angle <= SEAL_ANGLE else 0.0
 
     def touching(
         self, tolerance: float = TOUCH_TOLERANCE, cup: np.ndarray | None = None,
@@ -145,75 +267,88 @@ class SuctionGripper:
         return [i for _, i in sorted(found)]
 
     def activate(self) -> int | None:
-        """Suction on: seal on the closest touching box whose contact is through the cup face.
-
-        Returns the held box index or None. No-op returning the held box if already sealed.
-        """
-        if self._constraint is not None:
+        """Suction on: seal on the closest touching box whose face lies under the lip (quality
+        >= :data:`MIN_COVERAGE`). Returns the held box index or None. No-op returning the held
+        box if already sealed."""
+        if self.seal is not None:
             return self.held
-        sealing = [i for i in self.touching() if self.face_contacts(i)]
-        if not sealing:
+        for i in self.touching():
+            q = self.seal_quality(i)
+            if q >= MIN_COVERAGE:
+                break
+        else:
             return None
-        i = sealing[0]
         body = self.targets[i]
-        c = self.client
-        cup = pb.getLinkState(self.robot, self.cup_link, physicsClientId=c)
-        cup_pos, cup_orn = cup[0], cup[1]  # constraint frames are COM frames
-        box_pos, box_orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
-        inv_pos, inv_orn = pb.invertTransform(cup_pos, cup_orn)
-        rel_pos, rel_orn = pb.multiplyTransforms(inv_pos, inv_orn, box_pos, box_orn)
-        self._constraint = pb.createConstraint(
-            self.robot, self.cup_link, body, -1, pb.JOINT_FIXED, (0, 0, 0),
-            rel_pos, (0, 0, 0), rel_orn, (0, 0, 0, 1), physicsClientId=c,
-        )
-        pb.changeConstraint(self._constraint, maxForce=SEAL_CONSTRAINT_FORCE, physicsClientId=c)
-        # the sealed box rests against the lip through the constraint alone: a rigid contact
-        # fighting the constraint over the contact's penetration would load the seal
-        pb.setCollisionFilterPair(self.robot, body, self.cup_link, -1, 0, physicsClientId=c)
-        # the sealed face's normal in the box frame: the cup axis reversed
-        _, rot = self.cup_frame()
-        box_rot = np.array(pb.getMatrixFromQuaternion(box_orn)).reshape(3, 3)
-        self._face_normal = box_rot.T @ (-rot[:, 2])
-        self.held = i
+        tip, rot = self.cup_frame()
+        pos, box_rot = self._box_state(body)
+        self.seal = Seal(i, body, q, box_rot.T @ (tip - pos), rot.T @ box_rot)
+        # the held box hangs on the spring alone: a rigid contact with the lip would fight it
+        pb.setCollisionFilterPair(self.robot, body, self.cup_link, -1, 0, physicsClientId=self.client)
         self.broke = None
         return i
 
+    def apply(self) -> None:
+        """Before a physics step: the cup's spring-damper forces on the held box, and the loads
+        they put on the seal (``seal.loads``).
+
+        The springs are integrated implicitly over the step (the force is the one that the
+        step's end state implies, gravity included, solved with the box's inverse mass at the
+        sealed point), so a seal far from the box's centre, where that mass is small, stays
+        stable at 240 Hz, and a box at rest sags exactly weight / stiffness."""
+        seal = self.seal
+        if seal is None:
+            return
+        c, dt = self.client, DT
+        st = pb.getLinkState(self.robot, self.cup_link, computeLinkVelocity=1, computeForwardKinematics=True,
+                             physicsClientId=c)
+        tip, rot = np.array(st[4]), np.array(pb.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+        w_cup = np.array(st[7])
+        v_tip = np.array(st[6]) + np.cross(w_cup, tip - np.array(st[0]))
+        pos, box_rot = self._box_state(seal.body)
+        v, w = (np.array(x) for x in pb.getBaseVelocity(seal.body, physicsClientId=c))
+        r = box_rot @ seal.point
+        point = pos + r
+        inv_inertia = box_rot @ np.diag(1.0 / self._inertia) @ box_rot.T
+        skew = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+        inv_mass = np.eye(3) / self._mass - skew @ inv_inertia @ skew  # at the sealed point
+        stiff = rot @ np.diag(self._k) @ rot.T
+        damp = rot @ np.diag(self._d + dt * self._k) @ rot.T
+        rate = v + np.cross(w, r) - v_tip + dt * GRAVITY_VECTOR  # gravity's share of the step's end velocity
+        force = -np.linalg.solve(np.eye(3) + dt * damp @ inv_mass, stiff @ (point - tip) + damp @ rate)
+        d_rot = self._d_rot + dt * ROTATION_STIFFNESS
+        tilt = _rotvec(box_rot @ (rot @ seal.rel_rot).T)
+        torque = -np.linalg.solve(np.eye(3) + dt * d_rot * inv_inertia, ROTATION_STIFFNESS * tilt + d_rot * (w - w_cup))
+        pb.applyExternalForce(seal.body, -1, force.tolist(), point.tolist(), pb.WORLD_FRAME, physicsClientId=c)
+        pb.applyExternalTorque(seal.body, -1, torque.tolist(), pb.WORLD_FRAME, physicsClientId=c)
+        force_cup, torque_cup = rot.T @ force, rot.T @ torque
+        seal.loads = (float(-force_cup[2]), math.hypot(force_cup[0], force_cup[1]),
+                      math.hypot(torque_cup[0], torque_cup[1]))
+
     def check_seal(self, frame: int) -> str | None:
-        """After a physics step: break the seal if it pulled more than :data:`SEAL_FORCE` or
-        tilted more than :data:`SEAL_TILT`; returns why it broke (None if it holds or is off)."""
-        if self._constraint is None:
+        """After a physics step: break the seal if the step's axial pull, shear or peel moment
+        passed its limit; returns why it broke (None if it holds or is off)."""
+        seal = self.seal
+        if seal is None:
             return None
-        c = self.client
-        state = pb.getConstraintState(self._constraint, physicsClientId=c)
-        _, rot = self.cup_frame()
-        # the constraint's force along the cup axis: > 0 pulls the box off the face (pressing
-        # the box against the face, < 0, never breaks a seal)
-        force = float(np.asarray(state[:3]) @ rot[:, 2])
-        _, box_orn = pb.getBasePositionAndOrientation(self.targets[self.held], physicsClientId=c)
-        box_rot = np.array(pb.getMatrixFromQuaternion(box_orn)).reshape(3, 3)
-        tilt = math.acos(min(max(float((box_rot @ self._face_normal) @ -rot[:, 2]), -1.0), 1.0))  # np.clip's value
         why = None
-        if force > SEAL_FORCE:
-            why = f"seal on box {self.held} broke at frame {frame}: pull {force:.0f} N > {SEAL_FORCE:.0f} N"
-        elif tilt > SEAL_TILT:
-            why = (f"seal on box {self.held} broke at frame {frame}: tilt {math.degrees(tilt):.0f} deg > "
-                   f"{math.degrees(SEAL_TILT):.0f} deg")
+        for name, load, limit, unit in zip(("axial pull", "shear", "peel moment"), seal.loads, seal.limits(),
+                                           ("N", "N", "N m")):
+            if load > limit:
+                why = (f"seal on box {seal.index} broke at frame {frame}: {name} {load:.2f} {unit} > "
+                       f"{limit:.2f} {unit} (quality {seal.quality:.2f})")
+                break
         if why is not None:
             self.release()
             self.broke = why
         return why
 
     def release(self) -> None:
-        """Switch suction off: remove the constraint; the box is left to the physics."""
-        if self._constraint is not None:
-            pb.removeConstraint(self._constraint, physicsClientId=self.client)
-            pb.setCollisionFilterPair(self.robot, self.targets[self.held], self.cup_link, -1, 1,
-                                      physicsClientId=self.client)
-        self._constraint = None
-        self._face_normal = None
-        self.held = None
+        """Switch suction off: the box is left to the physics."""
+        if self.seal is not None:
+            pb.setCollisionFilterPair(self.robot, self.seal.body, self.cup_link, -1, 1, physicsClientId=self.client)
+        self.seal = None
 
     @property
     def on(self) -> bool:
         """Whether the suction holds a box."""
-        return self._constraint is not None
+        return self.seal is not None

@@ -141,6 +141,7 @@ class Scene:
                 ik_s = time.perf_counter() - tic
             self.boxes.drive(self.frame, self.gripper.held)
             self.arm.drive()
+            self.gripper.apply()  # the held box's spring-damper forces for this step
             pb.stepSimulation(physicsClientId=self.client)
             self.arm.stepped()
             self.boxes.stepped()
