@@ -13,12 +13,14 @@ second (``benchmarks/bench_grasp_workers.py``); a worker costs a few seconds to 
 from __future__ import annotations
 
 import multiprocessing
+import sys
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 
 from ladybot.errors import LadybotError
+from ladybot.interrupt import sigint_blocked, stop_workers
 from ladybot.language.instructions import Instruction
 from ladybot.sim.controller import ControllerConfig
 
@@ -96,18 +98,34 @@ class RolloutPool:
 
     def map(self, jobs: Sequence[Job]) -> Iterator[dict]:
         """The jobs' rollouts, in order (one job per task: episodes vary in length). A worker
-        that dies (killed, out of memory) is a LadybotError; a worker's own error is raised as is."""
+        that dies (killed, out of memory) is a LadybotError; a worker's own error is raised as is.
+        The workers start with SIGINT blocked: a Ctrl-C reaches this process, which stops them."""
         try:
-            yield from self._pool.map(_rollout, jobs)
+            with sigint_blocked():  # submitting starts the workers
+                futures = [self._pool.submit(_rollout, job) for job in jobs]
+            for future in futures:  # not Executor.map: a Ctrl-C must leave the futures uncancelled (see close)
+                yield future.result()
         except BrokenProcessPool as exc:
             raise LadybotError(f"a grasp worker process died ({exc}); run with fewer --workers, or 1") from None
 
-    def close(self) -> None:
-        """Stop the workers (pending jobs are cancelled)."""
+    def close(self, now: bool = False) -> None:
+        """Stop the workers (pending jobs are cancelled); ``now`` (and whenever called while a
+        Ctrl-C or another BaseException unwinds, as from a ``finally``): without waiting for the
+        rollouts under way (a rollout writes nothing, so nothing is lost)."""
+        unwinding = sys.exc_info()[1]
+        if now or (unwinding is not None and not isinstance(unwinding, Exception)):
+            # The executor's own shutdown would wait for the rollouts under way. Its queue's feeder
+            # thread may be blocked on a pipe the killed workers no longer read: not joined at exit.
+            call_queue = getattr(self._pool, "_call_queue", None)
+            if call_queue is not None:
+                call_queue.cancel_join_thread()
+            stop_workers(list((getattr(self._pool, "_processes", None) or {}).values()), grace_s=0.0)
+            self._pool.shutdown(wait=False)  # the dead workers fail the pending futures, no cancel race
+            return
         self._pool.shutdown(wait=True, cancel_futures=True)
 
     def __enter__(self) -> RolloutPool:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type | None, *exc: object) -> None:
+        self.close(now=exc_type is not None and not issubclass(exc_type, Exception))

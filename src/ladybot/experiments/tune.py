@@ -39,6 +39,7 @@ from ladybot.envs.grasp_env import make_grasp_env
 from ladybot.envs.policy import ControllerPolicy, EnvGroundTruth, rollout
 from ladybot.envs.sequences import Sequence
 from ladybot.errors import LadybotError
+from ladybot.io import check_output_path, write_text
 from ladybot.language.instructions import load_bags
 from ladybot.sim.arm import JOINT_SPEED_LIMIT, SYNCHRONISED_REFERENCE
 from ladybot.sim.controller import ControllerConfig
@@ -131,6 +132,8 @@ def tune_grasp(
         raise LadybotError(f"tuning noise must be >= 0 m, got {noise}")
     if episodes < 1:
         raise LadybotError(f"need at least 1 tuning episode per class, got {episodes}")
+    if out is not None:  # a folder or an unwritable place is refused before the grid runs
+        out = check_output_path(out, "tuning result")
     meta = read_meta(data_dir)
     seqs = _training_sequences(data_dir, episodes)
     base = ControllerConfig()
@@ -177,6 +180,5 @@ def tune_grasp(
                            "median grasp frame, then grid order"},
     }
     if out is not None:
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        Path(out).write_text(json.dumps(res, indent=2) + "\n")
+        write_text(out, json.dumps(res, indent=2) + "\n")
     return res

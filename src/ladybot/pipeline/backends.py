@@ -2,28 +2,40 @@
 
 Both run :func:`ladybot.pipeline.engine.execute` in another process, retry a job once when its
 worker fails or dies, and report the rest as failed without stopping the others.
+
+Ctrl-C: local workers are started with SIGINT blocked, so a Ctrl-C at the terminal reaches the
+parent alone. The parent then asks every running worker to stop (SIGTERM, which a worker turns
+into ``KeyboardInterrupt``: its atomic writes clean up their temporary files), gives them
+:data:`ladybot.interrupt.STOP_GRACE_S` seconds, kills what is left and re-raises, so the command ends within a few
+seconds with every committed stage manifest and training checkpoint kept; the next run resumes.
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import traceback
 from pathlib import Path
 
 from ladybot.errors import LadybotError
+from ladybot.interrupt import INTERRUPTED, sigint_blocked, stop_on_sigterm, stop_workers
 from ladybot.pipeline.engine import Job, Outcome, execute, read_manifest
 
 RETRIES = 1
 
 
 def _worker(out: str, job: Job, key: str, dep_keys: dict[str, str]) -> None:
-    """Child-process entry: run the job; on failure leave a one-line reason and exit 1."""
+    """Child-process entry: run the job; on failure leave a one-line reason and exit 1; asked to
+    stop (SIGTERM from the parent), exit 130 leaving what the job had committed."""
+    stop_on_sigterm()
     from ladybot.quiet import quiet_third_party
 
-    quiet_third_party()
     try:
+        quiet_third_party()
         execute(out, job, key, dep_keys)
+    except KeyboardInterrupt:  # a plain exit: multiprocessing's finalizers release the job's semaphores
+        raise SystemExit(INTERRUPTED) from None
     except BaseException as e:  # reported to the parent through error.txt and the exit code
         msg = str(e) if isinstance(e, LadybotError) else f"{type(e).__name__}: {e}"
         try:
@@ -44,15 +56,23 @@ class LocalBackend:
         self.tick = None  # called about twice a second while jobs run (the live view polls)
 
     def run(self, out: Path, jobs: list[Job], keys: dict[str, str]) -> dict[str, Outcome]:
-        queue = [(j, 0) for j in jobs]
         running: dict = {}
+        try:
+            return self._run(out, jobs, keys, running)
+        except BaseException:  # a Ctrl-C (or any error here): no worker outlives the command
+            stop_workers([p for p, _, _ in running.values()])
+            raise
+
+    def _run(self, out: Path, jobs: list[Job], keys: dict[str, str], running: dict) -> dict[str, Outcome]:
+        queue = [(j, 0) for j in jobs]
         done: dict[str, Outcome] = {}
         while queue or running:
             while queue and len(running) < self.workers:
                 job, tries = queue.pop(0)
                 dep_keys = {d: keys[d] for d in job.deps}
                 p = self.ctx.Process(target=_worker, args=(str(out), job, keys[job.name], dep_keys), daemon=False)
-                p.start()
+                with sigint_blocked():  # the worker inherits the blocked SIGINT: a Ctrl-C reaches the parent only
+                    p.start()
                 running[p.sentinel] = (p, job, tries + 1)
             ready = mp.connection.wait(list(running), timeout=None if self.tick is None else 0.5)
             if self.tick is not None:
@@ -101,8 +121,18 @@ class RayBackend:
         refs = {self.remote.remote(str(out), j, keys[j.name], {d: keys[d] for d in j.deps}): j for j in jobs}
         done: dict[str, Outcome] = {}
         pending = list(refs)
+        try:
+            return self._wait(refs, pending, done)
+        except BaseException:  # a Ctrl-C: cancel what still runs (Ray kills its workers' tasks)
+            for ref in pending:
+                with contextlib.suppress(Exception):
+                    self.ray.cancel(ref, force=True)
+            raise
+
+    def _wait(self, refs: dict, pending: list, done: dict[str, Outcome]) -> dict[str, Outcome]:
         while pending:
-            ready, pending = self.ray.wait(pending, num_returns=1, timeout=None if self.tick is None else 0.5)
+            ready, rest = self.ray.wait(pending, num_returns=1, timeout=None if self.tick is None else 0.5)
+            pending[:] = rest
             if self.tick is not None:
                 self.tick()
             if not ready:
