@@ -3,24 +3,33 @@
 After :meth:`Boxes.reset` (the only moment a box is placed by hand, at its trajectory's frame 0
 with the trajectory's velocity), every box moves by contact forces alone:
 
-- a box whose path is a straight line rides a **belt carriage**: a 5 mm plate of the box's
-  footprint under it, moved along the path by a fixed constraint of at most
-  :data:`BELT_FORCE` (a belt's motor), carrying the box by friction (:data:`BOX_FRICTION` on
-  both). Box and plate do not collide with the static belt and table, so the box is held only
-  by the plate; once it is knocked off the plate it collides with them again.
-- a box on a curved path (the circular box) slides on the static belt, pulled along its path
-  by a fixed constraint of at most :data:`DRIVE_FORCE` (a force-limited drive, like an air
-  hockey puck on a tether); a push stronger than that moves it off its path.
+- a box whose path is a straight line rides the **belt**: its lane of the belt is a 5 mm
+  plate of the box's footprint under it (the belt's surface there), moved along the path by a
+  fixed constraint of at most :data:`BELT_FORCE` (the belt's motor), carrying the box by
+  friction. The box does not collide with the static belt and table while it rides; the belt
+  keeps running for the whole episode, so a knocked box still on its lane rides on with it, and
+  once it slides off it meets the static surface again.
+- a box on a curved path (the circular box) rests on the static belt under its own weight and
+  is pushed along its path by a horizontal force on x and y only (a planar PD drive with
+  feed-forward of the path's acceleration and of the sliding friction), limited to
+  :data:`DRIVE_FORCE` in total magnitude, with the belt's friction acting on it; its height and
+  orientation are the physics'. A push stronger than the drive moves it off its path.
 - a box at rest is a free body on the belt.
 
-PyBullet's user constraints close a fraction ERP = 0.2 of their position error per step; each
-drive's set point is placed at ``next + (1/ERP - 1) (next - now)`` so that the corrected step
-lands on the trajectory's next position while the force limit allows (tracking error ~0.02 mm
-on the belt, 0 on the drive, measured without contact).
+Friction. PyBullet multiplies the two bodies' coefficients. The stated box-on-belt friction
+:data:`BOX_FRICTION` = 0.8 is set on the boxes, and :data:`SURFACE_FRICTION` = 1.0 on the belt,
+its lanes and the table, so the effective value box-on-belt is 0.8 x 1.0 = 0.8 (box on box:
+0.64).
 
-A driven box more than :data:`KNOCK_DISTANCE` from its trajectory (from the plate's centre on
-the belt) is **knocked**: its drive lets go, and the reason (what touched it, when, how far
-off) is kept in :attr:`Boxes.knocked`. The held box leaves its drive the same way.
+PyBullet's user constraints close a fraction ERP = 0.2 of their position error per step; each
+lane's set point is placed at ``next + (1/ERP - 1) (next - now)`` so that the corrected step
+lands on the trajectory's next position while the force limit allows (tracking error ~0.02 mm,
+measured without contact).
+
+A driven box more than :data:`KNOCK_DISTANCE` from its trajectory (or a riding box that far
+from its lane's centre) is **knocked**: its drive lets go (a lane keeps running), and the
+reason (what touched it, when, how far off) is kept in :attr:`Boxes.knocked`. The held box
+leaves its drive the same way.
 """
 
 from __future__ import annotations
@@ -31,10 +40,13 @@ import numpy as np
 import pybullet as pb
 
 from ladybot.errors import LadybotError
-from ladybot.sim.world import BOX_MASS, BOX_SIZE, DT
+from ladybot.sim.world import BOX_MASS, BOX_SIZE, DT, GRAVITY
 
 BOX_FRICTION = 0.8
-"""Lateral friction coefficient of boxes and belt plates (PyBullet multiplies the two)."""
+"""Lateral friction coefficient of the boxes: the stated box-on-belt friction (see the module docstring)."""
+SURFACE_FRICTION = 1.0
+"""Lateral friction coefficient of the belt, its lanes and the table: 1, so that PyBullet's product
+with :data:`BOX_FRICTION` is the stated value."""
 BOX_COLOURS = ((0.85, 0.2, 0.2, 1.0), (0.2, 0.45, 0.85, 1.0), (0.2, 0.7, 0.3, 1.0))
 PLATE_THICKNESS = 0.005
 """Belt carriage plate thickness [m]; its top is the belt plane z = 0."""
@@ -43,8 +55,11 @@ PLATE_MASS = 0.5
 BELT_FORCE = 100.0
 """Force limit of the belt carriage's drive [N]."""
 DRIVE_FORCE = 5.0
-"""Force limit of the curved-path box's drive [N]: about twice what its path needs (sliding
-friction 0.8 x 0.187 kg x 9.81 = 1.5 N plus up to 1.1 N centripetal at 11 rad/s, 5 cm)."""
+"""Limit of the curved-path box's horizontal drive force, in total magnitude [N]: about twice what
+its path needs (sliding friction 0.8 x 0.187 kg x 9.81 = 1.5 N plus up to 1.1 N centripetal at
+11 rad/s, 5 cm)."""
+DRIVE_GAIN = 60.0
+"""Bandwidth of the curved-path drive's PD [rad/s] (stiffness m w^2, damping 2 m w)."""
 KNOCK_DISTANCE = 0.01
 """A driven box this far from its path [m] is knocked off it."""
 ERP = 0.2
@@ -129,11 +144,14 @@ class Boxes:
         self.plates: list[int] = []
         for i in range(self.n):
             plate = pb.createMultiBody(PLATE_MASS, pcol, pvis, (i, 5.0, -2.0), physicsClientId=client)
-            pb.changeDynamics(plate, -1, lateralFriction=BOX_FRICTION, physicsClientId=client)
+            pb.changeDynamics(plate, -1, lateralFriction=SURFACE_FRICTION, physicsClientId=client)
             for s in self.static:
                 pb.setCollisionFilterPair(plate, s, -1, -1, 0, physicsClientId=client)
             self.plates.append(plate)
-        self._drives: dict[int, int] = {}  # box index -> constraint id (box or its plate)
+        for s in self.static:
+            pb.changeDynamics(s, -1, lateralFriction=SURFACE_FRICTION, physicsClientId=client)
+        self._drives: dict[int, int | None] = {}  # box index -> its lane's constraint (None: the PD drive)
+        self._lanes: dict[int, int] = {}  # box index -> its lane's constraint, for the whole episode
         self.knocked: dict[int, str] = {}
         self.reset(positions)
 
@@ -142,9 +160,11 @@ class Boxes:
         """New trajectories (N, T, 3) [m] (checked by the caller): every box (and plate) placed
         at frame 0 with the trajectory's velocity, its drive attached."""
         c = self.client
-        for cid in self._drives.values():
+        for cid in self._lanes.values():
             pb.removeConstraint(cid, physicsClientId=c)
-        self._drives = {}
+        self._drives, self._lanes = {}, {}
+        self._on_lane: set[int] = set()  # knocked boxes still over their running lane
+        self.drive_force = (0.0, 0.0)  # the last horizontal force of the curved-path drive [N]
         self._seen: np.ndarray | None = None
         self.knocked = {}
         self.positions = positions
@@ -167,22 +187,19 @@ class Boxes:
                 q0 = self._plate_at(p0)
                 pb.resetBasePositionAndOrientation(plate, q0.tolist(), (0, 0, 0, 1), physicsClientId=c)
                 pb.resetBaseVelocity(plate, v0.tolist(), (0, 0, 0), physicsClientId=c)
-                self._drives[i] = pb.createConstraint(
+                self._lanes[i] = self._drives[i] = pb.createConstraint(
                     plate, -1, -1, -1, pb.JOINT_FIXED, (0, 0, 0), (0, 0, 0), q0.tolist(), physicsClientId=c
                 )
-                pb.changeConstraint(self._drives[i], maxForce=BELT_FORCE, physicsClientId=c)
+                pb.changeConstraint(self._lanes[i], maxForce=BELT_FORCE, physicsClientId=c)
             else:
                 parked = (float(i), 5.0, -2.0)
                 pb.resetBasePositionAndOrientation(plate, parked, (0, 0, 0, 1), physicsClientId=c)
                 pb.resetBaseVelocity(plate, (0, 0, 0), (0, 0, 0), physicsClientId=c)
                 if self.kinds[i] == DRIVE:
-                    self._drives[i] = pb.createConstraint(
-                        body, -1, -1, -1, pb.JOINT_FIXED, (0, 0, 0), (0, 0, 0), p0.tolist(),
-                        physicsClientId=c,
-                    )
-                    pb.changeConstraint(self._drives[i], maxForce=DRIVE_FORCE, physicsClientId=c)
-        self._parked = [pb.getBasePositionAndOrientation(p, physicsClientId=c)[0] for p in self.plates]
+                    self._drives[i] = None
         self._paths = {i: self.positions[i].tolist() for i in self._drives}  # per-step reads as floats
+        self._accels = {i: np.gradient(self.velocities[i], DT, axis=0)[:, :2].tolist()
+                        for i in self._drives if self.kinds[i] == DRIVE}
         self._seen = None
 
     @staticmethod
@@ -199,6 +216,10 @@ class Boxes:
         now = self._seen if self._seen is not None else self.centres()
         if held is not None and held in self._drives:
             self._let_go(held)
+        if held is not None and held in self._on_lane:
+            self._meet_static(held)
+        if self._on_lane:
+            self._left_lanes(now)
         gain = 1.0 / ERP - 1.0  # drive_set_point on plain floats (this runs every step)
         last = self.positions.shape[1] - 1
         for i in list(self._drives):
@@ -207,44 +228,77 @@ class Boxes:
             nx, ny, nz = now[i].tolist()
             off_path = math.sqrt((nx - tx) ** 2 + (ny - ty) ** 2 + (nz - tz) ** 2)
             if self.kinds[i] == BELT:
-                px, py, pz = pb.getBasePositionAndOrientation(self.plates[i], physicsClientId=c)[0]
-                off = math.hypot(nx - px, ny - py)
-                if off > KNOCK_DISTANCE or off_path > KNOCK_DISTANCE:
+                px, py, _ = pb.getBasePositionAndOrientation(self.plates[i], physicsClientId=c)[0]
+                if math.hypot(nx - px, ny - py) > KNOCK_DISTANCE or off_path > KNOCK_DISTANCE:
                     self._knock(i, frame, now[i], self._target(i, frame))
-                    continue
-                gx, gy, gz = path[min(frame + 1, last)]
-                gz -= _PLATE_DROP  # _plate_at on floats: the same bits
-                point = [gx + gain * (gx - px), gy + gain * (gy - py), gz + gain * (gz - pz)]
-                pb.changeConstraint(self._drives[i], point, maxForce=BELT_FORCE, physicsClientId=c)
+            elif off_path > KNOCK_DISTANCE:
+                self._knock(i, frame, now[i], self._target(i, frame))
             else:
-                if off_path > KNOCK_DISTANCE:
-                    self._knock(i, frame, now[i], self._target(i, frame))
-                    continue
-                gx, gy, gz = path[min(frame + 1, last)]
-                point = [gx + gain * (gx - nx), gy + gain * (gy - ny), gz + gain * (gz - nz)]
-                pb.changeConstraint(self._drives[i], point, (0, 0, 0, 1), maxForce=DRIVE_FORCE,
-                                    physicsClientId=c)
-        # the belt keeps running under a box that left it; plates of boxes that left stop
-        # where they are (their constraint is gone), under the belt plane's collision filter
+                self._push(i, frame, last, nx - tx, ny - ty)
+        for i, cid in self._lanes.items():  # the belt keeps running, whatever rides it
+            px, py, pz = pb.getBasePositionAndOrientation(self.plates[i], physicsClientId=c)[0]
+            gx, gy, gz = self._paths_all(i)[min(frame + 1, last)]
+            gz -= _PLATE_DROP  # _plate_at on floats: the same bits
+            point = [gx + gain * (gx - px), gy + gain * (gy - py), gz + gain * (gz - pz)]
+            pb.changeConstraint(cid, point, maxForce=BELT_FORCE, physicsClientId=c)
 
-    def _let_go(self, i: int) -> None:
+    def _paths_all(self, i: int) -> list:
+        path = self._paths.get(i)
+        if path is None:  # a lane whose box left its drive: its path, read once
+            path = self._paths[i] = self.positions[i].tolist()
+        return path
+
+    def _push(self, i: int, frame: int, last: int, ex: float, ey: float) -> None:
+        """The curved-path drive's horizontal force for this step: PD on the path error (ex, ey)
+        [m] plus the feed-forward of the path's acceleration and the sliding friction, limited to
+        :data:`DRIVE_FORCE` in total magnitude, at the box's centre."""
         c = self.client
-        if self.kinds[i] == DRIVE:
-            pb.removeConstraint(self._drives.pop(i), physicsClientId=c)
-        else:  # off the plate: the box meets the belt and table again; the plate stops
-            for s in self.static:
-                pb.setCollisionFilterPair(self.bodies[i], s, -1, -1, 1, physicsClientId=c)
-            pb.removeConstraint(self._drives.pop(i), physicsClientId=c)
-            plate = self.plates[i]
-            pb.resetBasePositionAndOrientation(plate, self._parked[i], (0, 0, 0, 1), physicsClientId=c)
-            pb.resetBaseVelocity(plate, (0, 0, 0), (0, 0, 0), physicsClientId=c)
+        body = self.bodies[i]
+        (vx, vy, _), _ = pb.getBaseVelocity(body, physicsClientId=c)
+        k = min(frame, last)
+        rvx, rvy = self.velocities[i, k, :2].tolist()
+        ax, ay = self._accels[i][k]
+        w = DRIVE_GAIN
+        speed = math.hypot(rvx, rvy)
+        slide = BOX_FRICTION * SURFACE_FRICTION * BOX_MASS * -GRAVITY / speed if speed > 1e-6 else 0.0
+        fx = BOX_MASS * (ax - w * w * ex + 2 * w * (rvx - vx)) + slide * rvx
+        fy = BOX_MASS * (ay - w * w * ey + 2 * w * (rvy - vy)) + slide * rvy
+        norm = math.hypot(fx, fy)
+        if norm > DRIVE_FORCE:
+            fx, fy = fx * DRIVE_FORCE / norm, fy * DRIVE_FORCE / norm
+        pos, _ = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+        pb.applyExternalForce(body, -1, (fx, fy, 0.0), pos, pb.WORLD_FRAME, physicsClientId=c)
+        self.drive_force = (fx, fy)
+
+    def _let_go(self, i: int, on_lane: bool = False) -> None:
+        """Box ``i`` leaves its drive; a riding box knocked (``on_lane``) stays on its running lane
+        until it slides off it, a held one meets the belt and table again at once."""
+        self._drives.pop(i)
+        if self.kinds[i] == BELT:
+            if on_lane:
+                self._on_lane.add(i)
+            else:
+                self._meet_static(i)
+
+    def _meet_static(self, i: int) -> None:
+        self._on_lane.discard(i)
+        for s in self.static:
+            pb.setCollisionFilterPair(self.bodies[i], s, -1, -1, 1, physicsClientId=self.client)
+
+    def _left_lanes(self, now: np.ndarray) -> None:
+        """Knocked boxes that slid off their lane's footprint meet the static belt and table."""
+        for i in list(self._on_lane):
+            px, py, _ = pb.getBasePositionAndOrientation(self.plates[i], physicsClientId=self.client)[0]
+            nx, ny, _ = now[i].tolist()
+            if abs(nx - px) > BOX_SIZE[0] / 2 or abs(ny - py) > BOX_SIZE[1] / 2:
+                self._meet_static(i)
 
     def _knock(self, i: int, frame: int, now: np.ndarray, target: np.ndarray) -> None:
         by = self._contacts(i)
         off = float(np.linalg.norm(now - target))
         self.knocked[i] = (f"box {i} knocked off its path at frame {frame} ({off * 1000:.0f} mm off)"
                            + (f" by {', '.join(by)}" if by else " (no contact in the last step)"))
-        self._let_go(i)
+        self._let_go(i, on_lane=True)
 
     def _contacts(self, i: int) -> list[str]:
         names = []
