@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import traceback
 from pathlib import Path
 
 import numpy as np
@@ -151,6 +152,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_export_and_predict_parsers(sub)
     _add_grasp_parsers(sub)
     _add_reproduce_parser(sub)
+    for sp in sub.choices.values():  # --debug before or after the command; SUPPRESS keeps a leading one
+        sp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    ap.add_argument("--debug", action="store_true", help="on an error, also print its traceback")
     return ap
 
 
@@ -180,11 +184,14 @@ def cmd_train(a: argparse.Namespace) -> int:
 
 def cmd_eval(a: argparse.Namespace) -> int:
     from ladybot.evaluation.evaluate import evaluate
-    from ladybot.io import write_json, write_text
+    from ladybot.io import check_output_path, write_json, write_text
     from ladybot.tasks import get_task
 
     task = get_task(a.task)
-    res = evaluate(task, a.run, a.data, a.instructions, device=a.device, **task.cli_eval_options(a))
+    options = task.cli_eval_options(a)  # checks the task's own outputs (a --figure path) first
+    for name in ("eval.json", "report.md"):
+        check_output_path(Path(a.run) / name, "evaluation")
+    res = evaluate(task, a.run, a.data, a.instructions, device=a.device, **options)
     figure = task.cli_eval_figure(a, res)
     report = task.report_section({res["config"]["variant"]: res}, figure)
     write_json(Path(a.run) / "eval.json", res)
@@ -234,13 +241,13 @@ def cmd_grasp(a: argparse.Namespace) -> int:
         rows_text,
         select_sequences,
     )
-    from ladybot.io import figure_path
+    from ladybot.io import check_output_path, figure_path
     from ladybot.language.grounding import CLASSES
     from ladybot.language.instructions import read_instruction_file
 
     torch.set_num_threads(1)  # batch-of-1 inference in a 240 Hz loop: one thread is fastest and steadiest
     if a.figure:
-        a.figure = str(figure_path(a.figure, "figure3.png"))
+        a.figure = str(check_output_path(figure_path(a.figure, "figure3.png"), "figure"))
     if a.sequences < 1:
         raise LadybotError("--sequences must be at least 1")
     if a.workers < 1:
@@ -329,7 +336,7 @@ def cmd_reproduce(a: argparse.Namespace) -> int:
 
 
 def cmd_tune(a: argparse.Namespace) -> int:
-    from ladybot.experiments.tune import tune_grasp
+    from ladybot.experiments.tune import tune_grasp  # checks --out before the grid runs
 
     res = tune_grasp(a.data, a.out, episodes=a.episodes, noise=a.noise, progress=True)
     print(json.dumps(res["choice"]))
@@ -358,7 +365,9 @@ def _not_utf8(argv: list[str]) -> str | None:
     return None
 
 
-def _error(msg: str) -> int:
+def _error(msg: str, exc: BaseException | None = None, debug: bool = False) -> int:
+    if debug and exc is not None:
+        traceback.print_exception(exc)
     print(f"ladybot: error: {msg}".encode("utf-8", "backslashreplace").decode("utf-8"), file=sys.stderr)
     return 2
 
@@ -368,19 +377,21 @@ def main(argv: list[str] | None = None) -> int:
     bad = _not_utf8(argv)
     if bad is not None:
         return _error(f"argument {ascii(bad)} is not valid UTF-8 text; use UTF-8 names for paths and instructions")
-    args = build_parser().parse_args(argv)
+    debug = "--debug" in argv  # until the parser has read it
     try:
+        args = build_parser().parse_args(argv)  # imports every task: a Ctrl-C here is an interrupt too
+        debug = bool(getattr(args, "debug", False))
         from ladybot.quiet import quiet_third_party
         from ladybot.validate import check_args
 
         quiet_third_party()  # the encoder's "Loading weights" bars; ladybot's own bars stay
         check_args(args)
         return COMMANDS[args.cmd](args)
-    except LadybotError as e:
-        return _error(str(e))
+    except LadybotError as e:  # a UserCodeError names the user's code; --debug shows where it raised
+        return _error(str(e), e, debug)
     except OSError as e:  # read-only folder, full disk, a path that is a file: nothing half-written stays
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
-        return _error(f"{where}{e.strerror or e} (nothing was left half-written; fix this and re-run)")
+        return _error(f"{where}{e.strerror or e} (nothing was left half-written; fix this and re-run)", e, debug)
     except KeyboardInterrupt:
         print("ladybot: interrupted (finished epochs and stages are kept; re-run to resume)", file=sys.stderr)
         return 130

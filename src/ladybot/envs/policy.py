@@ -229,11 +229,13 @@ def load_policy_factory(spec: str) -> Callable[[Any], Policy]:
     return obj
 
 
-def make_user_policy(factory: Callable[[Any], Policy], env: Any, spec: str = "policy") -> Policy:
-    """``factory(env)``, checked to be a callable policy (obs -> action)."""
-    policy = factory(env)
+def make_user_policy(factory: Callable[[Any, Any], Policy], env: Any, spec: str = "policy") -> Policy:
+    """``factory(observation_space, action_space)`` with ``env``'s spaces (never the env itself),
+    checked to be a callable policy (obs -> action)."""
+    policy = factory(env.observation_space, env.action_space)
     if not callable(policy):
-        raise LadybotError(f"{spec}: make_policy(env) must return a callable obs -> action, got {type(policy).__name__}")
+        raise LadybotError(f"{spec}: make_policy(observation_space, action_space) must return a callable obs -> "
+                           f"action, got {type(policy).__name__}")
     return policy
 
 

@@ -432,17 +432,18 @@ def grasp_experiment(
     """
     factory = None
     if policy is not None:
-        from ladybot.envs.policy import load_policy_factory, make_user_policy
+        from ladybot.envs import user_code
+        from ladybot.envs.policy import make_user_policy
 
         spec = policy if isinstance(policy, str) else getattr(policy, "__qualname__", repr(policy))
-        make = load_policy_factory(policy) if isinstance(policy, str) else policy
+        make = user_code.load_factory(policy) if isinstance(policy, str) else policy
         if not callable(make):
             raise LadybotError(f"policy {spec!r} is not callable (need make_policy(env) -> policy)")
         built: dict = {}
 
         def factory(env):  # one policy for the whole experiment
             if "policy" not in built:
-                built["policy"] = make_user_policy(make, env, spec)
+                built["policy"] = user_code.build(lambda: make_user_policy(make, env, spec), spec)  # errors: one line
             return built["policy"]
 
         mode = "policy"
