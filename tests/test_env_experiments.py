@@ -57,12 +57,14 @@ def _err(capsys) -> str:
 
 # ------------------------------------------------------------------------------------------ tests
 BARE_LOOP = {  # episode: (outcome, reason, held, grasp frame, frames simulated, control steps, max joint speed)
-    "test:0": ("success", "", 1, 159, 308, 110, 3.110197371063296),
-    "fresh:0": ("success", "", 0, 147, 294, 98, 3.1108136118319254),
-    "test:1": ("success", "", 1, 161, 304, 112, 3.110229367354034),
-    "fresh:1": ("success", "", 1, 172, 321, 123, 3.1101910457287683),
+    "test:0": ("success", "", 1, 160, 309, 111, 3.1104132375313833),
+    "fresh:0": ("success", "", 0, 148, 295, 99, 3.110813604968874),
+    "test:1": ("success", "", 1, 162, 305, 113, 3.1102293674699606),
+    "fresh:1": ("success", "", 1, 172, 321, 123, 3.110260283862073),
 }
-"""What the earlier bare grasp loop recorded for these sequences (gt mode, high noise, seed 4)."""
+"""These sequences' gt-mode records (high noise, seed 4), re-recorded for issue 22's physics; the
+bare grasp loop's were (159, 308, 110), (147, 294, 98), (161, 304, 112), (172, 321, 123): the seal
+forms a frame later where it waits for a gap the lip bridges."""
 
 
 def test_experiment_episodes_are_the_bare_loop_s(small_data):

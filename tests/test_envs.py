@@ -284,14 +284,16 @@ def _same_episode(r: dict, pred: np.ndarray, want: dict) -> None:
 
 
 def test_gt_policy_through_the_env_gives_the_recorded_episode(env):
-    """The paper's controller + GT predictor through the env: the episode the bare grasp loop
-    recorded on this sequence and noise draw (every control step's prediction)."""
+    """The paper's controller + GT predictor through the env: the episode recorded on this
+    sequence and noise draw (every control step's prediction). Re-recorded for issue 22's
+    physics (lip-bridge seal, compliant cup, force drives): the seal forms one frame later
+    (175, was 174), the episode lasts 319 frames (was 318)."""
     r, pred, clipped = _logged_rollout(env, ground_truth_policy(env), seed=1,
                                        options={"noise": "high", "noise_seed": [0, 1]})
     assert not clipped
     assert r["outcome"] == "success" and r["return"] == 1.0 and r["terminated"] and r["reason"] == ""
-    _same_episode(r, pred, {"outcome": "success", "grasp_frame": 174, "sim_frames": 318, "steps": 125,
-                            "max_joint_speed": 3.110247099074777, "sum": 11.25382411597543,
+    _same_episode(r, pred, {"outcome": "success", "grasp_frame": 175, "sim_frames": 319, "steps": 126,
+                            "max_joint_speed": 3.110348870898771, "sum": 11.335111556558614,
                             "first": [0.43112634594386, -0.33541696137758464, 0.0175],
                             "last": [0.42548362182569355, -0.3616961812425092, 0.0175]})
 
@@ -299,7 +301,8 @@ def test_gt_policy_through_the_env_gives_the_recorded_episode(env):
 def test_model_policy_through_the_env_gives_the_recorded_episode(env, fake_encoder):
     """Model mode (an untrained LaDyNet whose pose head is zeroed, so it aims at the observed
     position of the box it scores highest: inside the action bounds), low noise: the episode the
-    bare grasp loop recorded (which never clipped, so the record holds while the env clips nothing)."""
+    bare grasp loop recorded (which never clipped, so the record holds while the env clips nothing);
+    re-recorded for issue 22's physics: seal at frame 186 (was 185), 332 frames (was 330)."""
     lr = _fake_run(fake_encoder)
     with torch.no_grad():
         lr.model.pose_head.weight.zero_()
@@ -310,10 +313,10 @@ def test_model_policy_through_the_env_gives_the_recorded_episode(env, fake_encod
                                                                      "instruction": text})
     assert not clipped
     assert r["terminated"] or r["truncated"]
-    _same_episode(r, pred, {"outcome": "success", "grasp_frame": 185, "sim_frames": 330, "steps": 136,
-                            "max_joint_speed": 3.110193545754472, "sum": 123.51185552931139,
-                            "first": [0.5501418292292387, 0.269892317694206, 0.018352977474955293],
-                            "last": [0.5279409643869314, 0.2908330082446357, 0.01529219487408935]})
+    _same_episode(r, pred, {"outcome": "success", "grasp_frame": 186, "sim_frames": 332, "steps": 137,
+                            "max_joint_speed": 3.110314675714375, "sum": 124.33826307386602,
+                            "first": [0.5504832955122344, 0.2702881871536191, 0.018340587031092703],
+                            "last": [0.5284872263894754, 0.2905625923903201, 0.01841644020806668]})
     assert policy.predictor.embed_calls == 1  # the instruction was embedded once for the whole episode
 
 

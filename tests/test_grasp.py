@@ -160,9 +160,12 @@ def test_ground_truth_predictor_reads_true_future(env) -> None:
 
 
 # ---------------------------------------------------------------- end to end
-GT_GRASPS = {(0, LINEAR): (160, 308), (0, CIRCULAR): (176, 328), (1, LINEAR): (165, 311),
-             (1, CIRCULAR): (178, 324), (2, LINEAR): (153, 300), (2, CIRCULAR): (186, 329)}
-"""(grasp frame, frames simulated) of the GT episodes, as the bare loop recorded them."""
+GT_GRASPS = {(0, LINEAR): (161, 309), (0, CIRCULAR): (177, 329), (1, LINEAR): (165, 311),
+             (1, CIRCULAR): (179, 325), (2, LINEAR): (154, 301), (2, CIRCULAR): (187, 331)}
+"""(grasp frame, frames simulated) of the GT episodes. Re-recorded for issue 22's physics (the
+seal waits for a gap the lip bridges, so it forms a frame later; the compliant cup lifts the box
+a frame or two later): the bare loop's were (160, 308), (176, 328), (165, 311), (178, 324),
+(153, 300), (186, 329)."""
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -199,7 +202,7 @@ def test_observed_window_carries_requested_noise(env) -> None:
     rec = _Recorder(env, pos)
     r = _episode(env, pos, LINEAR, rec, noise=0.01, noise_seed=7)
     assert r["outcome"] == "success", r["reason"]
-    assert (r["grasp_frame"], r["sim_frames"]) == (166, 319)
+    assert (r["grasp_frame"], r["sim_frames"]) == (167, 320)  # (166, 319) before issue 22's physics
     last = rec.residuals[-1]
     assert last.std() == pytest.approx(0.01, rel=0.15)
     # one draw per frame: consecutive windows see the same noise on shared frames
@@ -211,7 +214,7 @@ def test_distractor_chosen_is_a_wrong_pick(env) -> None:
     # the predictor goes for the box at rest while the instruction names the linear one
     r = _episode(env, pos, LINEAR, _GroundTruthOf(env, REST))
     assert r["outcome"] == "wrong_pick" and r["held"] == REST and r["reason"] == "held box 2, target was 0"
-    assert (r["grasp_frame"], r["sim_frames"]) == (177, 323)
+    assert (r["grasp_frame"], r["sim_frames"]) == (178, 325)  # (177, 323) before issue 22's physics
 
 
 class _Nowhere:
@@ -238,10 +241,14 @@ def test_nothing_grasped_is_a_fail_pick(env) -> None:
     assert r["frames"][-1] == 399 and r["truncated"]
 
 
-def test_unreachable_ik_ends_episode_as_fail_pick(env) -> None:
+def test_an_aim_out_of_reach_is_clipped_to_the_workspace_and_never_faults(env) -> None:
+    """The controller clips its target to the action space's reachable workspace (the env refuses
+    actions outside it), so an aim 1.6 m away ends at the deadline, not in an IK fault."""
     pos = make_episode(6)
-    r = _episode(env, pos, LINEAR, _OutOfReach())
-    assert r["outcome"] == "fail_pick" and r["reason"].startswith("ik: cannot reach")
+    policy = ControllerPolicy(_OutOfReach())
+    r = rollout(env, policy, options=_options(pos, LINEAR))
+    assert r["outcome"] == "fail_pick" and r["fault"] is None and "ik" not in r["reason"]
+    assert policy.clipped > 0 and policy.command[0] > 0.7
 
 
 def test_bad_input_raises(env) -> None:
