@@ -136,6 +136,15 @@ def other_words_control(e: FoldEval, classes: Sequence[str]) -> tuple[float, flo
     return float(np.mean(recs)), float(np.mean(errs))
 
 
+def _check_fold_actions(train: HandDataset, fold: int, actions: Sequence[str]) -> None:
+    """Refuse fold ``fold`` unless its training subjects show every action at least once."""
+    missing = missing_actions(train.sequences, actions)
+    if missing:
+        raise LadybotError(f"fold {fold}: the training subjects ({', '.join(map(str, train.subjects()))}) hold no "
+                           f"{' or '.join(missing)} sequence; each fold's training set needs at least one per "
+                           f"action ({', '.join(actions)})")
+
+
 def _group(iid: str) -> str:
     if iid == "canonical":
         return "canonical"
@@ -189,12 +198,7 @@ class HandsTask(TaskBase):
                 raise LadybotError(f"fold {f}: subject {f} is not in the hand data (subjects: "
                                    f"{', '.join(map(str, subjects))})")
         for s in chosen:  # every fold trains on every action the task names, or no fold runs
-            train, _ = leave_one_subject_out(dataset, s)
-            missing = missing_actions(train.sequences, self.classes)
-            if missing:
-                raise LadybotError(f"fold {s}: the training subjects ({', '.join(map(str, train.subjects()))}) hold no "
-                                   f"{' or '.join(missing)} sequence; each fold's training set needs at least one per "
-                                   f"action ({', '.join(self.classes)})")
+            _check_fold_actions(leave_one_subject_out(dataset, s)[0], s, self.classes)
         return [Fold(str(s), {"test_subject": s, "train_subjects": [t for t in subjects if t != s]}) for s in chosen]
 
     def train_windows(self, dataset: HandDataset, fold: Fold, rng: np.random.Generator, spec: WindowSpec) -> Windows:
