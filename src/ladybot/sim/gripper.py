@@ -156,6 +156,13 @@ class Seal:
         return q * AXIAL_LIMIT, q * SHEAR_LIMIT, q * PEEL_LIMIT
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of two (3,) vectors (np.cross costs ~30 us for 3 numbers; the same values)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _rotvec(r: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) of a rotation matrix (axis x angle) [rad]."""
     c = min(1.0, max(-1.0, (float(np.trace(r)) - 1.0) / 2.0))
@@ -303,7 +310,7 @@ class SuctionGripper:
                              physicsClientId=c)
         tip, rot = np.array(st[4]), np.array(pb.getMatrixFromQuaternion(st[5])).reshape(3, 3)
         w_cup = np.array(st[7])
-        v_tip = np.array(st[6]) + np.cross(w_cup, tip - np.array(st[0]))
+        v_tip = np.array(st[6]) + _cross(w_cup, tip - np.array(st[0]))
         pos, box_rot = self._box_state(seal.body)
         v, w = (np.array(x) for x in pb.getBaseVelocity(seal.body, physicsClientId=c))
         r = box_rot @ seal.point
@@ -313,7 +320,7 @@ class SuctionGripper:
         inv_mass = np.eye(3) / self._mass - skew @ inv_inertia @ skew  # at the sealed point
         stiff = rot @ np.diag(self._k) @ rot.T
         damp = rot @ np.diag(self._d + dt * self._k) @ rot.T
-        rate = v + np.cross(w, r) - v_tip + dt * GRAVITY_VECTOR  # gravity's share of the step's end velocity
+        rate = v + _cross(w, r) - v_tip + dt * GRAVITY_VECTOR  # gravity's share of the step's end velocity
         force = -np.linalg.solve(np.eye(3) + dt * damp @ inv_mass, stiff @ (point - tip) + damp @ rate)
         d_rot = self._d_rot + dt * ROTATION_STIFFNESS
         tilt = _rotvec(box_rot @ (rot @ seal.rel_rot).T)
