@@ -207,8 +207,8 @@ def rollout(
 
 
 def load_policy_factory(spec: str) -> Callable[[Any], Policy]:
-    """``package.module:callable`` -> the callable, a policy factory ``make_policy(env) -> policy``
-    (a policy: observation dict -> action dict, optionally with ``reset()``). A spec that names no
+    """``package.module:callable`` -> the callable, a policy factory ``make_policy(observation_space,
+    action_space) -> policy`` (a policy: observation dict -> action dict, optionally with ``reset()``). A spec that names no
     importable module or no callable is a :class:`~ladybot.errors.LadybotError`."""
     import importlib
 
@@ -225,7 +225,7 @@ def load_policy_factory(spec: str) -> Callable[[Any], Policy]:
             raise LadybotError(f"policy {spec!r}: {module_name} has no {attr!r}")
         obj = getattr(obj, part)
     if not callable(obj):
-        raise LadybotError(f"policy {spec!r} is not callable (need make_policy(env) -> policy)")
+        raise LadybotError(f"policy {spec!r} is not callable (need make_policy(observation_space, action_space) -> policy)")
     return obj
 
 
