@@ -32,11 +32,8 @@ def trained(tmp_path_factory):
 @pytest.fixture(scope="module")
 def grounded_run(trained):
     """The default variant (grounded), 1 epoch, on the same data."""
-    # the grounder's default encoder is MPNet (slow to embed ~1,800 sentences on a cold cache); this
-    # test is about the CLI's logic, so it grounds with MiniLM (the MPNet grounder: test_grounding's slow test)
     assert main(["train", "tabletop", "--data", str(trained / "data"), "--out", str(trained / "grounded"),
-                 "--profile", "quick", "--epochs", "1", "--device", "cpu", "--threads", "1",
-                 "--grounding-encoder", "minilm"]) == 0
+                 "--profile", "quick", "--epochs", "1", "--device", "cpu", "--threads", "1"]) == 0
     return trained / "grounded"
 
 
@@ -45,9 +42,11 @@ def test_the_default_variant_is_grounded_and_refuses_what_it_does_not_understand
     assert conf["train"]["language"]["variant"] == "grounded" and conf["classes"] == ["linear", "circular", "rest"]
     assert conf["model"]["arch"] == "fitres"  # the recommended predictor; the paper's variants keep the MLP
     assert json.loads((trained / "run" / "config.json").read_text())["model"]["arch"] == "mlp"
-    assert "text_noise" not in conf["train"]["language"] and (grounded_run / "grounder.json").exists()
+    assert "text_noise" not in conf["train"]["language"] and (grounded_run / "grounder.safetensors").exists()
     assert conf["train"]["language"]["grounding_encoder"] == "minilm"
-    assert conf["task"]["grounding"]["encoder"].startswith("minilm-") and conf["task"]["grounding"]["typos"]
+    rec = conf["task"]["grounding"]
+    assert rec["encoder"].startswith("minilm-") and rec["config"]["typos"] and rec["config"]["epsilon"] == 0.02
+    assert len(rec["sha256"]) == 64
     base = ["predict", "--run", str(grounded_run), "--data", str(trained / "data"), "--episode", "0",
             "--frame", "120", "--lookahead", "0.25", "--device", "cpu", "--instruction"]
     assert main([*base, "What is the weather like today"]) == 0
@@ -57,6 +56,11 @@ def test_the_default_variant_is_grounded_and_refuses_what_it_does_not_understand
     assert main([*base, "pick the box that is standing still"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["refused"] is False and out["grounded_as"] == "rest" and len(out["scores"]) == 3
+    assert main([*base, "take a moving box"]) == 0
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert out["asked"] is True and out["choice"] is None and out["candidates"] == ["linear", "circular"]
+    assert cap.err.startswith("asked: Do you mean the box moving in a straight line or the one going in circles?")
     f = trained / "none.tsv"
     f.write_text("none\tBake me a cake\nrest\tthe box that is not moving\n")
     assert main(["eval", "tabletop", "--run", str(grounded_run), "--data", str(trained / "data"), "--instructions",

@@ -68,12 +68,12 @@ def test_a_changed_figure_changes_the_page(tmp_path: Path) -> None:
     gen = _generator()
     copy = tmp_path / "results"
     shutil.copytree(RESULTS, copy)
-    name = "grounding_test.json"
+    name = "grounder_test.json"
     if not (copy / name).exists():
         pytest.skip(f"no {name}")
     before = gen.generate(copy)
     d = json.loads((copy / name).read_text())
-    d["test"]["linear"] = 0.123456
+    d["test"]["linear"] = 0.123456  # a skip would be a silent pass: the file is committed
     (copy / name).write_text(json.dumps(d))
     after = gen.generate(copy)
     assert after != before and "0.123" in after and "0.123" not in before

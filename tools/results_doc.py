@@ -25,9 +25,6 @@ DOC = ROOT / "docs" / "results.md"
 # The paper's figures, as the reproduction's report prints them beside ours.
 PAPER_SELECTION = {"bag": paper.TABLE2, "no-bag": paper.TABLE4}  # (selection, pose error in m)
 PAPER_GRASP = {"grasp_rates_bag": paper.TABLE3, "grasp_rates_nobag": paper.TABLE5}  # (success, wrong, fail)
-GROUNDING_TARGETS = (("linear", "linear", 0.97), ("circular", "circular", 0.97), ("rest", "rest", 0.97),
-                     ("negation", "negations", 0.95), ("none", "`none` refused", 0.95))
-RULE_NAMES = {"unknown_motion": "unknown motions", "double_negation": "negated stop", "min_len_1=4": "4-letter typos"}
 
 
 def f3(x: float | None) -> str:
@@ -91,48 +88,40 @@ def language(d: dict) -> tuple[str, str, str]:
     return f"Language table, {profile} profile", what, "\n".join(out)
 
 
-def grounding_test(d: dict) -> tuple[str, str, str]:
-    """bench_grounding_test: the shipped grounder, once, on the blind test sentences."""
-    rows = [[name, f3(d["test"][k]), f3(d["val"][k]), f"≥ {t}", "yes" if d["test"][k] >= t else "no"]
-            for k, name, t in GROUNDING_TARGETS]
-    vr = d["test"]["valid_refused"]
-    rows.append(["valid refused", pct(vr), pct(d["val"]["valid_refused"]), "≤ 1 %", "yes" if vr <= 0.01 else "no"])
-    rows.append(["overall", f3(d["test"]["overall"]), f3(d["val"]["overall"]), "", ""])
-    out = [table([f"on the test set ({d['test']['n']} sentences)", "test", f"val ({d['val']['n']})", "target",
-                  "met"], rows), "",
-           f"Grounder: encoder `{d['encoder']}`, method `{d['method']}`, L2 {d['l2']:g}, score `{d['score']}`, "
-           f"threshold {d['threshold']:.3f} (chosen on val); fit {d['fit_s']:.0f} s.", "",
-           "The paper's NI sentences:", "",
-           table(["class", "sentence", "grounded as", "margin", "read from"],
-                 [[x["class"], x["text"], str(x["grounded_as"]), f"{x['score']:.2f}", x["reason"]]
-                  for x in d["paper_ni"]]), "",
-           "Every wrong test decision:", "",
-           table(["class", "kind", "sentence", "grounded as", "reason"],
-                 [[x["class"], x["kind"], x["text"], str(x["grounded_as"]), x["reason"]] for x in d["wrong"]])]
-    what = ("The text side alone: which box the shipped grounder names for each sentence of the blind test "
-            "set (written before any measurement with it, measured once), against the targets.")
-    return "Grounding on the blind test set", what, "\n".join(out)
+def grounder_test(d: dict) -> tuple[str, str, str]:
+    """bench_grounder --test: the shipped grounder, once, on the blind test sentences."""
+    t = d["test"]
+    rows = [[name, f3(t.get(k)), target, "yes" if ok(t.get(k, 0.0)) else "no"] for k, name, target, ok in (
+        ("linear", "linear acted on", "≥ 0.98", lambda x: x >= 0.98),
+        ("circular", "circular acted on", "≥ 0.98", lambda x: x >= 0.98),
+        ("rest", "rest acted on", "≥ 0.98", lambda x: x >= 0.98), ("negation", "negations", "≥ 0.97", lambda x: x >= 0.97),
+        ("none_refused", "unrelated / unknown refused", "≥ 0.97", lambda x: x >= 0.97),
+        ("ambiguous_asked", "fitting several boxes asked", "≥ 0.95", lambda x: x >= 0.95),
+        ("valid_refused", "naming one box, refused", "≤ 0.01", lambda x: x <= 0.01),
+        ("valid_asked", "naming one box, asked", "≤ 0.03", lambda x: x <= 0.03))]
+    ni = d["paper_ni"]
+    rows.append(["paper NI sentences", f"{ni['right']}/{ni['n']}", "≥ 0.98", "yes" if ni["right"] >= 0.98 * ni["n"] else "no"])
+    cov = table(["epsilon", "covered / n", "coverage", "Wilson 95 %", "1 - epsilon inside"],
+                [[f"{c['epsilon']:g}", f"{c['covered']}/{c['n']}", f3(c["coverage"]), f"{c['ci'][0]:.3f}–{c['ci'][1]:.3f}",
+                  "yes" if c["inside"] else "no"] for c in d["coverage"]])
+    lat = d["ground_one_s"]
+    out = [table([f"test set ({t['n']} sentences)", "share", "target", "met"], rows), "", cov, "",
+           f"Config: {d['config']}; fit {d['fit_s']:.0f} s with the token features cached ({d['token_features_s']:.0f} s "
+           f"to compute them cold); one instruction grounded in {1e3 * lat['median']:.1f} ms (p95 {1e3 * lat['p95']:.1f} ms)."]
+    what = ("The learned grounder alone on the frozen blind test set (measured once, after every choice was made on "
+            "val): acted / asked / refused against the targets, and split-conformal coverage against 1 - epsilon.")
+    return "Grounder on the blind test set", what, "\n".join(out)
 
 
-def grounding_rules(d: dict) -> tuple[str, str, str]:
-    """bench_grounding --grid rules: each shipped rule left out in turn, on val."""
-    rows = []
-    best = max(r["overall"] for r in d["rows"])
-    for r in d["rows"]:
-        names = [RULE_NAMES.get(x, x) for x in r["rules"] if not x.startswith("moving_head=")]
-        label = " + ".join(names) or "none of the three"
-        cells = [label, f"{r['moving_head']:g}", f3(r["threshold"])] + [
-            f3(r[k]) for k in ("linear", "circular", "rest", "negation", "none")] + [
-            pct(r["valid_refused"]), f"{r['overall']:.4f}"]
-        rows.append([f"**{c}**" for c in cells] if r["overall"] == best else cells)
-    what = (f"The rules outside the classifier, each left out in turn, on the {d['n_val']} validation "
-            "sentences (the threshold calibrated for each row). Bold: the best row, the shipped one. "
-            "Unknown motions: words of a motion no box makes refuse a sentence; negated stop: \"never stops\" "
-            "reads as \"keeps\"; 4-letter typos: one-edit corrections from four letters on; `MOVING_HEAD`: the "
-            "probability of a moving class the words before a negation need to name the moving boxes.")
-    heads = ["rules", "`MOVING_HEAD`", "threshold", "linear", "circular", "rest", "negation", "none refused",
-             "valid refused", "overall"]
-    return "Grounding rules on validation", what, table(heads, rows)
+def grounder_val(d: dict) -> tuple[str, str, str]:
+    """bench_grounder --grid: one setting changed at a time from the shipped config, on val."""
+    rows = [[", ".join(f"{k}={v}" for k, v in r["change"].items()) or "**shipped**", f3(r["val"]["linear"]),
+             f3(r["val"]["circular"]), f3(r["val"]["rest"]), f3(r["val"].get("negation")), f3(r["val"].get("none_refused")),
+             f3(r["val"].get("ambiguous_asked")), f"{r['val']['overall']:.4f}", f"{r['fit_s']:.0f} s"] for r in d["rows"]]
+    what = (f"Settings of the learned grounder, one changed at a time from the shipped config ({d['shipped']}), on the "
+            "val third of the hand-written sentences (fit time with the token features cached).")
+    return "Grounder settings on validation", what, table(
+        ["change", "linear", "circular", "rest", "negation", "none refused", "ambiguous asked", "overall", "fit"], rows)
 
 
 def grasp_rates(stem: str) -> Callable[[dict], tuple[str, str, str]]:
@@ -313,8 +302,8 @@ def scalars(title: str, what: str) -> Callable[[dict], tuple[str, str, str]]:
 RENDERERS: dict[str, Callable[[dict], tuple[str, str, str]]] = {
     "language_quick": language,
     "language_paper": language,
-    "grounding_test": grounding_test,
-    "grounding_rules_val": grounding_rules,
+    "grounder_test": grounder_test,
+    "grounder_val": grounder_val,
     "grasp_rates_bag": grasp_rates("grasp_rates_bag"),
     "grasp_rates_nobag": grasp_rates("grasp_rates_nobag"),
     "grasp_grounded_paper": grasp_grounded,

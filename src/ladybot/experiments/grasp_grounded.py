@@ -23,6 +23,8 @@ NEGATION_TEXT = "Take the moving box that does not go in a straight line"
 """The suite's negation (names the circular box); a validation sentence of ``grounding.tsv``."""
 REFUSED_TEXT = "What is the weather like today"
 """The suite's sentence that names no box (a validation sentence of ``grounding.tsv``)."""
+AMBIGUOUS_TEXT = "Take a moving box"
+"""The suite's sentence that fits two boxes (both moving ones): to be asked about, not guessed."""
 NOISES = ("none", "high")
 """Pose-noise levels of the suite: the paper's LB condition (none) and the networks' training
 noise (high, sigma = 1 cm): the ``fitres`` network's fit-quality features are out of range on
@@ -30,10 +32,12 @@ noise-free windows, and the two rows tell that apart from a grounding fault."""
 
 
 def grounded_instructions() -> list[Instruction]:
-    """Canonical linear, circular and rest, the negation (circular) and the refused sentence."""
+    """Canonical linear, circular and rest, the negation (circular), the refused sentence and
+    the ambiguous one (asked)."""
     canon = canonical_texts()
     return [*(Instruction(c, canon[c], "canonical") for c in ("linear", "circular", "rest")),
-            Instruction("circular", NEGATION_TEXT, "negation"), Instruction(NONE, REFUSED_TEXT, "refused")]
+            Instruction("circular", NEGATION_TEXT, "negation"), Instruction(NONE, REFUSED_TEXT, "refused"),
+            Instruction(NONE, AMBIGUOUS_TEXT, "asked")]
 
 
 def grounded_grasp_suite(
@@ -72,27 +76,29 @@ def grounded_grasp_suite(
     for r in rows:
         mine = [e for e in episodes if e["instruction_id"] == r["instruction_id"] and e["class"] == r["class"]
                 and e["noise"] == r["noise"]]
-        r["arm_moved"] = sum(1 for e in mine if e["outcome"] == "refused" and e["max_joint_speed"] > 0)
+        r["arm_moved"] = sum(1 for e in mine if e["outcome"] in ("refused", "asked") and e["max_joint_speed"] > 0)
     cfg = _config(lr, run_dir, data_dir, meta, seed, sequences, ccfg, device, workers)
     cfg.update(step_latency=_latency_summary(lat, episodes))
     return {"rows": rows, "episodes": episodes, "config": cfg}
 
 
 def grounded_grasp_table(rows: Sequence[dict]) -> str:
-    """Markdown: per instruction, success / wrong pick / fail pick / knocked / refused rates, the
-    successes over n with the Wilson 95 % interval, and the refused sequences that moved the arm."""
-    lines = ["| instruction | class | noise | success | wrong pick | fail pick | knocked | refused | successes (Wilson 95 %) "
-             "| arm left home when refused |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    """Markdown: per instruction, success / wrong pick / fail pick / knocked / refused / asked
+    rates, the successes over n with the Wilson 95 % interval, and the refused or asked sequences
+    that moved the arm (for class none, success is refused or asked: the arm stayed home)."""
+    lines = ["| instruction | class | noise | success | wrong pick | fail pick | knocked | refused | asked | "
+             "successes (Wilson 95 %) | arm left home when refused or asked |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         n = r["sequences"]
         lo, hi = r["success_ci"]
         k = round(r["success"] * n)
-        refused = r["counts"]["refused"]
+        refused = r["counts"]["refused"] + r["counts"].get("asked", 0)
         moved = "–" if not refused else f"{r.get('arm_moved')} of {refused}"
         lines.append(f"| {r['instruction']} ({r['instruction_id']}) | {r['class']} | {r['noise']} | "
                      f"{r['success']:.2f} | "
                      f"{r['wrong_pick']:.2f} | {r['fail_pick']:.2f} | {r['knocked']:.2f} | {r['refused']:.2f} | "
+                     f"{r.get('asked', 0.0):.2f} | "
                      f"{k}/{n} ({lo:.2f}–{hi:.2f}) | "
                      f"{moved} |")
     return "\n".join(lines)
@@ -119,7 +125,7 @@ def pooled_rows(per_seed: Sequence[Sequence[dict]]) -> list[dict]:
                 o["counts"][k] += v
     for o in out.values():
         n, c = o["sequences"], o["counts"]
-        good = c["refused"] if o["class"] == NONE else c["success"]
+        good = c["refused"] + c.get("asked", 0) if o["class"] == NONE else c["success"]
         o.update(success=good / n, success_ci=list(wilson_interval(good, n)),
-                 **{k: c[k] / n for k in ("wrong_pick", "fail_pick", "knocked", "refused")})
+                 **{k: c.get(k, 0) / n for k in ("wrong_pick", "fail_pick", "knocked", "refused", "asked")})
     return list(out.values())

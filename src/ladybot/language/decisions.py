@@ -1,11 +1,12 @@
-"""What an instruction means to a trained run: its embedding for the network, or a refusal.
+"""What an instruction means to a trained run: its embedding for the network, a question, or a refusal.
 
 :func:`decide` is the one place every consumer (eval, predict, the closed loop) asks what an
 instruction means. For the paper's variants it only embeds the text and never refuses. A run
-of the ``grounded`` variant carries a text-side grounder (:mod:`ladybot.language.grounding`,
-saved as ``grounder.json`` in the run folder): a grounded instruction reaches the network as
-its class's canonical embedding, a refused one never reaches it. A hand run with words carries
-an action refuser (:mod:`ladybot.language.action_refusal`).
+of the ``grounded`` variant carries a learned grounder (:mod:`ladybot.language.grounder`, saved
+as ``grounder.safetensors`` in the run folder and checked against the SHA-256 its config
+records): an instruction acted on reaches the network as its class's canonical embedding, one
+asked about or refused never reaches it. A hand run with words carries a grounder over the two
+actions, used only to refuse or ask (the network reads the words' own embedding).
 
 The run is duck-typed (a :class:`ladybot.predictors.network.LoadedRun`): this module sits below
 the predictors that load runs and the tasks that train them.
@@ -15,86 +16,146 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from ladybot.errors import LadybotError
-from ladybot.language import typos
+from ladybot.io import file_sha256
+from ladybot.language.grounder import Grounder, GrounderConfig, fit_grounder, load_grounder
 from ladybot.language.grounding import (
-    Grounder,
-    Sentence,
-    calibrate_threshold,
-    fit_grounder,
-    grounding_metrics,
-    load_grounder,
+    BOX_CLASSES,
+    NONE,
     load_sentences,
-    rule_settings,
+    meaning,
+    normalise,
+    split_of,
+    tsv_rows,
 )
+from ladybot.language.instructions import load_bags
+from ladybot.language.training_rows.compose import compose, compose_hands
 
 VARIANT = "grounded"
 """The training variant whose runs carry a grounder."""
-GROUNDER_FILE = "grounder.json"
-GROUNDING_METHOD = "span"
-GROUNDING_L2 = 1e-5
-GROUNDING_TYPOS = True
-GROUNDING_SCORE = "margin"
-"""Method (``span``: a refused sentence is re-read part by part, its clauses and its motion
-phrases, see :func:`ladybot.language.grounding.motion_phrases`; chosen against ``phrase``), L2
-weight, typo tolerance and open-set score (the margin of the decided label's probability over
-the next one, chosen against the plain probability and the max-logit), each chosen on the
-validation sentences (``benchmarks/bench_grounding.py``); the encoder is
-``LanguageConfig.grounding_encoder``."""
+GROUNDER_FILE = "grounder.safetensors"
 
 
-def fit_run_grounder(encoder, sentences: Sequence[Sentence] | None = None) -> Grounder:
-    """Fit on the training sentences, choose the threshold on the validation sentences."""
-    sents = load_sentences() if sentences is None else list(sentences)
-    train = [s for s in sents if s.set == "train"]
-    val = [s for s in sents if s.set == "val"]
-    g = fit_grounder(train, encoder.encode, GROUNDING_METHOD, GROUNDING_L2, typos=GROUNDING_TYPOS,
-                     score=GROUNDING_SCORE)
-    g.threshold = calibrate_threshold(g, val, encoder.encode)
-    g.info = {"encoder": encoder.key, "encoder_name": encoder.name, "train_sentences": len(train),
-              "real_word_zipf": typos.REAL_WORD_ZIPF if GROUNDING_TYPOS else None, "rules": rule_settings(),
-              "val_sentences": len(val), "val": grounding_metrics(g.ground([s.text for s in val], encoder.encode), val)}
-    g.encoder = encoder
+def tabletop_rows(config: GrounderConfig) -> tuple[list, list, dict]:
+    """``(train rows (text, boxes, asks), calibration (text, class), splits)`` of the table-top
+    grounder: composed rows plus the hand-written training sentences; the calibration half of
+    ``val``; ``splits`` maps each split to its labelled sentences."""
+    sents = load_sentences()
+    splits: dict[str, list] = {}
+    for s in sents:
+        splits.setdefault(split_of(s), []).append(s)
+    held = [s.text for k in ("val", "calibration", "test") for s in splits.get(k, [])]
+    held += [t for c in load_bags("tabletop").classes for t in load_bags("tabletop").test[c]]
+    seen = {w for s in sents if s.set != "test" for w in normalise(s.text).split()}
+    test_only = {w for s in splits.get("test", []) for w in normalise(s.text).split()} - seen
+    rows = [(t, b, a) for _, t, b, a in compose(config.composed, config.seed, held, test_only, normalise)]
+    rows += [(s.text, m[0], m[1]) for s in splits["train"] if (m := meaning(s))[0] is not None]
+    calib = [(s.text, s.cls) for s in splits.get("calibration", []) if s.cls in BOX_CLASSES]
+    return rows, calib, splits
+
+
+def hand_rows(config: GrounderConfig) -> tuple[list, list, tuple[str, ...]]:
+    """The hand task's rows: its bags, ``hands_grounding.tsv``, composed action requests, and
+    table-top sentences as requests for no action; calibration: the composed held-out half and
+    the ``val`` sentences that name an action."""
+    bags = load_bags("hands")
+    raw = resources.files("ladybot").joinpath("language/hands_grounding.tsv").read_text("utf-8")
+    hand = [(p[0], p[1], p[3]) for _, p in tsv_rows(raw, "ladybot/language/hands_grounding.tsv",
+                                                     "set<TAB>class<TAB>kind<TAB>text")]
+    rows = [(t, frozenset({c}), True) for c in bags.classes for t in bags.train[c]]
+    rows += [(t, frozenset() if c == NONE else frozenset({c}), c != NONE) for s, c, t in hand if s == "train"]
+    rows += [(s.text, frozenset(), False) for s in load_sentences() if s.set == "train"]
+    held = [t for _, _, t in hand] + [t for c in bags.classes for t in bags.test[c]]
+    composed = compose_hands(config.seed, held, normalise)
+    rows += [(t, b, a) for i, (t, b, a) in enumerate(composed) if i % 4]
+    calib = [(t, next(iter(b))) for i, (t, b, a) in enumerate(composed) if not i % 4 and b]
+    calib += [(t, c) for s, c, t in hand if s == "val" and c != NONE]
+    return rows, calib, bags.classes
+
+
+def _features(config: GrounderConfig):
+    from ladybot.language.encoders import TokenFeatures
+
+    return TokenFeatures(config.encoder)
+
+
+def _fit_cached(config: GrounderConfig, classes: Sequence[str], rows: list, calib: list) -> Grounder:
+    """Fit a grounder once per machine: the artefact is kept under ``CACHE/grounders/`` by a hash
+    of the format, config, encoder and every row, and read back later (deterministic either way)."""
+    import hashlib
+    import json
+
+    from ladybot.language.encoders import default_cache_dir
+    from ladybot.language.grounder import FORMAT, save_grounder
+
+    features = _features(config)
+    blob = json.dumps([FORMAT, repr(config), features.key, list(classes), [(t, sorted(b), a) for t, b, a in rows], calib])
+    cached = default_cache_dir() / "grounders" / f"{hashlib.sha256(blob.encode()).hexdigest()[:24]}.safetensors"
+    if cached.is_file():
+        try:
+            g = load_grounder(cached, config)
+            g.features = features
+            return g
+        except LadybotError:
+            pass  # a damaged cache entry: fit again and overwrite it
+    g = fit_grounder(config, classes, rows, calib, features)
+    save_grounder(cached, g)
     return g
 
 
-def grounding_encoder(name: str, encoder):
-    """The grounder's encoder: the network's ``encoder`` when it is the one named, else a new
-    cached one (the grounder embeds text; the network only sees canonical embeddings)."""
-    from ladybot.language.encoders import make_encoder
+def fit_run_grounder(config: GrounderConfig | None = None) -> Grounder:
+    """The table-top grounder: fitted on the training rows, calibrated on the calibration third."""
+    config = config or GrounderConfig()
+    rows, calib, _ = tabletop_rows(config)
+    return _fit_cached(config, BOX_CLASSES, rows, calib)
 
-    return encoder if encoder is not None and encoder.name == name else make_encoder(name)
+
+_HANDS: dict[GrounderConfig, Grounder] = {}
+
+
+def hand_grounder(config: GrounderConfig | None = None) -> Grounder:
+    """The hand task's grounder (read once per config in a process)."""
+    config = config or GrounderConfig()
+    if config not in _HANDS:
+        rows, calib, classes = hand_rows(config)
+        _HANDS[config] = _fit_cached(config, classes, rows, calib)
+    return _HANDS[config]
 
 
 def run_grounder(run_dir: str | Path, config: dict, encoder=None):
-    """The saved grounder of a grounded run; the action refuser of a hand run with words
-    (:mod:`ladybot.language.action_refusal`); None for the table-top paper variants."""
+    """The saved, checked grounder of a grounded run; the hand grounder of a hand run with
+    words; None for the table-top paper variants."""
     variant = config.get("train", {}).get("language", {}).get("variant")
     if config.get("task", {}).get("name") == "hands" and encoder is not None and variant != "no-language":
-        from ladybot.language.action_refusal import fit_action_refuser
-
-        return fit_action_refuser(encoder)
+        return hand_grounder()
     if variant != VARIANT:
         return None
-    g = load_grounder(Path(run_dir) / GROUNDER_FILE)
-    if not g.info.get("encoder_name"):
-        raise LadybotError(f"{run_dir}: its {GROUNDER_FILE} does not name its encoder; retrain the run (ladybot train)")
-    g.encoder = grounding_encoder(g.info["encoder_name"], encoder)
-    if g.info.get("encoder") and g.encoder.key != g.info["encoder"]:
-        raise LadybotError(f"{run_dir}: its grounder was fitted with encoder {g.info['encoder']}, "
-                           f"but {g.encoder.key} is installed; retrain the run (ladybot train)")
+    record = config.get("task", {}).get("grounding") or {}
+    path = Path(run_dir) / GROUNDER_FILE
+    if record.get("file") != GROUNDER_FILE or not record.get("sha256"):
+        raise LadybotError(f"{run_dir}: its config records no {GROUNDER_FILE}; retrain the run (ladybot train)")
+    if path.is_file() and file_sha256(path) != record["sha256"]:
+        raise LadybotError(f"{path}: does not match the SHA-256 its run recorded (damaged or replaced); "
+                           "retrain the run (ladybot train)")
+    g = load_grounder(path, GrounderConfig.from_dict(record.get("config", {})))
+    g.features = _features(g.config)
+    if g.info.get("encoder") != g.features.key:
+        raise LadybotError(f"{run_dir}: its grounder was fitted with encoder {g.info.get('encoder')}, "
+                           f"but {g.features.key} is installed; retrain the run (ladybot train)")
     return g
 
 
 @dataclass(frozen=True)
 class Decision:
-    """What one instruction means to a run: the embedding fed to the network, or a refusal.
+    """What one instruction means to a run: the embedding fed to the network, or none (asked
+    or refused; ``reason`` then holds the question or why).
 
-    grounded_as: the class the grounder read (None for the paper's variants or when refused).
+    grounded_as: the class the grounder acts on (None for the paper's variants or when not acted on).
     """
 
     text: str
@@ -103,6 +164,8 @@ class Decision:
     reason: str
     grounded_as: str | None = None
     confidence: float | None = None
+    asked: bool = False
+    candidates: tuple[str, ...] = ()
 
 
 def decide(lr, texts: Sequence[str]) -> list[Decision]:
@@ -113,16 +176,11 @@ def decide(lr, texts: Sequence[str]) -> list[Decision]:
     grounder = getattr(lr, "grounder", None)
     if grounder is None:
         return [Decision(t, e, False, "") for t, e in zip(texts, lr.embed(list(texts)))]
-    if getattr(grounder, "refuse_only", False):  # hands: the words' own embedding, or a refusal
-        gs = grounder.ground(texts, lr.encoder.encode)
-        return [Decision(t, None if g.refused else e, g.refused, g.reason, None, g.confidence)
+    gs = grounder.ground(texts)
+    if not set(grounder.classes) <= set(BOX_CLASSES):  # hands: the words' own embedding, or not acted on
+        return [Decision(t, None if g.refused else e, g.refused, g.reason, None, g.confidence, g.asked, g.candidates)
                 for t, e, g in zip(texts, lr.embed(list(texts)), gs)]
     canon = lr.run.config["canonical"]
     protos = dict(zip(lr.classes, lr.embed([canon[c] for c in lr.classes])))
-    out = []
-    for g in grounder.ground(texts, (getattr(grounder, "encoder", None) or lr.encoder).encode):
-        if g.refused:
-            out.append(Decision(g.text, None, True, g.reason, None, g.confidence))
-        else:
-            out.append(Decision(g.text, protos[g.cls], False, g.reason, g.cls, g.confidence))
-    return out
+    return [Decision(g.text, None if g.refused else protos[g.cls], g.refused, g.reason, g.cls, g.confidence,
+                     g.asked, g.candidates) for g in gs]

@@ -275,3 +275,59 @@ def make_encoder(name: str, path: str | Path | None = None, cache_dir: str | Pat
     else:
         raise LadybotError(f"unknown encoder {name!r} (choose from {', '.join(ENCODERS)})")
     return CachedEncoder(base, cache_dir)
+
+
+class TokenFeatures:
+    """Frozen contextual token embeddings of a sentence-transformers model (last hidden layer),
+    for the learned grounder: ``features(texts) -> [(T_i, dim) float32]``, one array per text
+    with its word pieces (``[CLS]`` and ``[SEP]`` included), cached on disk per text as float16
+    under ``CACHE/tokens/<key>/`` (the key names the model and its weights)."""
+
+    def __init__(self, name: str = "minilm", cache_dir: str | Path | None = None) -> None:
+        base = {"minilm": MiniLMEncoder, "mpnet": lambda: MPNetEncoder(cache_dir)}.get(name)
+        if base is None:
+            raise LadybotError(f"unknown token encoder {name!r} (choose from minilm, mpnet)")
+        enc = base()
+        self.name, self.key, self.dim, self.path = name, enc.key, enc.dim, enc.path
+        self.dir = Path(cache_dir or default_cache_dir()) / "tokens" / self.key
+        self._tok = self._model = None
+
+    def _encode(self, texts: list[str]) -> list[np.ndarray]:
+        import torch
+        from transformers import AutoModel, AutoTokenizer
+
+        if self._model is None:
+            self._tok = AutoTokenizer.from_pretrained(str(self.path), local_files_only=True)
+            self._model = AutoModel.from_pretrained(str(self.path), local_files_only=True).eval()
+        out = []
+        order = sorted(range(len(texts)), key=lambda i: len(texts[i]))  # similar lengths share a batch
+        with torch.no_grad():
+            for i in range(0, len(order), 64):
+                idx = order[i:i + 64]
+                batch = self._tok([texts[j] for j in idx], padding=True, truncation=True, max_length=64,
+                                  return_tensors="pt")
+                hidden = self._model(**batch).last_hidden_state.numpy()
+                for k, j in enumerate(idx):
+                    out.append((j, hidden[k, : int(batch["attention_mask"][k].sum())].astype(np.float32)))
+        return [a for _, a in sorted(out, key=lambda x: x[0])]
+
+    def features(self, texts: list[str]) -> list[np.ndarray]:
+        found: dict[str, np.ndarray] = {}
+        for t in dict.fromkeys(texts):
+            p = self.dir / f"{hash_text(t)}.npy"
+            try:
+                v = np.load(p, allow_pickle=False)
+                if v.ndim == 2 and v.shape[1] == self.dim:
+                    found[t] = v.astype(np.float32)
+            except (ValueError, OSError):
+                pass  # missing or unreadable: recompute
+        todo = [t for t in dict.fromkeys(texts) if t not in found]
+        self.dir.mkdir(parents=True, exist_ok=True)
+        for t, v in zip(todo, self._encode(todo) if todo else []):
+            found[t] = v
+            p = self.dir / f"{hash_text(t)}.npy"
+            tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+            with open(tmp, "wb") as f:  # a cache: renamed into place, not flushed (a torn entry is recomputed)
+                np.save(f, v.astype(np.float16))
+            os.replace(tmp, p)
+        return [found[t] for t in texts]

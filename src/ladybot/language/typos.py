@@ -8,8 +8,9 @@ real words are one edit apart), and a word with no training word close enough st
 A real English word is never "corrected" either ("swaying" is not a typo of "staying"): a word
 whose Zipf frequency in English (``wordfreq``, offline data shipped in the package; 3 = once per
 million words) is at least :data:`REAL_WORD_ZIPF` is kept as written.
-The word-length limits and the Zipf threshold were chosen on the validation sentences
-(``benchmarks/bench_grounding.py``).
+The word-length limits and the Zipf threshold were chosen on the validation sentences for the
+earlier grounder (their grids are in git history) and kept for the learned one
+(``benchmarks/bench_grounder.py``: with and without typo correction).
 """
 
 from __future__ import annotations
@@ -20,20 +21,15 @@ from collections.abc import Iterable
 
 WORD = re.compile(r"[A-Za-z]+")
 MIN_LEN_1 = 4
-"""Words of at least this many letters may be corrected by one edit. Chosen on val 2,002 with the
-real-word guard and the other current rules (``bench_grounding.py --grid rules``,
-``results/grounding_rules_val.json``): 4 reads "rset" and "stil" as "rest" and "still" and loses no
-val sentence (overall 0.9880 -> 0.9885 against 5). Without the guard 5 was better (0.998 with MPNet
-against 0.995 for 4, which also "corrected" four-letter real words into other ones)."""
+"""Words of at least this many letters may be corrected by one edit (4 reads "rset" and "stil" as
+"rest" and "still"; chosen on val with the real-word guard)."""
 MIN_LEN_2 = 8
 """Words of at least this many letters may be corrected by two edits (val: ties with never)."""
 REAL_WORD_ZIPF: float | None = 2.0
 """A word at least this frequent in English (Zipf scale, ``wordfreq``) is a real word and is never
-corrected; None: no guard. Chosen on val (``bench_grounding.py --grid shapes-scores``, the real-word grid;
-its output is in git history, commit 0eab067): 1.5 and 2.0 give the same val decisions (none refused 0.981 with
-the margin score, against 0.974 at 2.5 and 0.955 without the guard); misspellings have Zipf below
-1.5 ("stright" 1.5, "straigth" 0), the real words they were mistaken for do not ("swaying" 3.1,
-"slanting" 2.25, "burning" 4.5). "stationery" (3.3) is kept as written; MPNet reads it."""
+corrected; None: no guard. Chosen on val (the real-word grid, commit 0eab067): misspellings have
+Zipf below 1.5 ("stright" 1.5, "straigth" 0), the real words they were mistaken for do not
+("swaying" 3.1, "slanting" 2.25, "burning" 4.5)."""
 
 
 def zipf(word: str) -> float:

@@ -63,11 +63,11 @@ class LaDyNetPredictor:
         self.max_s = loaded_run.spec.max_lookahead_s
         self.embed_calls = 0
         self.embedding: torch.Tensor | None = None  # (1, E) cached instruction embedding
-        self.refused, self.refusal_reason = False, ""
+        self.refused, self.asked, self.refusal_reason = False, False, ""
         if loaded_run.run.spec.embed_dim:
             d = decide(loaded_run, [self.instruction])[0]
             self.embed_calls += 1
-            self.refused, self.refusal_reason = d.refused, d.reason
+            self.refused, self.asked, self.refusal_reason = d.refused, d.asked, d.reason
         if loaded_run.run.spec.embed_dim and not self.refused:
             emb = d.embedding
             emb = np.asarray(emb, np.float32).reshape(1, -1)
@@ -92,7 +92,8 @@ class LaDyNetPredictor:
         clamped to the trained range [1, max_lookahead] frames. Returns softmax scores (N,) and the
         top-scoring box's predicted absolute position (3,) = its observed position at k + offset."""
         if self.refused:
-            raise LadybotError(f"the instruction was refused ({self.refusal_reason}); nothing to predict")
+            raise LadybotError(f"the instruction was {'asked about' if self.asked else 'refused'} "
+                               f"({self.refusal_reason}); nothing to predict")
         observed = np.asarray(observed, dtype=np.float64)
         if observed.shape != self._shape:
             raise LadybotError(

@@ -145,6 +145,9 @@ class LoadedRun:
             frame=np.zeros(1, np.int64), lookahead=np.zeros(1, np.int64),
         )
         d = decide(self, [instruction])[0]
+        if d.asked:  # the calibrated set holds two or three boxes: a question, no prediction
+            return {"instruction": instruction, "refused": False, "asked": True, "question": d.reason,
+                    "candidates": list(d.candidates), "choice": None, "lookahead_s": float(lookahead_s)}
         if d.refused:
             return {"instruction": instruction, "refused": True, "reason": d.reason, "choice": None,
                     "lookahead_s": float(lookahead_s)}

@@ -128,6 +128,11 @@ class FilterPredictor:
         return bool(getattr(self.ladynet, "refused", False))
 
     @property
+    def asked(self) -> bool:
+        """LaDyNet's grounding asked which box was meant (the loop then does not run the episode)."""
+        return bool(getattr(self.ladynet, "asked", False))
+
+    @property
     def refusal_reason(self) -> str:
         return str(getattr(self.ladynet, "refusal_reason", ""))
 

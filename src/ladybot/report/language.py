@@ -19,7 +19,7 @@ AUGMENTATION_NOTE = (
     "noise per dimension is added and the vector re-normalised (the run's `config.json` records both). "
     "`no-bag`, `no-language` and `grounded` see unaugmented embeddings (their configs carry no augmentation "
     "fields); `grounded` sees only each class's canonical embedding, whatever words the user gives, after "
-    "the text-side grounder has mapped the words to a class or refused them."
+    "the learned grounder has mapped the words to a class, asked which one, or refused them."
 )
 
 
@@ -51,9 +51,61 @@ def _mean_summary(items: list[dict]) -> dict:
     return out
 
 
+def coverage_table(cov: dict) -> str:
+    """Markdown: empirical coverage of the calibrated set against 1 - epsilon, and per sentence
+    group the shares acted on, asked about and refused (the grounder's own test figures)."""
+    lines = ["| epsilon | target 1 - eps | covered / n | coverage | Wilson 95 % | target inside |", "|---|---|---|---|---|---|"]
+    for r in cov["coverage"]:
+        lo, hi = r["ci"]
+        lines.append(f"| {r['epsilon']:g} | {r['target']:.2f} | {r['covered']}/{r['n']} | {r['coverage']:.3f} | "
+                     f"{lo:.3f}–{hi:.3f} | {'yes' if lo <= r['target'] <= hi else 'no'} |")
+    lines += ["", f"| test sentences (epsilon {cov['epsilon']:g}) | n | acted | asked | refused |", "|---|---|---|---|---|"]
+    for group, d in cov["outcomes"].items():
+        n = d["n"]
+        lines.append(f"| {group} | {n} | {d['act'] / n:.3f} | {d['ask'] / n:.3f} | {d['refuse'] / n:.3f} |")
+    return "\n".join(lines)
+
+
+def plot_coverage(cov: dict, path) -> None:
+    """Coverage against 1 - epsilon with Wilson intervals (the diagonal is the guarantee)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ladybot.io import write_figure
+
+    t = np.array([r["target"] for r in cov["coverage"]])
+    c = np.array([r["coverage"] for r in cov["coverage"]])
+    ci = np.array([r["ci"] for r in cov["coverage"]])
+    fig, ax = plt.subplots(figsize=(4, 4))
+    ax.plot([0.85, 1.0], [0.85, 1.0], "--", color="0.5", label="1 - epsilon")
+    ax.errorbar(t, c, yerr=[c - ci[:, 0], ci[:, 1] - c], fmt="o", capsize=3, label="test coverage (Wilson 95 %)")
+    ax.set_xlabel("1 - epsilon")
+    ax.set_ylabel("share of test sentences whose box is in the set")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    write_figure(path, fig, dpi=110)
+    plt.close(fig)
+
+
+def coverage_section(out, by: dict) -> str:
+    """The grounded variant's calibration on the test sentences (empty without one)."""
+    cov = next((c for c in by.get("grounded", []) if c), None)
+    if cov is None:
+        return ""
+    plot_coverage(cov, out / "grounder_coverage.png")
+    return "\n".join(["### Grounder: calibrated sets on the blind test sentences", "",
+                      "The grounded variant acts when its calibrated set holds one box, asks which box is meant "
+                      "when it holds two or three, and refuses when it holds none. Split-conformal calibration "
+                      "promises that the meant box is in the set with probability at least 1 - epsilon.", "",
+                      coverage_table(cov), "", "![coverage](grounder_coverage.png)"])
+
+
 def language_section(out, cfg, outcomes: dict) -> str:
     """The report's language section from the table-top evaluation stages (empty without them)."""
     by: dict[str, list[dict]] = {}
+    cov: dict[str, list[dict]] = {}
     for oc in outcomes.values():
         m = oc.manifest
         if not m or not m.get("function", "").endswith(":evaluate") or m["config"].get("task") != "tabletop":
@@ -61,8 +113,12 @@ def language_section(out, cfg, outcomes: dict) -> str:
         lang = m["result"].get("language")
         if lang:
             by.setdefault(m["config"].get("variant"), []).append(lang["summary"])
+            cov.setdefault(m["config"].get("variant"), []).append(lang.get("coverage"))
     if not by:
         return ""
+    from pathlib import Path
+
+    calibration = coverage_section(Path(out), cov)
     return "\n".join([
         "### Language: which box the words name, and what is refused",
         "",
@@ -75,4 +131,5 @@ def language_section(out, cfg, outcomes: dict) -> str:
         language_table({v: _mean_summary(s) for v, s in by.items()}),
         "",
         AUGMENTATION_NOTE,
+        *(["", calibration] if calibration else []),
     ])

@@ -2,13 +2,13 @@
 
 Training: LaDyNet learns all three boxes (``n_classes = 3``: linear, circular, rest), each named
 by its class's canonical instruction only (Table 1's for linear and circular, ours for rest),
-with no augmentation. Beside it, a text-side grounder (:mod:`ladybot.language.grounding`) is
-fitted on the training sentences, its refusal threshold chosen on the validation sentences,
-and saved as ``grounder.json`` in the run directory.
+with no augmentation. Beside it, a learned grounder (:mod:`ladybot.language.grounder`) is
+fitted once on the grounding training sentences, calibrated on the calibration sentences, and
+saved as ``grounder.safetensors`` in the run directory (its SHA-256 in ``config.json``).
 
-Use: an instruction is grounded once (cached with its embedding); a grounded instruction
-reaches the network as its class's canonical embedding, so a paraphrase never falls outside
-the region the network was trained on; a refused one never reaches it. Control steps run the
+Use: an instruction is grounded once; one acted on reaches the network as its class's
+canonical embedding, so a paraphrase never falls outside the region the network was trained
+on; one asked about or refused never reaches it. Control steps run the
 network alone, exactly as for the other variants.
 
 :func:`ladybot.language.decisions.decide` is the one place every consumer (eval, predict, the
@@ -20,15 +20,17 @@ Table 1's "NI" sentences are the paper's held-out *noncanonical instructions* (N
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 
 from ladybot.errors import LadybotError
 from ladybot.evaluation.metrics import score_decision
-from ladybot.language.decisions import GROUNDER_FILE, VARIANT, decide, fit_run_grounder, grounding_encoder
-from ladybot.language.grounding import BOX_CLASSES, NONE, canonical_texts, load_sentences, save_grounder
+from ladybot.io import file_sha256
+from ladybot.language.decisions import GROUNDER_FILE, VARIANT, decide, fit_run_grounder
+from ladybot.language.grounder import GrounderConfig, coverage, load_grounder, save_grounder
+from ladybot.language.grounding import BOX_CLASSES, NONE, canonical_texts, load_sentences
 from ladybot.language.instructions import Instruction, InstructionBags, load_bags, read_instruction_file
 from ladybot.tasks.tabletop import TabletopTask
 from ladybot.windows.base import NOISE_LEVELS, TABLETOP_WINDOW, Windows
@@ -50,20 +52,28 @@ def grounded_bags() -> InstructionBags:
     )
 
 
-def prepare_run(run_dir: str | Path, encoder, language=None) -> dict:
-    """Fit and save the run's grounder (``grounder.json``: weights, threshold, validation
-    figures, its encoder's key) with ``language.grounding_encoder``; returns what
-    ``config.json`` records. The network does not depend on the grounder, so re-running
-    ``train`` on a finished run refits only the grounder."""
+def grounder_config(language=None) -> GrounderConfig:
+    """The grounder a run of this version builds, from the run's language config."""
     from ladybot.training.config import LanguageConfig
 
-    name = (language or LanguageConfig()).grounding_encoder
-    g = fit_run_grounder(grounding_encoder(name, encoder))
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    save_grounder(run_dir / GROUNDER_FILE, g)
-    return {"method": g.method, "l2": g.l2, "typos": bool(g.vocab), "score": g.score, "encoder": g.info["encoder"],
-            "file": GROUNDER_FILE}
+    lang = language or LanguageConfig()
+    return GrounderConfig(encoder=lang.grounding_encoder, epsilon=lang.grounding_epsilon)
+
+
+def prepare_run(run_dir: str | Path, encoder, language=None) -> dict:
+    """Fit and save the run's grounder (``grounder.safetensors``) once; returns what
+    ``config.json`` records (the file, its SHA-256 and the grounder's config). A run folder that
+    already holds a grounder of this version and config keeps it (a resumed run never refits);
+    one of another version or config is refused."""
+    config = grounder_config(language)
+    path = Path(run_dir) / GROUNDER_FILE
+    if not path.is_file():
+        g = fit_run_grounder(config)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_grounder(path, g)
+    g = load_grounder(path, config)
+    return {"method": g.method, "file": GROUNDER_FILE, "sha256": file_sha256(path), "config": asdict(config),
+            "encoder": g.info.get("encoder"), "quantiles": {str(k): v for k, v in g.quantiles.items()}}
 
 
 def language_sentences() -> list[Instruction]:
@@ -89,7 +99,7 @@ def language_rows(lr, w: Windows, instructions: Sequence[Instruction]) -> list[d
             if key is not None:
                 cache[(ins.cls, key)] = row
         rows.append({"class": ins.cls, "instruction_id": ins.id, "instruction": ins.text,
-                     "success": row["success"], "refused": row["refused"],
+                     "success": row["success"], "refused": float(d.refused and not d.asked), "asked": float(d.asked),
                      "grounded_as": d.grounded_as, "reason": d.reason})
     return rows
 
@@ -109,6 +119,7 @@ def language_summary(rows: Sequence[dict]) -> dict:
         if r["class"] != NONE:
             groups.setdefault("test valid (all)", []).append(r)
     return {k: {"selection": float(np.mean([r["success"] for r in v])), "refused": float(np.mean([r["refused"] for r in v])),
+                "asked": float(np.mean([r.get("asked", 0.0) for r in v])),
                 "min_selection": float(np.min([r["success"] for r in v])), "sentences": len(v)}
             for k, v in groups.items()}
 
@@ -151,8 +162,32 @@ def evaluate_language(run_dir: str | Path, data: str | Path, device: str = "auto
     sigma = lr.spec.noise_sigma if noise is None else noise
     w, _ = task.eval_windows(dataset, Fold(None), lr.spec, sigma)
     rows = language_rows(lr, w, language_sentences())
-    return {"rows": rows, "summary": language_summary(rows), "variant": lr.config["train"]["language"]["variant"],
-            "noise_sigma_m": sigma, "test_windows": len(w)}
+    out = {"rows": rows, "summary": language_summary(rows), "variant": lr.config["train"]["language"]["variant"],
+           "noise_sigma_m": sigma, "test_windows": len(w)}
+    if getattr(lr, "grounder", None) is not None:
+        out["coverage"] = grounder_coverage(lr.grounder)
+    return out
+
+
+def grounder_coverage(grounder) -> dict:
+    """The grounder on the frozen test sentences: per epsilon, the share whose meant box is in
+    the calibrated set (Wilson 95 %), and per sentence group the shares acted / asked / refused."""
+    from ladybot.language.grounding import meaning
+    from ladybot.stats import wilson_interval
+
+    test = [s for s in load_sentences(with_paper_bag=False) if s.set == "test"]
+    single = [(s.text, s.cls) for s in test if s.cls in BOX_CLASSES]
+    rows = []
+    for eps, (k, n) in coverage(grounder, single).items():
+        lo, hi = wilson_interval(k, n)
+        rows.append({"epsilon": eps, "target": 1 - eps, "covered": k, "n": n, "coverage": k / n, "ci": [lo, hi]})
+    shares: dict[str, dict] = {}
+    for s, g in zip(test, grounder.ground([s.text for s in test])):
+        group = s.cls if s.cls in BOX_CLASSES else f"none ({'fits several' if meaning(s)[2] == 'ask' else s.kind})"
+        d = shares.setdefault(group, {"act": 0, "ask": 0, "refuse": 0, "n": 0})
+        d[g.outcome] += 1
+        d["n"] += 1
+    return {"coverage": rows, "outcomes": shares, "epsilon": grounder.config.epsilon, "sentences": len(test)}
 
 
 TabletopTask.variant_tasks[VARIANT] = GroundedTabletopTask

@@ -38,7 +38,7 @@ NORMALISER = ("in_mean", "in_std", "out_scale", "fitted")
 _EPOCH_FILE = re.compile(r"(weights|optimiser)-(\d+)\.(safetensors|pt)")
 # Files a run folder may hold before its first checkpoint (see check_run_folder).
 _HOUSEKEEPING = {".lock", ".key", CONFIG, LOG, "error.txt", "progress.json",
-                "grounder.json"}  # the grounded variant's text-side grounder (language.decisions.GROUNDER_FILE)
+                "grounder.safetensors"}  # the grounded variant's grounder (language.decisions.GROUNDER_FILE)
 
 # Called with the name of each write point ("weights", "optimiser", "log", "manifest",
 # "cleanup") just after it; the fault-injection tests raise there to simulate a kill.
@@ -89,8 +89,8 @@ def log_text(rows: list[dict]) -> str:
 def network_setup(config: dict) -> dict:
     """A run config without what may change between re-runs of the same network (epochs,
     device, threads, package version) and without the grounded variant's grounder record
-    (``task.grounding``: the text-side grounder is refitted by every ``train`` call on the run and
-    the network does not depend on it)."""
+    (``task.grounding``: the network does not depend on the grounder, which ``config.json``
+    pins by its SHA-256 and the grounder's own config)."""
     from ladybot.training.config import setup_key
 
     c = json.loads(json.dumps(config, default=str))
@@ -99,6 +99,8 @@ def network_setup(config: dict) -> dict:
     c.pop("ladybot_version", None)
     if isinstance(c.get("task"), dict):
         c["task"].pop("grounding", None)
+    for name in ("grounding_encoder", "grounding_epsilon"):  # the grounder's settings, pinned by its own record
+        c.get("train", {}).get("language", {}).pop(name, None)
     return c
 
 

@@ -72,9 +72,12 @@ class LanguageConfig:
     encoder_path: str | None = None
     text_mix: float = 0.5
     text_noise: float = 0.05
-    grounding_encoder: str = "mpnet"
-    """The grounded variant's text-side grounder's encoder (chosen on val, README); the network
-    keeps ``encoder``'s canonical embeddings. Recorded for the grounded variant only."""
+    grounding_encoder: str = "minilm"
+    """The grounded variant's grounder's token encoder (chosen on val, ``docs/instructions.md``);
+    the network keeps ``encoder``'s canonical embeddings. Recorded for the grounded variant only."""
+    grounding_epsilon: float = 0.02
+    """The grounder's miscoverage: the calibrated set holds the meant box with probability at
+    least ``1 - grounding_epsilon``. Recorded for the grounded variant only."""
 
 
 @dataclass(frozen=True)
@@ -117,6 +120,7 @@ class TrainConfig:
                 d["language"].pop(k)
         if self.language.variant != "grounded":
             d["language"].pop("grounding_encoder")
+            d["language"].pop("grounding_epsilon")
         return d
 
     @classmethod
@@ -198,12 +202,12 @@ def _check(cfg: TrainConfig) -> None:
     o = cfg.optim
     if o.epochs < 1 or o.batch_size < 1 or not (np.isfinite(o.lr) and o.lr > 0):
         raise LadybotError("epochs, batch size and learning rate must be positive")
-    from ladybot.language.encoders import ENCODERS
     from ladybot.model.ladynet import PREDICTORS
 
-    if cfg.language.grounding_encoder not in ENCODERS:
-        raise LadybotError(f"unknown grounding encoder {cfg.language.grounding_encoder!r} "
-                           f"(choose from {', '.join(ENCODERS)})")
+    if cfg.language.grounding_encoder not in ("minilm", "mpnet"):
+        raise LadybotError(f"unknown grounding encoder {cfg.language.grounding_encoder!r} (choose from minilm, mpnet)")
+    if not 0.0 < cfg.language.grounding_epsilon < 1.0:
+        raise LadybotError(f"--epsilon must be in (0, 1), got {cfg.language.grounding_epsilon!r}")
     if cfg.model.arch not in PREDICTORS:
         raise LadybotError(f"unknown predictor {cfg.model.arch!r} (choose from {', '.join(PREDICTORS)})")
     if cfg.model.input_transform not in ("integrate", "none"):

@@ -102,7 +102,7 @@ def _epoch_data(
 
 def _same_setup(old: dict, new: dict) -> bool:
     """Whether an existing run was made by the same setup (the epoch count may grow; the
-    grounder record may change, the grounder being refitted: see ``network_setup``)."""
+    grounder record is checked on its own: see ``network_setup``)."""
     return json.dumps(network_setup(old), sort_keys=True) == json.dumps(network_setup(new), sort_keys=True)
 
 

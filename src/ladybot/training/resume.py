@@ -71,7 +71,7 @@ def resume_point(
             raise LadybotError(f"{ckpt.optimiser}: optimiser state of another model ({e}); "
                                "delete the folder and train again") from None
         start, rows = ckpt.epoch, [dict(r) for r in ckpt.log]
-    write_json(run_dir / CONFIG, config)  # a refitted grounder's record is not part of the manifest's hash
+    write_json(run_dir / CONFIG, config)  # the grounder record (its SHA-256) is not part of the setup hash
     write_text(run_dir / LOG, log_text(rows))  # the log of exactly the finished epochs
     keep = set() if ckpt is None else {ckpt.weights.name} | ({ckpt.optimiser.name} if ckpt.optimiser else set())
     remove_stale(run_dir, keep=keep)  # epoch files and temporary files of an interrupted epoch

@@ -1,0 +1,103 @@
+"""The learned grounder: its settings chosen on the ``val`` third, then the frozen blind test set once.
+
+    python benchmarks/bench_grounder.py --grid 1    # settings on val -> results/grounder_val_1.json
+    python benchmarks/bench_grounder.py --grid 2    # round 2, around round 1's winner -> results/grounder_val_2.json
+    python benchmarks/bench_grounder.py --test      # the shipped config on test -> results/grounder_test.json
+
+Each grid row fits a grounder on the training rows, calibrates it on the calibration third and
+grounds the ``val`` third (fit time with the token features cached, and cold token features are
+timed apart). ``--test`` grounds the frozen test sentences and the paper's NI sentences with the
+shipped config, and reports coverage against 1 - epsilon with Wilson intervals, the shares acted
+/ asked / refused per group and the grounding time of one instruction.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from record import RESULTS, write_result  # noqa: E402
+
+from ladybot.language.decisions import _features, tabletop_rows  # noqa: E402
+from ladybot.language.grounder import EPSILONS, GrounderConfig, coverage, fit_grounder  # noqa: E402
+from ladybot.language.grounding import BOX_CLASSES, grounding_metrics, load_sentences  # noqa: E402
+from ladybot.language.instructions import load_bags  # noqa: E402
+from ladybot.stats import wilson_interval  # noqa: E402
+
+GRID = [{"layers": 1}, {"layers": 1, "width": 128}, {"layers": 1, "epochs": 12}, {"layers": 1, "epochs": 5},
+        {"layers": 0}, {}, {"layers": 1, "dropout": 0.2}, {"layers": 1, "composed": 4000}, {"layers": 1, "typos": False}]
+"""Round 1: changes from one transformer layer (width 96, 8 epochs), one at a time; two layers won."""
+GRID_2 = [{"epochs": 12}, {"width": 128}, {"seed": 1}, {"seed": 2}]
+"""Round 2: changes from the round's winner, two layers (the shipped config), and two other seeds."""
+
+
+def _fit(config: GrounderConfig):
+    rows, calib, splits = tabletop_rows(config)
+    feats = _features(config)
+    t0 = time.perf_counter()
+    feats.features([t for t, _, _ in rows])
+    t1 = time.perf_counter()
+    g = fit_grounder(config, BOX_CLASSES, rows, calib, feats)
+    return g, splits, {"token_features_s": t1 - t0, "fit_s": time.perf_counter() - t1, "train_rows": len(rows),
+                       "calibration_sentences": len(calib)}
+
+
+def grid(changes: list[dict]) -> dict:
+    base = GrounderConfig()
+    out = []
+    for change in changes:
+        g, splits, timing = _fit(replace(base, **change))
+        val = splits["val"]
+        m = grounding_metrics(g.ground([s.text for s in val]), val)
+        out.append({"change": change, **timing, "val": m, "quantile": g.quantiles[base.epsilon]})
+        print(change, {k: round(v, 4) for k, v in m.items()}, f"fit {timing['fit_s']:.1f} s", flush=True)
+    return {"shipped": asdict(base), "rows": out}
+
+
+def test() -> dict:
+    config = GrounderConfig()
+    g, splits, timing = _fit(config)
+    sents = [s for s in load_sentences(with_paper_bag=False) if s.set == "test"]
+    m = grounding_metrics(g.ground([s.text for s in sents]), sents)
+    bags = load_bags("tabletop")
+    ni = [(t, c) for c in bags.classes for t in bags.test[c]]
+    ni_ok = [x.cls == c for x, (_, c) in zip(g.ground([t for t, _ in ni]), ni)]
+    single = [(s.text, s.cls) for s in sents if s.cls in BOX_CLASSES]
+    cov = []
+    for eps, (k, n) in coverage(g, single, EPSILONS).items():
+        lo, hi = wilson_interval(k, n)
+        cov.append({"epsilon": eps, "covered": k, "n": n, "coverage": k / n, "ci": [lo, hi], "inside": lo <= 1 - eps <= hi})
+    texts = ["Take the moving box that does not go in a straight line", "grab the one spinning around the centre"]
+    g._memo.clear()
+    lat = []
+    for i in range(40):  # one instruction at a time, token features cached (the per-instruction cost)
+        t = f"{texts[i % 2]} number {i}"
+        t0 = time.perf_counter()
+        g.ground([t])
+        lat.append(time.perf_counter() - t0)
+    print({k: round(v, 4) for k, v in m.items()}, "NI", np.mean(ni_ok), cov)
+    return {"config": asdict(config), **timing, "test": m, "paper_ni": {"n": len(ni), "right": int(sum(ni_ok))},
+            "coverage": cov, "ground_one_s": {"median": float(np.median(lat)), "p95": float(np.percentile(lat, 95))}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--grid", type=int, choices=(1, 2), help="round 1 or 2 of the settings grid")
+    ap.add_argument("--test", action="store_true")
+    a = ap.parse_args()
+    torch.set_num_threads(2)
+    if a.grid:
+        write_result(RESULTS / f"grounder_val_{a.grid}.json", grid(GRID if a.grid == 1 else GRID_2))
+    if a.test:
+        write_result(RESULTS / "grounder_test.json", test())
+
+
+if __name__ == "__main__":
+    main()
