@@ -30,8 +30,11 @@ def _add_train_args(p: argparse.ArgumentParser, task) -> None:
                         f"default {rec + ', else ' if rec else ''}mlp")
     p.add_argument("--encoder", default="minilm", help="minilm (default, offline), mpnet (offline) or roberta")
     p.add_argument("--encoder-path", help="local folder of the roberta weights")
-    p.add_argument("--grounding-encoder", choices=("minilm", "mpnet", "roberta"),
-                   help="the grounded variant's text-side grounder's encoder (default mpnet, chosen on val)")
+    p.add_argument("--grounding-encoder", choices=("minilm", "mpnet"),
+                   help="the grounded variant's grounder's token encoder (default minilm, chosen on val)")
+    p.add_argument("--epsilon", dest="grounding_epsilon", type=float,
+                   help="the grounded variant's miscoverage: the calibrated set holds the meant box with "
+                        "probability >= 1 - epsilon (default 0.02)")
     p.add_argument("--epochs", type=int)
     p.add_argument("--lr", type=float)
     p.add_argument("--batch-size", type=int)
@@ -106,8 +109,8 @@ def _add_grasp_parsers(sub: argparse._SubParsersAction) -> None:
     gi.add_argument("--instructions", help="TSV class<TAB>text")
     g.add_argument("--class", dest="cls", help="class --instruction names (linear, circular, rest, none), if it is in no bag")
     g.add_argument("--mode", choices=("model", "gt"), help="model (default: LaDyNet from --run) or gt (true poses)")
-    g.add_argument("--policy", help="your own policy instead: package.module:make_policy, make_policy(env) -> "
-                                    "(observation -> action) for ladybot/GraspMovingBox-v0 (README, Gymnasium)")
+    g.add_argument("--policy", help="your own policy instead: package.module:make_policy, make_policy(observation_space, "
+                                    "action_space) -> (observation -> action) for ladybot/GraspMovingBox-v0 (README, Gymnasium)")
     g.add_argument("--json", action="store_true", help='print {"rows", "config"} as JSON')
     g.add_argument("--gui", action="store_true", help="watch in the PyBullet GUI")
     g.add_argument("--record", help="write a video of the first sequence to this path (.mp4 or .gif)")
@@ -216,8 +219,8 @@ def cmd_predict(a: argparse.Namespace) -> int:
     sigma = parse_noise(a.noise, 0.0)
     obs = obs + sigma * np.random.default_rng(a.seed).standard_normal(obs.shape)
     out = lr.predict_one(obs, a.lookahead, a.instruction)
-    if out.get("refused"):
-        print(f"refused: {out['reason']}", file=sys.stderr)
+    if out.get("refused") or out.get("asked"):
+        print(f"asked: {out['question']}" if out.get("asked") else f"refused: {out['reason']}", file=sys.stderr)
         print(json.dumps(out, indent=2))
         return 0
     lf = round(a.lookahead * lr.spec.fps)

@@ -70,9 +70,10 @@ MODES = ("model", "gt", "policy")
 """``model``: the paper's controller with LaDyNet; ``gt``: with the true target and future;
 ``policy``: a user's policy (``ladybot grasp --policy package.module:make_policy``)."""
 GRASP_NI = ("NI1", "NI2", "NI3", "NI4")
-GRASP_OUTCOMES = (*OUTCOMES, "refused")
-"""Outcomes of a closed-loop sequence: ``refused`` = the run refused the instruction and the arm
-stayed at home (no scene is built, no physics step taken, no joint ever commanded)."""
+GRASP_OUTCOMES = (*OUTCOMES, "refused", "asked")
+"""Outcomes of a closed-loop sequence: ``refused`` = the run refused the instruction, ``asked`` =
+the run asked which box was meant (the instruction fits two or three); either way the arm stayed
+at home (no scene is built, no physics step taken, no joint ever commanded)."""
 REST_CLASS = 2
 
 
@@ -259,14 +260,15 @@ def _episode_record(record: dict, r: dict, cls: str) -> dict:
 def _row(block: _Block, counts: dict[str, int], s: RowSettings, label: str, sigma: float) -> dict:
     """The row of one instruction: outcome rates, counts and the Wilson interval of the success rate."""
     ins, n = block.instruction, len(block.items)
-    good = counts["refused"] if ins.cls == NONE else counts["success"]  # none: success = refused
+    good = counts["refused"] + counts["asked"] if ins.cls == NONE else counts["success"]  # none: the arm stayed home
     lo, hi = wilson_interval(good, n)
     return {
         "class": ins.cls, "mode": s.mode, "noise": label, "noise_sigma_m": sigma,
         "instruction_id": ins.id, "instruction": ins.text, "sequences": n,
         "success": good / n, "success_ci": [lo, hi],
         "wrong_pick": counts["wrong_pick"] / n, "fail_pick": counts["fail_pick"] / n,
-        "knocked": counts["knocked"] / n, "refused": counts["refused"] / n,
+        "knocked": counts["knocked"] / n, "refused": counts["refused"] / n, "asked": counts["asked"] / n,
+        **({"question": block.predictor.refusal_reason} if counts["asked"] else {}),
         "counts": counts,
         "test_sequences": sum(lb.startswith("test:") for lb in block.labels),
         "fresh_episode_seeds": [record["episode_seed"] for record, _ in block.items
@@ -299,8 +301,10 @@ def _run_rows(
             policy = None
             counts = dict.fromkeys(GRASP_OUTCOMES, 0)
             for record, options in block.items:
-                if options is None:  # refused: the arm stays at home (no env, no step, no command)
-                    episodes.append({**record, "outcome": "refused", "reason": block.predictor.refusal_reason,
+                if options is None:  # refused or asked: the arm stays at home (no env, no step, no command)
+                    asked = bool(getattr(block.predictor, "asked", False))
+                    episodes.append({**record, "outcome": "asked" if asked else "refused",
+                                     "reason": block.predictor.refusal_reason,
                                      "held": None, "grasp_frame": None, "max_joint_speed": 0.0,
                                      "step_latency_median_s": None})
                 else:
@@ -423,8 +427,8 @@ def grasp_experiment(
 
     mode: ``model`` (LaDyNet from ``run_dir`` picks the box and predicts its future), ``gt``
     (true target, true future; ``run_dir`` may be None) or ``policy`` (set by ``policy``: a
-    ``package.module:callable`` spec or the callable itself, ``make_policy(env) -> (obs ->
-    action)``, called once; ``run_dir`` may be None); noise: none/low/high or sigma [m];
+    ``package.module:callable`` spec or the callable itself, ``make_policy(observation_space,
+    action_space) -> (obs -> action)``, called once; ``run_dir`` may be None); noise: none/low/high or sigma [m];
     instructions: default the canonical instruction of each class; workers: processes rolling
     out sequences at once (model and gt modes, headless; the same records, see
     :mod:`ladybot.experiments.parallel`). Returns ``{"rows": [...], "episodes": [...], "config":
@@ -438,7 +442,7 @@ def grasp_experiment(
         spec = policy if isinstance(policy, str) else getattr(policy, "__qualname__", repr(policy))
         make = user_code.load_factory(policy) if isinstance(policy, str) else policy
         if not callable(make):
-            raise LadybotError(f"policy {spec!r} is not callable (need make_policy(env) -> policy)")
+            raise LadybotError(f"policy {spec!r} is not callable (need make_policy(observation_space, action_space) -> policy)")
         built: dict = {}
 
         def factory(env):  # one policy for the whole experiment
@@ -541,8 +545,10 @@ def rows_text(rows: Sequence[dict]) -> str:
         out.append(f"{r['class']:<8} {r['mode']:<5} noise={r['noise']:<6} {r['instruction_id']:<9} "
                    f"success {r['success']:.2f} [{lo:.2f}, {hi:.2f}]  wrong {r['wrong_pick']:.2f}  "
                    f"fail {r['fail_pick']:.2f}  knocked {r.get('knocked', 0.0):.2f}  refused {r.get('refused', 0.0):.2f}  "
-                   f"(n={r['sequences']})  "
+                   f"asked {r.get('asked', 0.0):.2f}  (n={r['sequences']})  "
                    f"\"{r['instruction']}\"")
+        if r.get("question"):
+            out.append(f"    asked: {r['question']}")
     return "\n".join(out)
 
 
