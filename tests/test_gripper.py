@@ -182,3 +182,72 @@ def test_a_push_along_the_axis_never_breaks_the_seal(scene: Scene):
         pb.applyExternalForce(body, -1, (0, 0, f), pos, pb.WORLD_FRAME, physicsClientId=c)
         obs, _, _, info = scene.step(Command(np.asarray(above, float), True))
         assert info["seal_broke"] is None and obs.held == 1
+
+
+def _reference_wrench(gripper: g.SuctionGripper) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(point, force, torque) of the held box's spring-damper by the world-frame equations with
+    numpy (the implicit step of :meth:`SuctionGripper.apply` as first written: the inverse mass
+    at the sealed point, the springs rotated into the world, two 3x3 solves)."""
+    seal, c, dt = gripper.seal, gripper.client, g.DT
+    st = pb.getLinkState(gripper.robot, gripper.cup_link, computeLinkVelocity=1, computeForwardKinematics=True,
+                         physicsClientId=c)
+    tip, rot = np.array(st[4]), np.array(pb.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+    w_cup = np.array(st[7])
+    v_tip = np.array(st[6]) + np.cross(w_cup, tip - np.array(st[0]))
+    pos, orn = pb.getBasePositionAndOrientation(seal.body, physicsClientId=c)
+    box_rot = np.array(pb.getMatrixFromQuaternion(orn)).reshape(3, 3)
+    v, w = (np.array(x) for x in pb.getBaseVelocity(seal.body, physicsClientId=c))
+    r = box_rot @ seal.point
+    point = np.array(pos) + r
+    inertia = BOX_MASS * (np.sum(np.square(BOX_SIZE)) - np.square(BOX_SIZE)) / 12.0
+    inv_inertia = box_rot @ np.diag(1.0 / inertia) @ box_rot.T
+    skew = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+    inv_mass = np.eye(3) / BOX_MASS - skew @ inv_inertia @ skew
+    k = np.array([g.LATERAL_STIFFNESS, g.LATERAL_STIFFNESS, g.AXIAL_STIFFNESS])
+    d = 2 * g.DAMPING_RATIO * np.sqrt(k * BOX_MASS)
+    stiff, damp = rot @ np.diag(k) @ rot.T, rot @ np.diag(d + dt * k) @ rot.T
+    rate = v + np.cross(w, r) - v_tip + dt * np.array([0.0, 0.0, g.GRAVITY])
+    force = -np.linalg.solve(np.eye(3) + dt * damp @ inv_mass, stiff @ (point - tip) + damp @ rate)
+    d_rot = 2 * g.DAMPING_RATIO * math.sqrt(g.ROTATION_STIFFNESS * float(inertia.min())) + dt * g.ROTATION_STIFFNESS
+    q = box_rot @ (rot @ seal.rel_rot).T
+    angle = math.acos(min(1.0, max(-1.0, (float(np.trace(q)) - 1.0) / 2.0)))
+    axis = np.array([q[2, 1] - q[1, 2], q[0, 2] - q[2, 0], q[1, 0] - q[0, 1]])
+    tilt = 0.5 * axis if math.sin(angle) < 1e-9 else axis * (angle / (2.0 * math.sin(angle)))
+    torque = -np.linalg.solve(np.eye(3) + dt * d_rot * inv_inertia, g.ROTATION_STIFFNESS * tilt + d_rot * (w - w_cup))
+    return point, force, torque
+
+
+def test_the_float_spring_is_the_world_frame_solve(scene: Scene, monkeypatch: pytest.MonkeyPatch):
+    """apply() works in the cup frame on plain floats (for speed); on a box sealed 15 mm off its
+    centre, swung sideways and twisted, its force, point and torque are those of the world-frame
+    solve with numpy to 1e-9 relative, and its loads are that force's and torque's."""
+    _touch(scene, BOX + [0.015, -0.01], suction=False)
+    obs, _ = _drive(scene, [*(BOX + [0.015, -0.01]), TOP - 0.004], 1, suction=True)
+    assert obs.held == 1
+    body, c = scene.boxes.bodies[1], scene.client
+    applied: dict[str, tuple] = {}
+    real_force, real_torque = pb.applyExternalForce, pb.applyExternalTorque
+    monkeypatch.setattr(g.pb, "applyExternalForce", lambda b, link, f, p, *a, **k: (
+        applied.update(force=f, point=p), real_force(b, link, f, p, *a, **k)))
+    monkeypatch.setattr(g.pb, "applyExternalTorque", lambda b, link, t, *a, **k: (
+        applied.update(torque=t), real_torque(b, link, t, *a, **k)))
+    checked = 0
+    for k in range(160):
+        target = [BOX[0] + 0.06 * math.sin(k / 20), BOX[1], TOP + 0.1 * min(1.0, k / 60)]
+        if 40 <= k < 100:  # a twist and a tilt on the box, so the rotational springs work
+            pb.applyExternalTorque(body, -1, (0.2, 0.0, 0.1), pb.WORLD_FRAME, physicsClientId=c)
+        # nothing before apply() in the step changes the state, so this is what apply() sees
+        point, force, torque = _reference_wrench(scene.gripper)
+        _, rot = scene.gripper.cup_frame()
+        applied.clear()
+        obs, terminated, _, info = scene.step(Command(np.asarray(target, float), True))
+        assert not terminated and obs.held == 1, info
+        scale_f, scale_t = max(1.0, float(np.abs(force).max())), max(0.01, float(np.abs(torque).max()))
+        assert np.allclose(applied["point"], point, rtol=0, atol=1e-12)
+        assert np.allclose(applied["force"], force, rtol=0, atol=1e-9 * scale_f)
+        assert np.allclose(applied["torque"], torque, rtol=0, atol=1e-9 * scale_t)
+        fc, tc = rot.T @ force, rot.T @ torque
+        assert scene.gripper.seal.loads == pytest.approx(
+            (-fc[2], math.hypot(fc[0], fc[1]), math.hypot(tc[0], tc[1])), rel=1e-9, abs=1e-9 * scale_f)
+        checked += float(np.abs(torque).max()) > 1e-3
+    assert checked > 50  # steps with a real torque on the seal

@@ -135,9 +135,10 @@ class ControllerPolicy:
         t_l = lookahead_time(p_ee, window[self.chosen, -1], cfg.alpha, cfg.min_lookahead_frames,
                              cfg.max_lookahead_frames, cfg.dt)
         scores, future = _checked(pred.predict(window, t_l), n)
-        if int(np.argmax(scores)) != self.chosen:
+        best = int(np.argmax(scores))
+        if best != self.chosen:
             self.aim = None  # another box: its filter starts afresh
-        self.chosen = int(np.argmax(scores))
+        self.chosen = best
         self.aim = smooth_aim(self.aim, future, cfg.aim_smoothing)
         cmd = grasp_command(Phase.APPROACH, p_ee, self.aim, t_l, False, None, cfg, self.prev_command)
         self.prev_command = cmd.position

@@ -72,21 +72,49 @@ def action_space(action_mode: str) -> spaces.Dict:
 ACTION_KEYS = {"cup": ("target", 3), "joints": ("q", 6)}
 """The command entry of each action mode and its length."""
 _BOUNDS = {"cup": (TARGET_LOW, TARGET_HIGH), "joints": (JOINT_LOW, JOINT_HIGH)}
+_BOUNDS_F = {mode: (lo.tolist(), (hi - lo).tolist()) for mode, (lo, hi) in _BOUNDS.items()}
+"""Each mode's low bound and span as floats: the maps below run on every control step, where
+numpy's overhead on 3 numbers costs more than the arithmetic (Python floats give numpy's bits)."""
+_F64 = np.dtype(np.float64)
+
+
+def _command(action_mode: str, value: Any) -> list[float] | None:
+    """``value`` as a list of floats when it is one float64 command of ``action_mode`` (None otherwise)."""
+    if type(value) is np.ndarray and value.dtype == _F64 and value.shape == (len(_BOUNDS_F[action_mode][0]),):
+        return value.tolist()
+    return None
 
 
 def to_metric(action_mode: str, value: Any) -> np.ndarray:
     """A normalised command in [-1, 1] -> metres (``cup``: the cup-tip target) or radians (``joints``)."""
-    lo, hi = _BOUNDS[action_mode]
-    return lo + (np.asarray(value, dtype=np.float64) + 1.0) * 0.5 * (hi - lo)
+    values = _command(action_mode, value)
+    if values is None:  # anything else as numpy computes it (a list, a batch of commands)
+        lo, hi = _BOUNDS[action_mode]
+        return lo + (np.asarray(value, dtype=np.float64) + 1.0) * 0.5 * (hi - lo)
+    lo, span = _BOUNDS_F[action_mode]
+    return np.array([lo_j + (x + 1.0) * 0.5 * s for x, lo_j, s in zip(values, lo, span)])
 
 
 def to_normalised(action_mode: str, value: Any) -> tuple[np.ndarray, bool]:
     """Metres (``cup``) or radians (``joints``) -> the action's [-1, 1] command, clipped to the
     space, and whether it had to be clipped (a policy's helper: the env refuses what is outside)."""
-    lo, hi = _BOUNDS[action_mode]
-    u = 2.0 * (np.asarray(value, dtype=np.float64) - lo) / (hi - lo) - 1.0
-    inside = bool(np.all(u >= -1.0) and np.all(u <= 1.0))
-    return (u if inside else np.clip(u, -1.0, 1.0)), not inside
+    values = _command(action_mode, value)
+    if values is None:  # anything else as numpy computes it
+        lo, hi = _BOUNDS[action_mode]
+        u = 2.0 * (np.asarray(value, dtype=np.float64) - lo) / (hi - lo) - 1.0
+        inside = bool(np.all(u >= -1.0) and np.all(u <= 1.0))
+        return (u if inside else np.clip(u, -1.0, 1.0)), not inside
+    lo, span = _BOUNDS_F[action_mode]
+    if len(values) == 3:  # the controller's cup target, every step: unrolled
+        (x0, x1, x2), (l0, l1, l2), (s0, s1, s2) = values, lo, span
+        u0, u1, u2 = u = [2.0 * (x0 - l0) / s0 - 1.0, 2.0 * (x1 - l1) / s1 - 1.0, 2.0 * (x2 - l2) / s2 - 1.0]
+        inside = -1.0 <= u0 <= 1.0 and -1.0 <= u1 <= 1.0 and -1.0 <= u2 <= 1.0  # a NaN is outside, as with numpy
+    else:
+        u = [2.0 * (x - lo_j) / s - 1.0 for x, lo_j, s in zip(values, lo, span)]
+        inside = all(-1.0 <= x <= 1.0 for x in u)
+    if not inside:
+        u = [x if x != x else min(1.0, max(-1.0, x)) for x in u]  # np.clip keeps a NaN
+    return np.array(u), not inside
 
 
 def observation(obs: Observation, history: np.ndarray, noise: np.ndarray, instruction: str, max_frames: int) -> dict:
@@ -139,7 +167,11 @@ def parse_action(action: Any, action_mode: str) -> tuple[np.ndarray, bool]:
     if not all(-1.0 <= x <= 1.0 for x in values):  # NaN fails it; a Python check is cheaper than numpy's here
         raise LadybotError(f"action {key!r} must lie in [-1, 1] (the normalised workspace), got {values}")
     s = action["suction"]
-    arr = np.asarray(s)
-    if isinstance(s, float) or arr.shape != () or arr.dtype.kind not in "iub" or int(arr) not in (0, 1):
-        raise LadybotError(f"action 'suction' must be the integer 0 or 1, got {s!r}")
-    return to_metric(action_mode, value), bool(int(arr))
+    if type(s) is not int:  # a plain int needs no numpy (the common case, every step)
+        arr = np.asarray(s)
+        if isinstance(s, float) or arr.shape != () or arr.dtype.kind not in "iub":
+            raise LadybotError(f"action 'suction' must be the integer 0 or 1, got {s!r}")
+        s = int(arr)
+    if s not in (0, 1):
+        raise LadybotError(f"action 'suction' must be the integer 0 or 1, got {action['suction']!r}")
+    return to_metric(action_mode, value), bool(s)

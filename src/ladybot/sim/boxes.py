@@ -113,6 +113,42 @@ def drive_set_point(target: np.ndarray, now: np.ndarray, erp: float = ERP) -> np
     return target + (1.0 / erp - 1.0) * (target - np.asarray(now, dtype=float))
 
 
+def curved_drive_force(ex: float, ey: float, vx: float, vy: float, ref_velocity: list[float],
+                       ref_accel: list[float]) -> tuple[float, float]:
+    """The curved-path drive's horizontal force (fx, fy) [N] on a box with path error (ex, ey)
+    [m] and velocity (vx, vy) [m/s], where the path's velocity and acceleration are
+    ``ref_velocity`` and ``ref_accel`` (x, y): PD (stiffness m w^2, damping 2 m w at
+    :data:`DRIVE_GAIN`) plus the feed-forward of the acceleration and of the sliding friction
+    along the path, limited to :data:`DRIVE_FORCE` in total magnitude."""
+    rvx, rvy = ref_velocity
+    ax, ay = ref_accel
+    w = DRIVE_GAIN
+    speed = math.hypot(rvx, rvy)
+    slide = BOX_FRICTION * SURFACE_FRICTION * BOX_MASS * -GRAVITY / speed if speed > 1e-6 else 0.0
+    fx = BOX_MASS * (ax - w * w * ex + 2 * w * (rvx - vx)) + slide * rvx
+    fy = BOX_MASS * (ay - w * w * ey + 2 * w * (rvy - vy)) + slide * rvy
+    norm = math.hypot(fx, fy)
+    if norm > DRIVE_FORCE:
+        fx, fy = fx * DRIVE_FORCE / norm, fy * DRIVE_FORCE / norm
+    return fx, fy
+
+
+def contact_names(client: int, body: int, bodies: list[int], robot: int | None) -> list[str]:
+    """What touches ``body`` now: "the arm" (``robot``) and "box i" (``bodies[i]``), once each."""
+    names = []
+    for p in pb.getContactPoints(bodyA=body, physicsClientId=client):
+        other = p[2]
+        if other == robot:
+            name = "the arm"
+        elif other in bodies:
+            name = f"box {bodies.index(other)}"
+        else:
+            continue
+        if name not in names:
+            names.append(name)
+    return names
+
+
 class Boxes:
     """The scene's boxes in ``client``, one body per trajectory of ``positions`` (N, T, 3) [m].
 
@@ -200,6 +236,7 @@ class Boxes:
         self._paths = {i: self.positions[i].tolist() for i in self._drives}  # per-step reads as floats
         self._accels = {i: np.gradient(self.velocities[i], DT, axis=0)[:, :2].tolist()
                         for i in self._drives if self.kinds[i] == DRIVE}
+        self._speeds = {i: self.velocities[i, :, :2].tolist() for i in self._accels}
         self._seen = None
 
     @staticmethod
@@ -222,21 +259,22 @@ class Boxes:
             self._left_lanes(now)
         gain = 1.0 / ERP - 1.0  # drive_set_point on plain floats (this runs every step)
         last = self.positions.shape[1] - 1
+        plates = {i: pb.getBasePositionAndOrientation(self.plates[i], physicsClientId=c)[0] for i in self._lanes}
         for i in list(self._drives):
             path = self._paths[i]  # the trajectory as floats (see reset)
             tx, ty, tz = path[min(frame, last)]
-            nx, ny, nz = now[i].tolist()
+            nx, ny, nz = centre = now[i].tolist()
             off_path = math.sqrt((nx - tx) ** 2 + (ny - ty) ** 2 + (nz - tz) ** 2)
             if self.kinds[i] == BELT:
-                px, py, _ = pb.getBasePositionAndOrientation(self.plates[i], physicsClientId=c)[0]
+                px, py, _ = plates[i]
                 if math.hypot(nx - px, ny - py) > KNOCK_DISTANCE or off_path > KNOCK_DISTANCE:
                     self._knock(i, frame, now[i], self._target(i, frame))
             elif off_path > KNOCK_DISTANCE:
                 self._knock(i, frame, now[i], self._target(i, frame))
             else:
-                self._push(i, frame, last, nx - tx, ny - ty)
+                self._push(i, frame, last, nx - tx, ny - ty, centre)
         for i, cid in self._lanes.items():  # the belt keeps running, whatever rides it
-            px, py, pz = pb.getBasePositionAndOrientation(self.plates[i], physicsClientId=c)[0]
+            px, py, pz = plates[i]
             gx, gy, gz = self._paths_all(i)[min(frame + 1, last)]
             gz -= _PLATE_DROP  # _plate_at on floats: the same bits
             point = [gx + gain * (gx - px), gy + gain * (gy - py), gz + gain * (gz - pz)]
@@ -248,26 +286,17 @@ class Boxes:
             path = self._paths[i] = self.positions[i].tolist()
         return path
 
-    def _push(self, i: int, frame: int, last: int, ex: float, ey: float) -> None:
-        """The curved-path drive's horizontal force for this step: PD on the path error (ex, ey)
-        [m] plus the feed-forward of the path's acceleration and the sliding friction, limited to
-        :data:`DRIVE_FORCE` in total magnitude, at the box's centre."""
+    def _push(self, i: int, frame: int, last: int, ex: float, ey: float, centre: list[float] | None = None) -> None:
+        """The curved-path drive's force (:func:`curved_drive_force`) for this step on path error
+        (ex, ey) [m], at the box's centre ``centre`` (3,) [m] (None: read from the physics)."""
         c = self.client
         body = self.bodies[i]
+        if centre is None:
+            centre = pb.getBasePositionAndOrientation(body, physicsClientId=c)[0]
         (vx, vy, _), _ = pb.getBaseVelocity(body, physicsClientId=c)
         k = min(frame, last)
-        rvx, rvy = self.velocities[i, k, :2].tolist()
-        ax, ay = self._accels[i][k]
-        w = DRIVE_GAIN
-        speed = math.hypot(rvx, rvy)
-        slide = BOX_FRICTION * SURFACE_FRICTION * BOX_MASS * -GRAVITY / speed if speed > 1e-6 else 0.0
-        fx = BOX_MASS * (ax - w * w * ex + 2 * w * (rvx - vx)) + slide * rvx
-        fy = BOX_MASS * (ay - w * w * ey + 2 * w * (rvy - vy)) + slide * rvy
-        norm = math.hypot(fx, fy)
-        if norm > DRIVE_FORCE:
-            fx, fy = fx * DRIVE_FORCE / norm, fy * DRIVE_FORCE / norm
-        pos, _ = pb.getBasePositionAndOrientation(body, physicsClientId=c)
-        pb.applyExternalForce(body, -1, (fx, fy, 0.0), pos, pb.WORLD_FRAME, physicsClientId=c)
+        fx, fy = curved_drive_force(ex, ey, vx, vy, self._speeds[i][k], self._accels[i][k])
+        pb.applyExternalForce(body, -1, (fx, fy, 0.0), centre, pb.WORLD_FRAME, physicsClientId=c)
         self.drive_force = (fx, fy)
 
     def _let_go(self, i: int, on_lane: bool = False) -> None:
@@ -301,18 +330,7 @@ class Boxes:
         self._let_go(i, on_lane=True)
 
     def _contacts(self, i: int) -> list[str]:
-        names = []
-        for p in pb.getContactPoints(bodyA=self.bodies[i], physicsClientId=self.client):
-            other = p[2]
-            if other == self.robot:
-                name = "the arm"
-            elif other in self.bodies:
-                name = f"box {self.bodies.index(other)}"
-            else:
-                continue
-            if name not in names:
-                names.append(name)
-        return names
+        return contact_names(self.client, self.bodies[i], self.bodies, self.robot)
 
     def centres(self) -> np.ndarray:
         """Simulated box centres (N, 3) [m] (a fresh array; the read is kept for :meth:`drive`

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
+from ladybot.sim import mat3
 from ladybot.sim.world import BOX_MASS, BOX_SIZE, DT, GRAVITY
 
 CUP_RADIUS = 0.02
@@ -97,7 +98,6 @@ TOUCH_RANGE = 0.15
 query is skipped: every point of the cup lies within 0.054 m of its tip, every point of a box
 within 0.073 m of its centre, plus :data:`TOUCH_TOLERANCE` (0.129 m), rounded up."""
 _HALF = np.asarray(BOX_SIZE, dtype=float) / 2
-GRAVITY_VECTOR = np.array([0.0, 0.0, GRAVITY])
 
 
 def _disc_points(n: int = 41) -> np.ndarray:
@@ -137,11 +137,31 @@ def coverage(tip: np.ndarray, rot: np.ndarray, box_pos: np.ndarray, box_rot: np.
     return float(covered.mean()), centre_gap, angle
 
 
+@dataclass(frozen=True)
+class Hold:
+    """A seal's constants for :meth:`SuctionGripper.apply`, as floats: the sealed point (box
+    frame), N = [p]x^T I^-1 [p]x (row-major, box frame) and the transposed ``rel_rot``."""
+
+    point: tuple[float, float, float]
+    n: tuple[float, ...]
+    rel_rot_t: tuple[float, ...]
+
+    @classmethod
+    def of(cls, point: np.ndarray, rel_rot: np.ndarray, inertia: np.ndarray) -> Hold:
+        """The constants of a seal at ``point`` (3,) with ``rel_rot`` (3, 3) on a box of
+        principal moments ``inertia`` (3,)."""
+        p = np.asarray(point, dtype=float)
+        skew = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+        n = skew.T @ np.diag(1.0 / np.asarray(inertia, dtype=float)) @ skew
+        return cls(tuple(p.tolist()), tuple(n.ravel().tolist()), tuple(np.asarray(rel_rot).T.ravel().tolist()))
+
+
 @dataclass
 class Seal:
     """A formed seal: box index and body, its quality q, the sealed point in the box frame
     (3,) and the box's rotation in the cup frame at sealing (3, 3); ``loads``: the last step's
-    axial pull [N] (> 0 pulls the box off), shear [N] and peel moment [N m]."""
+    axial pull [N] (> 0 pulls the box off), shear [N] and peel moment [N m]; ``hold``: the
+    constants :meth:`SuctionGripper.apply` uses (None: derived from the above on first use)."""
 
     index: int
     body: int
@@ -149,27 +169,12 @@ class Seal:
     point: np.ndarray
     rel_rot: np.ndarray
     loads: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    hold: Hold | None = None
 
     def limits(self) -> tuple[float, float, float]:
         """(axial, shear, peel) limits of this seal: the full-quality ones x q."""
         q = self.quality
         return q * AXIAL_LIMIT, q * SHEAR_LIMIT, q * PEEL_LIMIT
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b of two (3,) vectors (np.cross costs ~30 us for 3 numbers; the same values)."""
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-
-
-def _rotvec(r: np.ndarray) -> np.ndarray:
-    """Rotation vector (3,) of a rotation matrix (axis x angle) [rad]."""
-    c = min(1.0, max(-1.0, (float(np.trace(r)) - 1.0) / 2.0))
-    angle = math.acos(c)
-    v = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    s = math.sin(angle)
-    return 0.5 * v if s < 1e-9 else v * (angle / (2.0 * s))
 
 
 def cup_urdf(parent: str = "tool0") -> str:
@@ -220,6 +225,12 @@ class SuctionGripper:
         k = np.array([LATERAL_STIFFNESS, LATERAL_STIFFNESS, AXIAL_STIFFNESS])
         self._k, self._d = k, 2 * DAMPING_RATIO * np.sqrt(k * box_mass)
         self._d_rot = 2 * DAMPING_RATIO * math.sqrt(ROTATION_STIFFNESS * float(self._inertia.min()))
+        # apply()'s per-step constants as floats: the stiffness, the implicit damping d + dt k,
+        # and the diagonal torque gains 1 / (1 + dt (d + dt k) / I) of the box frame
+        self._k_t = tuple(self._k.tolist())
+        self._dk_t = tuple((self._d + DT * self._k).tolist())
+        self._dk_rot = self._d_rot + DT * ROTATION_STIFFNESS
+        self._rot_gain = tuple((1.0 / (1.0 + DT * self._dk_rot / self._inertia)).tolist())
 
     @property
     def held(self) -> int | None:
@@ -288,7 +299,8 @@ class SuctionGripper:
         body = self.targets[i]
         tip, rot = self.cup_frame()
         pos, box_rot = self._box_state(body)
-        self.seal = Seal(i, body, q, box_rot.T @ (tip - pos), rot.T @ box_rot)
+        point, rel_rot = box_rot.T @ (tip - pos), rot.T @ box_rot
+        self.seal = Seal(i, body, q, point, rel_rot, hold=Hold.of(point, rel_rot, self._inertia))
         # the held box hangs on the spring alone: a rigid contact with the lip would fight it
         pb.setCollisionFilterPair(self.robot, body, self.cup_link, -1, 0, physicsClientId=self.client)
         self.broke = None
@@ -301,35 +313,54 @@ class SuctionGripper:
         The springs are integrated implicitly over the step (the force is the one that the
         step's end state implies, gravity included, solved with the box's inverse mass at the
         sealed point), so a seal far from the box's centre, where that mass is small, stays
-        stable at 240 Hz, and a box at rest sags exactly weight / stiffness."""
+        stable at 240 Hz, and a box at rest sags exactly weight / stiffness.
+
+        Worked in the cup frame on plain floats (:mod:`ladybot.sim.mat3`): the springs are
+        diagonal there, and the inverse mass at the sealed point p (box frame) is
+        1/m + B N B^T with the box rotation B and N = [p]x^T I^-1 [p]x fixed at sealing, so the
+        force is R (1 + dt D M')^-1 (K e + D rate) with M' its cup-frame form; the torque's
+        system is diagonal in the box frame (the same equations as a world-frame solve with
+        numpy, to rounding: tests/test_gripper.py checks it)."""
         seal = self.seal
         if seal is None:
             return
         c, dt = self.client, DT
         st = pb.getLinkState(self.robot, self.cup_link, computeLinkVelocity=1, computeForwardKinematics=True,
                              physicsClientId=c)
-        tip, rot = np.array(st[4]), np.array(pb.getMatrixFromQuaternion(st[5])).reshape(3, 3)
-        w_cup = np.array(st[7])
-        v_tip = np.array(st[6]) + _cross(w_cup, tip - np.array(st[0]))
-        pos, box_rot = self._box_state(seal.body)
-        v, w = (np.array(x) for x in pb.getBaseVelocity(seal.body, physicsClientId=c))
-        r = box_rot @ seal.point
-        point = pos + r
-        inv_inertia = box_rot @ np.diag(1.0 / self._inertia) @ box_rot.T
-        skew = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-        inv_mass = np.eye(3) / self._mass - skew @ inv_inertia @ skew  # at the sealed point
-        stiff = rot @ np.diag(self._k) @ rot.T
-        damp = rot @ np.diag(self._d + dt * self._k) @ rot.T
-        rate = v + _cross(w, r) - v_tip + dt * GRAVITY_VECTOR  # gravity's share of the step's end velocity
-        force = -np.linalg.solve(np.eye(3) + dt * damp @ inv_mass, stiff @ (point - tip) + damp @ rate)
-        d_rot = self._d_rot + dt * ROTATION_STIFFNESS
-        tilt = _rotvec(box_rot @ (rot @ seal.rel_rot).T)
-        torque = -np.linalg.solve(np.eye(3) + dt * d_rot * inv_inertia, ROTATION_STIFFNESS * tilt + d_rot * (w - w_cup))
-        pb.applyExternalForce(seal.body, -1, force.tolist(), point.tolist(), pb.WORLD_FRAME, physicsClientId=c)
-        pb.applyExternalTorque(seal.body, -1, torque.tolist(), pb.WORLD_FRAME, physicsClientId=c)
-        force_cup, torque_cup = rot.T @ force, rot.T @ torque
-        seal.loads = (float(-force_cup[2]), math.hypot(force_cup[0], force_cup[1]),
-                      math.hypot(torque_cup[0], torque_cup[1]))
+        tip, rot, w_cup = st[4], pb.getMatrixFromQuaternion(st[5]), st[7]
+        com, v_link = st[0], st[6]
+        pos, orn = pb.getBasePositionAndOrientation(seal.body, physicsClientId=c)
+        box_rot = pb.getMatrixFromQuaternion(orn)
+        v, w = pb.getBaseVelocity(seal.body, physicsClientId=c)
+        h = seal.hold
+        if h is None:
+            h = seal.hold = Hold.of(seal.point, seal.rel_rot, self._inertia)
+        r = mat3.mv(box_rot, h.point)
+        point = (pos[0] + r[0], pos[1] + r[1], pos[2] + r[2])
+        wr = mat3.cross(w, r)
+        wt = mat3.cross(w_cup, (tip[0] - com[0], tip[1] - com[1], tip[2] - com[2]))
+        g = dt * GRAVITY  # gravity's share of the step's end velocity
+        rate = mat3.mtv(rot, (v[0] + wr[0] - v_link[0] - wt[0], v[1] + wr[1] - v_link[1] - wt[1],
+                              v[2] + wr[2] - v_link[2] - wt[2] + g))
+        e = mat3.mtv(rot, (point[0] - tip[0], point[1] - tip[1], point[2] - tip[2]))
+        cb = mat3.mtm(rot, box_rot)  # the box's rotation in the cup frame
+        m = mat3.mmt(mat3.mm(cb, h.n), cb)  # the rotational share of the cup-frame inverse mass
+        (k0, k1, k2), (d0, d1, d2), im = self._k_t, self._dk_t, 1.0 / self._mass
+        a = (1.0 + dt * d0 * (m[0] + im), dt * d0 * m[1], dt * d0 * m[2],
+             dt * d1 * m[3], 1.0 + dt * d1 * (m[4] + im), dt * d1 * m[5],
+             dt * d2 * m[6], dt * d2 * m[7], 1.0 + dt * d2 * (m[8] + im))
+        fc = mat3.solve(a, (-(k0 * e[0] + d0 * rate[0]), -(k1 * e[1] + d1 * rate[1]), -(k2 * e[2] + d2 * rate[2])))
+        force = mat3.mv(rot, fc)
+        kr, dr = ROTATION_STIFFNESS, self._dk_rot
+        tilt = mat3.rotvec(mat3.mmt(mat3.mm(box_rot, h.rel_rot_t), rot))
+        y = mat3.mtv(box_rot, (kr * tilt[0] + dr * (w[0] - w_cup[0]), kr * tilt[1] + dr * (w[1] - w_cup[1]),
+                               kr * tilt[2] + dr * (w[2] - w_cup[2])))
+        s0, s1, s2 = self._rot_gain
+        torque = mat3.mv(box_rot, (-s0 * y[0], -s1 * y[1], -s2 * y[2]))
+        pb.applyExternalForce(seal.body, -1, force, point, pb.WORLD_FRAME, physicsClientId=c)
+        pb.applyExternalTorque(seal.body, -1, torque, pb.WORLD_FRAME, physicsClientId=c)
+        tc = mat3.mtv(rot, torque)
+        seal.loads = (-fc[2], math.hypot(fc[0], fc[1]), math.hypot(tc[0], tc[1]))
 
     def check_seal(self, frame: int) -> str | None:
         """After a physics step: break the seal if the step's axial pull, shear or peel moment
