@@ -128,6 +128,25 @@ def test_blocking_the_target_s_path_knocks_it(env):
     assert obs["frame"] < 220  # it ended when the box left its path, before the box reached the cup's frame
 
 
+def test_the_action_maps_give_numpys_bits():
+    """to_normalised / to_metric run on plain floats for one command (every control step); they
+    give the numpy formula's numbers bit for bit, clip as np.clip does (a NaN stays NaN and
+    counts as outside), and a batch of commands still goes through numpy."""
+    rng = np.random.default_rng(3)
+    for mode, lo, hi in (("cup", TARGET_LOW, TARGET_HIGH), ("joints", np.full(6, -np.pi), np.full(6, np.pi))):
+        for k in range(2000):
+            v = (lo + hi) / 2 + (hi - lo) * rng.normal(size=lo.size) * (0.2 if k % 2 else 1.0)
+            if k % 97 == 0:
+                v[k % lo.size] = np.nan
+            u = 2.0 * (v - lo) / (hi - lo) - 1.0
+            inside = bool(np.all(u >= -1.0) and np.all(u <= 1.0))
+            got, clipped = to_normalised(mode, v)
+            assert clipped == (not inside) and np.array_equal(got, np.clip(u, -1.0, 1.0), equal_nan=True)
+            assert np.array_equal(to_metric(mode, got), lo + (got + 1.0) * 0.5 * (hi - lo), equal_nan=True)
+    batch = np.zeros((4, 3))
+    assert to_metric("cup", batch).shape == (4, 3) and to_normalised("cup", to_metric("cup", batch))[0].shape == (4, 3)
+
+
 def test_actions_are_checked_against_the_space(env):
     """Every action the space does not contain is refused, clearly; none is clipped."""
     env.reset(seed=0)
@@ -402,17 +421,17 @@ def test_grasp_record_goes_through_the_env(small_data, tmp_path):
 
 def test_video_paths_are_checked_before_any_work(tmp_path):
     assert check_video_path(tmp_path / "new" / "ep.MP4") == tmp_path / "new" / "ep.MP4"  # folders are made
-    with pytest.raises(LadybotError, match="format"):
+    with pytest.raises(LadybotError, match=r"ep\.avi: the video is written as \.mp4 or \.gif"):
         check_video_path(tmp_path / "ep.avi")
     (tmp_path / "d.mp4").mkdir()
     with pytest.raises(LadybotError, match="is a folder"):
         check_video_path(tmp_path / "d.mp4")
     (tmp_path / "file").write_text("x")
-    with pytest.raises(LadybotError, match="writable folder"):
+    with pytest.raises(LadybotError, match="cannot write the video, .*file is a file, not a folder"):
         check_video_path(tmp_path / "file" / "ep.gif")
     e = gym.make(ENV, render_mode="rgb_array", render_size=(32, 24))
     try:
-        with pytest.raises(LadybotError, match="format"):
+        with pytest.raises(LadybotError, match=r"ep\.webm: the video is written as \.mp4 or \.gif"):
             record_episode(e, ground_truth_policy(e), tmp_path / "ep.webm", seed=0)
     finally:
         e.close()
