@@ -19,8 +19,8 @@ With ``--against REV`` the env's timing runs side by side with the code of git r
 (``git archive REV`` into a temporary folder): ``--rounds`` rounds, each timing both trees in
 fresh processes of this script (``--worker``, with ``PYTHONPATH`` at that tree's ``src``), in
 alternating order (ABBA...), so both see the same machine and load; ``env`` then pools this
-tree's rounds, ``baseline`` REV's, and ``vs_baseline`` gives new / old of each figure, pooled
-and per round.
+tree's rounds, ``baseline`` REV's, and ``vs_baseline`` gives new / old of each figure, pooled,
+per round and the median of the rounds' ratios (steadier when other work loads the machine).
 
     python benchmarks/bench_env.py --episodes 20 --repeats 3 --evaluate 100 --out results/env_overhead.json
     python benchmarks/bench_env.py --episodes 10 --repeats 2 --rounds 4 --against 0b172e8 --out results/env_overhead.json
@@ -165,7 +165,9 @@ def side_by_side(rev: str, episodes: int, repeats: int, rounds: int) -> tuple[di
                      "grasp_frames": [f for _, f in pooled["old"]["out"][:episodes]]},
         "grasp_frames": [f for _, f in pooled["new"]["out"][:episodes]],
         "vs_baseline": {"rounds": rounds, "order": "old first in even rounds, new first in odd ones",
-                        "pooled": {k: new[k] / old[k] for k in FIGURES}, "per_round": per_round},
+                        "pooled": {k: new[k] / old[k] for k in FIGURES},
+                        "round_median": {k: float(np.median([r[k] for r in per_round])) for k in FIGURES},
+                        "per_round": per_round},
     }
     return pooled["new"], side
 
