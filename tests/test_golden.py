@@ -23,9 +23,9 @@ import pytest
 GOLDEN = Path(__file__).parent / "fixtures" / "golden"
 VOLATILE = {"config", "step_latency", "step_latency_median_s", "wall_s", "figure", "figure4"}
 """Keys that hold paths, versions or timings: everything else must be equal."""
-ADDED = {"refused", "control: other action's words"}
-"""Keys issue 9 added beside the recorded figures (refusal shares, the hand control row); the
-recorded figures themselves must still be equal."""
+ADDED = {"refused", "control: other action's words", "asked"}
+"""Keys issues 9 and 21 added beside the recorded figures (refusal shares, the hand control row,
+the share of sequences asked about); the recorded figures themselves must still be equal."""
 
 
 def _without(obj, drop: set[str]):
