@@ -91,6 +91,10 @@ def to_metric(action_mode: str, value: Any) -> np.ndarray:
     if values is None:  # anything else as numpy computes it (a list, a batch of commands)
         lo, hi = _BOUNDS[action_mode]
         return lo + (np.asarray(value, dtype=np.float64) + 1.0) * 0.5 * (hi - lo)
+    return _metric(action_mode, values)
+
+
+def _metric(action_mode: str, values: list[float]) -> np.ndarray:
     lo, span = _BOUNDS_F[action_mode]
     return np.array([lo_j + (x + 1.0) * 0.5 * s for x, lo_j, s in zip(values, lo, span)])
 
@@ -155,15 +159,15 @@ def parse_action(action: Any, action_mode: str) -> tuple[np.ndarray, bool]:
     anything the space does not contain (a missing or extra key, a wrong shape, a value outside
     [-1, 1] or not finite, a suction other than the integer 0 or 1) is a LadybotError."""
     key, dim = ACTION_KEYS[action_mode]
-    want = f"a dict with {key!r} ({dim},) in [-1, 1] and 'suction' 0 or 1"
-    if not isinstance(action, dict) or set(action) != {key, "suction"}:
+    if not isinstance(action, dict) or len(action) != 2 or key not in action or "suction" not in action:
         keys = sorted(action) if isinstance(action, dict) else type(action).__name__
-        raise LadybotError(f"action must be {want}, got {keys}")
-    try:
-        value = np.asarray(action[key], dtype=np.float64).reshape(dim)
-    except (TypeError, ValueError) as exc:
-        raise LadybotError(f"action {key!r} must be ({dim},) floats in [-1, 1] ({exc})") from None
-    values = value.tolist()
+        raise LadybotError(f"action must be a dict with {key!r} ({dim},) in [-1, 1] and 'suction' 0 or 1, got {keys}")
+    values = _command(action_mode, action[key])  # a float64 (dim,) array, as the space samples (no copy)
+    if values is None:
+        try:
+            values = np.asarray(action[key], dtype=np.float64).reshape(dim).tolist()
+        except (TypeError, ValueError) as exc:
+            raise LadybotError(f"action {key!r} must be ({dim},) floats in [-1, 1] ({exc})") from None
     if not all(-1.0 <= x <= 1.0 for x in values):  # NaN fails it; a Python check is cheaper than numpy's here
         raise LadybotError(f"action {key!r} must lie in [-1, 1] (the normalised workspace), got {values}")
     s = action["suction"]
@@ -174,4 +178,4 @@ def parse_action(action: Any, action_mode: str) -> tuple[np.ndarray, bool]:
         s = int(arr)
     if s not in (0, 1):
         raise LadybotError(f"action 'suction' must be the integer 0 or 1, got {action['suction']!r}")
-    return to_metric(action_mode, value), bool(s)
+    return _metric(action_mode, values), bool(s)

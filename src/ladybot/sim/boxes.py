@@ -260,10 +260,11 @@ class Boxes:
         gain = 1.0 / ERP - 1.0  # drive_set_point on plain floats (this runs every step)
         last = self.positions.shape[1] - 1
         plates = {i: pb.getBasePositionAndOrientation(self.plates[i], physicsClientId=c)[0] for i in self._lanes}
+        rows = now.tolist()
         for i in list(self._drives):
             path = self._paths[i]  # the trajectory as floats (see reset)
             tx, ty, tz = path[min(frame, last)]
-            nx, ny, nz = centre = now[i].tolist()
+            nx, ny, nz = centre = rows[i]
             off_path = math.sqrt((nx - tx) ** 2 + (ny - ty) ** 2 + (nz - tz) ** 2)
             if self.kinds[i] == BELT:
                 px, py, _ = plates[i]
