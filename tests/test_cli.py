@@ -70,6 +70,28 @@ def test_the_default_variant_is_grounded_and_refuses_what_it_does_not_understand
     assert rows[1]["refused"] == 0.0 and rows[1]["grounded_as"] == "rest"
 
 
+def test_a_damaged_or_replaced_grounder_is_refused_in_one_line_and_a_rerun_never_refits_it(trained, grounded_run,
+                                                                                             tmp_path, capsys, monkeypatch):
+    import ladybot.tasks.grounded as grounded
+
+    base = ["predict", "--data", str(trained / "data"), "--episode", "0", "--frame", "120", "--lookahead", "0.25",
+            "--device", "cpu", "--instruction", "the box that goes round"]
+    g = grounded_run / "grounder.safetensors"
+    for name, change in (("flipped", lambda b: b[:-9] + bytes([b[-9] ^ 1]) + b[-8:]), ("cut", lambda b: b[: len(b) // 2]),
+                         ("random", lambda b: np.random.default_rng(0).bytes(len(b)))):
+        run = tmp_path / name
+        shutil.copytree(grounded_run, run)
+        (run / g.name).write_bytes(change(g.read_bytes()))
+        assert main([*base[:1], "--run", str(run), *base[1:]]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "does not match the SHA-256" in err and "\n" not in err, err
+    before = g.read_bytes()
+    monkeypatch.setattr(grounded, "fit_run_grounder", lambda *a, **k: pytest.fail("a re-run refitted the grounder"))
+    assert main(["train", "tabletop", "--data", str(trained / "data"), "--out", str(grounded_run),
+                 "--profile", "quick", "--epochs", "1", "--device", "cpu", "--threads", "1"]) == 0
+    assert g.read_bytes() == before
+
+
 def test_eval_json_has_the_documented_keys(trained, capsys):
     assert main(["eval", "tabletop", "--run", str(trained / "run"), "--data", str(trained / "data"), "--json",
                  "--device", "cpu"]) == 0

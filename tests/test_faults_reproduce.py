@@ -30,9 +30,9 @@ def _start(out: Path) -> subprocess.Popen:
 
 
 def _kill_when(proc: subprocess.Popen, ready, timeout_s: float = 900, sig: int = signal.SIGKILL) -> int:
-    """Kill ``proc`` once ``ready()``; ``timeout_s`` only bounds a hung run. A run resumed after the
-    first kill refits the grounded variant's grounder (MPNet on every training and val sentence):
-    seconds with a warm embedding cache, a few minutes with a cold one on a loaded 2-core machine."""
+    """Kill ``proc`` once ``ready()``; ``timeout_s`` only bounds a hung run (the grounded variant's
+    grounder is fitted once per machine: about a minute with a cold token cache on a loaded 2-core
+    machine, read back after that)."""
     t0 = time.monotonic()
     while not ready():
         assert proc.poll() is None, "finished before the chosen moment"

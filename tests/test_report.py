@@ -68,3 +68,19 @@ def test_the_grasp_section_shows_the_grounded_closed_loop_alone_or_beside_the_pa
     assert "grounded variant" in md and "| What is the weather like today (refused) | none | none | 1.00 |" in md
     assert "10/10 (0.72–1.00) | 0 of 10 |" in md and "Table 3" not in md
     assert grasp_section(lambda *a, **k: [], SimpleNamespace(seeds=1)) == ""
+
+
+def test_the_grounder_section_shows_coverage_against_its_target_and_the_shares_acted_asked_refused(tmp_path):
+    from ladybot.report.language import coverage_section
+
+    cov = {"epsilon": 0.02, "sentences": 4,
+           "coverage": [{"epsilon": 0.02, "target": 0.98, "covered": 147, "n": 150, "coverage": 0.98, "ci": [0.943, 0.993]},
+                        {"epsilon": 0.1, "target": 0.9, "covered": 149, "n": 150, "coverage": 0.993, "ci": [0.963, 0.999]}],
+           "outcomes": {"linear": {"act": 49, "ask": 1, "refuse": 0, "n": 50},
+                        "none (fits several)": {"act": 0, "ask": 14, "refuse": 1, "n": 15}}}
+    md = coverage_section(tmp_path, {"grounded": [cov]})
+    assert "| 0.02 | 0.98 | 147/150 | 0.980 | 0.943–0.993 | yes |" in md
+    assert "| 0.1 | 0.90 | 149/150 | 0.993 | 0.963–0.999 | no |" in md  # over-covered: the target is outside
+    assert "| linear | 50 | 0.980 | 0.020 | 0.000 |" in md and "| none (fits several) | 15 | 0.000 | 0.933 | 0.067 |" in md
+    assert (tmp_path / "grounder_coverage.png").stat().st_size > 1000
+    assert coverage_section(tmp_path, {"bag": [None]}) == ""
