@@ -113,6 +113,41 @@ def test_cli_grasp_runs_a_user_policy(small_data, capsys):
     assert "policy" in text and "fail 1.00" in text  # the same plain-text table as the paper's modes
 
 
+def test_cli_grasp_json_follows_lerobot_eval_info(small_data, capsys):
+    """grasp --json carries lerobot-eval's eval_info.json entries: per_episode (episode_ix,
+    sum_reward, max_reward, success, seed) for every sequence of every row, and aggregated
+    (avg_sum_reward, avg_max_reward, pc_success, eval_s, eval_ep_s) agreeing with the rows;
+    loaded back from the printed JSON."""
+    capsys.readouterr()
+    assert main(["grasp", "--data", str(small_data[0]), "--sequences", "2", "--mode", "gt", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"rows", "config", "per_episode", "aggregated"} == set(out)
+    eps, agg = out["per_episode"], out["aggregated"]
+    assert len(eps) == sum(r["sequences"] for r in out["rows"]) == 4
+    assert [e["episode_ix"] for e in eps] == list(range(4))
+    for e in eps:
+        assert {"episode_ix", "sum_reward", "max_reward", "success", "seed"} <= set(e)
+        assert isinstance(e["success"], bool) and isinstance(e["seed"], int)
+        assert e["sum_reward"] == e["max_reward"] == float(e["success"]) and e["success"] == (e["outcome"] == "success")
+    assert set(agg) == {"avg_sum_reward", "avg_max_reward", "pc_success", "eval_s", "eval_ep_s"}
+    successes = sum(r["counts"]["success"] for r in out["rows"])
+    assert agg["pc_success"] == pytest.approx(100.0 * successes / 4) and agg["avg_sum_reward"] == successes / 4
+    assert agg["eval_s"] > 0 and agg["eval_ep_s"] == pytest.approx(agg["eval_s"] / 4)
+
+
+def test_eval_info_counts_an_instruction_naming_no_box_as_the_rows_do():
+    """For an instruction that names no box, staying home (refused or asked) is the success."""
+    from ladybot.experiments.eval_info import eval_info
+
+    recs = [{"class": "none", "outcome": "refused", "episode_seed": 1}, {"class": "none", "outcome": "asked"},
+            {"class": "none", "outcome": "wrong_pick"}, {"class": "linear", "outcome": "success"},
+            {"class": "linear", "outcome": "knocked", "reason": "box 0 knocked"}]
+    info = eval_info(recs, 2.0)
+    assert [e["success"] for e in info["per_episode"]] == [True, True, False, True, False]
+    assert info["aggregated"]["pc_success"] == pytest.approx(60.0) and info["aggregated"]["eval_ep_s"] == 0.4
+    assert info["per_episode"][0]["seed"] == 1 and info["per_episode"][4]["reason"] == "box 0 knocked"
+
+
 @pytest.mark.parametrize(("spec", "message"), [
     ("no_such_module_xyz:make_policy", "cannot be imported"),
     (f"{HERE}:make_nowhere", "has no"),

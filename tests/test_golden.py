@@ -23,9 +23,10 @@ import pytest
 GOLDEN = Path(__file__).parent / "fixtures" / "golden"
 VOLATILE = {"config", "step_latency", "step_latency_median_s", "wall_s", "figure", "figure4"}
 """Keys that hold paths, versions or timings: everything else must be equal."""
-ADDED = {"refused", "control: other action's words", "asked"}
-"""Keys issues 9 and 21 added beside the recorded figures (refusal shares, the hand control row,
-the share of sequences asked about); the recorded figures themselves must still be equal."""
+ADDED = {"refused", "control: other action's words", "asked", "per_episode", "aggregated"}
+"""Keys issues 9, 21 and 22 added beside the recorded figures (refusal shares, the hand control
+row, the share of sequences asked about, grasp's lerobot-eval entries, which restate the rows'
+counts per episode); the recorded figures themselves must still be equal."""
 
 
 def _without(obj, drop: set[str]):

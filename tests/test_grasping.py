@@ -199,7 +199,7 @@ def test_cli_grasp_json_rows(trained, capsys):
     assert main(["grasp", "--run", str(trained / "run"), "--data", str(trained / "data"), "--sequences", "1",
                  "--noise", "low", "--instruction", "grab the sliding thing", "--class", "linear", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"rows", "config"} and len(out["rows"]) == 1
+    assert set(out) == {"rows", "config", "per_episode", "aggregated"} and len(out["rows"]) == 1
     row = out["rows"][0]
     assert {"class", "mode", "noise", "instruction_id", "instruction", "sequences", "success", "success_ci",
             "wrong_pick", "fail_pick"} <= set(row)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 import traceback
 from pathlib import Path
 
@@ -111,7 +112,9 @@ def _add_grasp_parsers(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--mode", choices=("model", "gt"), help="model (default: LaDyNet from --run) or gt (true poses)")
     g.add_argument("--policy", help="your own policy instead: package.module:make_policy, make_policy(observation_space, "
                                     "action_space) -> (observation -> action) for ladybot/GraspMovingBox-v0 (README, Gymnasium)")
-    g.add_argument("--json", action="store_true", help='print {"rows", "config"} as JSON')
+    g.add_argument("--json", action="store_true",
+                   help='print {"rows", "config", "per_episode", "aggregated"} as JSON (the last two as lerobot-eval\'s '
+                        'eval_info.json: pc_success, per-episode success and reward)')
     g.add_argument("--gui", action="store_true", help="watch in the PyBullet GUI")
     g.add_argument("--record", help="write a video of the first sequence to this path (.mp4 or .gif)")
     g.add_argument("--figure", help="write Figure 3 of the first sequence to this PNG")
@@ -277,8 +280,10 @@ def cmd_grasp(a: argparse.Namespace) -> int:
         if a.figure and not first_label.startswith("test:"):
             raise LadybotError(f"--figure draws a test-split sequence, and the first {first_ins.cls} sequence is a fresh "
                                f"one ({a.data} holds no {first_ins.cls} test episode); --record alone records it")
+    tic = time.perf_counter()
     res = grasp_experiment(a.run, a.data, mode=a.mode, noise=a.noise, instructions=ins, sequences=a.sequences,
                            seed=a.seed, device=a.device, progress=True, gui=a.gui, policy=a.policy, workers=a.workers)
+    eval_s = time.perf_counter() - tic
     if a.figure:
         res["figure3"] = figure3(a.run, a.data, a.figure, int(first_label.split(":")[1]), first_ins, mode=a.mode,
                                  noise=a.noise, seed=a.seed, device=a.device, record=a.record)
@@ -286,7 +291,9 @@ def cmd_grasp(a: argparse.Namespace) -> int:
         res["record"] = record_grasp(a.run, a.data, a.record, instruction=first_ins, mode=a.mode, noise=a.noise,
                                      seed=a.seed, device=a.device)
     if a.json:
-        print(json.dumps({"rows": res["rows"], "config": res["config"]}, indent=2))
+        from ladybot.experiments.eval_info import eval_info
+
+        print(json.dumps({"rows": res["rows"], "config": res["config"], **eval_info(res["episodes"], eval_s)}, indent=2))
     else:
         print(rows_text(res["rows"]))
         lat = res["config"]["step_latency"]
