@@ -1,7 +1,6 @@
 """The learned grounder: its settings chosen on the ``val`` third, then the frozen blind test set once.
 
-    python benchmarks/bench_grounder.py --grid 1    # settings on val -> results/grounder_val_1.json
-    python benchmarks/bench_grounder.py --grid 2    # round 2, around round 1's winner -> results/grounder_val_2.json
+    python benchmarks/bench_grounder.py --grid      # settings on val -> results/grounder_val.json
     python benchmarks/bench_grounder.py --test      # the shipped config on test -> results/grounder_test.json
 
 Each grid row fits a grounder on the training rows, calibrates it on the calibration third and
@@ -31,11 +30,8 @@ from ladybot.language.grounding import BOX_CLASSES, grounding_metrics, load_sent
 from ladybot.language.instructions import load_bags  # noqa: E402
 from ladybot.stats import wilson_interval  # noqa: E402
 
-GRID = [{"layers": 1}, {"layers": 1, "width": 128}, {"layers": 1, "epochs": 12}, {"layers": 1, "epochs": 5},
-        {"layers": 0}, {}, {"layers": 1, "dropout": 0.2}, {"layers": 1, "composed": 4000}, {"layers": 1, "typos": False}]
-"""Round 1: changes from one transformer layer (width 96, 8 epochs), one at a time; two layers won."""
-GRID_2 = [{"epochs": 12}, {"width": 128}, {"seed": 1}, {"seed": 2}]
-"""Round 2: changes from the round's winner, two layers (the shipped config), and two other seeds."""
+GRID = [{}, {"layers": 2}, {"layers": 0}, {"epochs": 12}, {"typos": False}]
+"""The shipped config (one transformer layer of width 96, 8 epochs) and one change at a time."""
 
 
 def _fit(config: GrounderConfig):
@@ -89,12 +85,12 @@ def test() -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--grid", type=int, choices=(1, 2), help="round 1 or 2 of the settings grid")
+    ap.add_argument("--grid", action="store_true", help="the settings grid on val")
     ap.add_argument("--test", action="store_true")
     a = ap.parse_args()
     torch.set_num_threads(2)
     if a.grid:
-        write_result(RESULTS / f"grounder_val_{a.grid}.json", grid(GRID if a.grid == 1 else GRID_2))
+        write_result(RESULTS / "grounder_val.json", grid(GRID))
     if a.test:
         write_result(RESULTS / "grounder_test.json", test())
 

@@ -149,12 +149,13 @@ def grasp_rates(stem: str) -> Callable[[dict], tuple[str, str, str]]:
 def grasp_grounded(d: dict) -> tuple[str, str, str]:
     """grounded_grasp_suite: the grounded run in the closed loop, refusal included."""
     rows = [[r["instruction"], r["class"], r["noise"], f"{r['counts']['success']}/{r['sequences']}",
-             f"{r['counts']['refused']}/{r['sequences']}", str(r["arm_moved"])] for r in d["rows"]]
+             f"{r['counts']['refused']}/{r['sequences']}", f"{r['counts'].get('asked', 0)}/{r['sequences']}",
+             str(r["arm_moved"])] for r in d["rows"]]
     what = (f"The paper-profile grounded run in the closed loop, {d['config']['sequences_per_row']} unseen sequences "
-            "per row: the canonical instructions, a circular box named by negation, and a sentence that must be "
-            "refused (success = refused, with the arm never leaving home).")
+            "per row: the canonical instructions, a circular box named by negation, a sentence that must be "
+            "refused and one that fits both moving boxes and must be asked about (the arm never leaving home).")
     return "Grounded closed loop, paper profile", what, table(
-        ["instruction", "class", "noise", "grasped", "refused", "arm left home"], rows)
+        ["instruction", "class", "noise", "grasped", "refused", "asked", "arm left home"], rows)
 
 
 def grasp_speed(d: dict) -> tuple[str, str, str]:

@@ -44,11 +44,11 @@ EPSILONS = (0.01, 0.02, 0.05, 0.1)
 @dataclass(frozen=True)
 class GrounderConfig:
     """How a grounder is built; the defaults were chosen on the ``val`` third
-    (``benchmarks/bench_grounder.py --grid 1`` and ``--grid 2``, ``results/grounder_val_*.json``)."""
+    (``benchmarks/bench_grounder.py --grid``, ``results/grounder_val.json``)."""
 
     encoder: str = "minilm"
     width: int = 96
-    layers: int = 2
+    layers: int = 1
     heads: int = 4
     dropout: float = 0.1
     epochs: int = 8
