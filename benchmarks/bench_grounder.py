@@ -2,6 +2,7 @@
 
     python benchmarks/bench_grounder.py --grid      # settings on val -> results/grounder_val.json
     python benchmarks/bench_grounder.py --test      # the shipped config on test -> results/grounder_test.json
+    python benchmarks/bench_grounder.py --fit-time 3   # fit time alone, on a quiet machine -> results/grounder_fit_time.json
 
 Each grid row fits a grounder on the training rows, calibrates it on the calibration third and
 grounds the ``val`` third (fit time with the token features cached, and cold token features are
@@ -83,16 +84,42 @@ def test() -> dict:
             "coverage": cov, "ground_one_s": {"median": float(np.median(lat)), "p95": float(np.percentile(lat, 95))}}
 
 
+def fit_time(repeats: int) -> dict:
+    """The shipped grounder's fit on the training rows, token features cached and cold (the
+    cache moved aside), timed on its own: nothing is grounded."""
+    import os
+    import tempfile
+
+    from ladybot.language.encoders import TokenFeatures
+
+    config = GrounderConfig()
+    rows, calib, _ = tabletop_rows(config)
+    warm = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fit_grounder(config, BOX_CLASSES, rows, calib, _features(config))
+        warm.append(time.perf_counter() - t0)
+    with tempfile.TemporaryDirectory() as cold:
+        t0 = time.perf_counter()
+        fit_grounder(config, BOX_CLASSES, rows, calib, TokenFeatures(config.encoder, cache_dir=cold))
+        cold_s = time.perf_counter() - t0
+    return {"config": asdict(config), "train_rows": len(rows), "calibration_sentences": len(calib),
+            "fit_warm_s": warm, "fit_cold_s": cold_s, "threads": torch.get_num_threads(), "load_avg": os.getloadavg()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grid", action="store_true", help="the settings grid on val")
     ap.add_argument("--test", action="store_true")
+    ap.add_argument("--fit-time", type=int, metavar="N", help="time N fits with cached token features, and one cold")
     a = ap.parse_args()
     torch.set_num_threads(2)
     if a.grid:
         write_result(RESULTS / "grounder_val.json", grid(GRID))
     if a.test:
         write_result(RESULTS / "grounder_test.json", test())
+    if a.fit_time:
+        write_result(RESULTS / "grounder_fit_time.json", fit_time(a.fit_time))
 
 
 if __name__ == "__main__":
