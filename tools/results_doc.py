@@ -59,14 +59,15 @@ def language(d: dict) -> tuple[str, str, str]:
     order = ["paper NI linear", "paper NI circular", "test linear", "test circular", "test rest",
              "test negation", "test none", "test valid (all)"]
     groups = [g for g in order if g in groups] + [g for g in groups if g not in order]
-    heads = ["sentences", "n"] + [f"{v} selection" for v in variants] + [f"{v} refused" for v in variants
+    heads = ["sentences", "n"] + [f"{v} selection" for v in variants] + [f"{v} refused / asked" for v in variants
                                                                       if v == "grounded"]
     rows = []
     for g in groups:
         cells = [variants[v]["language"]["summary"][g] for v in variants]
-        row = [g.replace("test none", "test none (success = refused)"), str(cells[0]["sentences"])]
+        row = [g.replace("test none", "test none (success = refused or asked)"), str(cells[0]["sentences"])]
         row += [f3(c["selection"]) for c in cells]
-        row += [f3(variants[v]["language"]["summary"][g]["refused"]) for v in variants if v == "grounded"]
+        row += [f"{f3(variants[v]['language']['summary'][g]['refused'])} / {f3(variants[v]['language']['summary'][g].get('asked', 0.0))}"
+                for v in variants if v == "grounded"]
         rows.append(row)
     out = [table(heads, rows), "",
            "The network's own rows (Tables 2 and 4 layout; selection and pose error at σ = 1 cm on the "
@@ -76,7 +77,8 @@ def language(d: dict) -> tuple[str, str, str]:
         for r in res["rows"]:
             ref = PAPER_SELECTION.get(v, {}).get(r["class"], {}).get(r["instruction_id"])
             rows.append([f"{v} ({res['arch']})", r["class"], r["instruction_id"], f3(r["success"]),
-                         f3(ref[0]) if ref else "–", f"{r['pose_error_m']:.4f}",
+                         f3(ref[0]) if ref else "–",
+                         "refused" if r.get("pose_error_m") is None else f"{r['pose_error_m']:.4f}",
                          f"{ref[1]:.4f}" if ref else "–"])
     out.append(table(["variant", "class", "instruction", "selection", "paper", "pose error (m)", "paper (m)"],
                      rows))
