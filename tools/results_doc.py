@@ -66,8 +66,8 @@ def language(d: dict) -> tuple[str, str, str]:
         cells = [variants[v]["language"]["summary"][g] for v in variants]
         row = [g.replace("test none", "test none (success = refused or asked)"), str(cells[0]["sentences"])]
         row += [f3(c["selection"]) for c in cells]
-        row += [f"{f3(variants[v]['language']['summary'][g]['refused'])} / {f3(variants[v]['language']['summary'][g].get('asked', 0.0))}"
-                for v in variants if v == "grounded"]
+        row += [f"{f3(x['refused'])} / {f3(x.get('asked', 0.0))}"
+                for v in variants if v == "grounded" for x in [variants[v]["language"]["summary"][g]]]
         rows.append(row)
     out = [table(heads, rows), "",
            "The network's own rows (Tables 2 and 4 layout; selection and pose error at σ = 1 cm on the "
