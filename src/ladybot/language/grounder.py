@@ -217,7 +217,18 @@ def train_head(config: GrounderConfig, classes: Sequence[str], feats: list[np.nd
 def fit_grounder(config: GrounderConfig, classes: Sequence[str], train: Sequence[tuple[str, frozenset, bool]],
                  calibration: Sequence[tuple[str, str]], features) -> Grounder:
     """Fit on ``train`` rows ``(text, classes consistent, asks)`` and calibrate on sentences
-    ``(text, meant class)``; ``features`` is a :class:`TokenFeatures`."""
+    ``(text, meant class)``; ``features`` is a :class:`TokenFeatures`. The head trains and scores
+    on one torch thread, so the artefact is the same whatever thread count the caller runs with."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _fit(config, classes, train, calibration, features)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _fit(config: GrounderConfig, classes: Sequence[str], train: Sequence[tuple[str, frozenset, bool]],
+         calibration: Sequence[tuple[str, str]], features) -> Grounder:
     # words seen at least twice: a hand-written training sentence's one-off typo is corrected, not learnt
     vocab = {w: n for w, n in vocabulary(t for t, _, _ in train).items() if n >= 2} if config.typos else {}
     g = Grounder(config, tuple(classes), None, {}, vocab, features=features)  # type: ignore[arg-type]
