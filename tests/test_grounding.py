@@ -216,6 +216,19 @@ def test_a_fitted_grounder_learns_its_rows_and_round_trips_through_its_artefact(
     assert np.allclose(h.scores(["take the box that goes straight"]), g.scores(["take the box that goes straight"]))
 
 
+def test_a_fit_is_the_same_whatever_thread_count_the_caller_runs_with():
+    before = torch.get_num_threads()
+    try:
+        weights = []
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            weights.append([v.clone() for v in _tiny_grounder().head.state_dict().values()])
+            assert torch.get_num_threads() == n  # the caller's setting is given back
+    finally:
+        torch.set_num_threads(before)
+    assert all(torch.equal(a, b) for a, b in zip(*weights))
+
+
 def _damaged(tmp_path, g, **changes) -> Path:
     from safetensors.torch import save_file
 
