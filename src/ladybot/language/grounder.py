@@ -36,7 +36,7 @@ from ladybot.errors import LadybotError
 from ladybot.language.grounding import Grounding, question, restore_apostrophes
 from ladybot.language.typos import correct_text, vocabulary
 
-FORMAT = "ladybot-grounder-2"
+FORMAT = "ladybot-grounder-3"
 EPSILONS = (0.01, 0.02, 0.05, 0.1)
 """The miscoverage levels calibrated (and reported); the decision uses ``GrounderConfig.epsilon``."""
 
