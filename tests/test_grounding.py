@@ -29,6 +29,7 @@ from ladybot.language.grounder import (
 from ladybot.language.grounding import (
     BOX_CLASSES,
     CLASSES,
+    Sentence,
     grounding_metrics,
     load_sentences,
     meaning,
@@ -127,8 +128,6 @@ def test_composed_rows_are_deterministic_and_their_meaning_follows_their_structu
 
 
 def test_meaning_of_the_labelled_sentences():
-    from ladybot.language.grounding import Sentence
-
     assert meaning(Sentence("val", "rest", "negation", "the box that does not move")) == (frozenset({"rest"}), True, "act")
     assert meaning(Sentence("val", "none", "ambiguous", "a box"))[2] == "ask"
     assert meaning(Sentence("train", "none", "ambiguous", "a box"))[0] == frozenset(BOX_CLASSES)
@@ -170,10 +169,8 @@ def test_one_box_in_the_set_acts_two_ask_and_none_refuse():
     assert none.outcome == "refuse" and none.candidates == () and not none.asked
     assert g.ground(["none"], epsilon=0.01)[0].outcome == "act"  # a wider set at a smaller epsilon
     assert question(["linear", "circular", "rest"]).endswith("the one going in circles or the box at rest?")
-    m = grounding_metrics(g.ground(["one", "two"]), [__import__("ladybot.language.grounding", fromlist=["Sentence"])
-                                                     .Sentence("val", "linear", "plain", "one"),
-                                                     __import__("ladybot.language.grounding", fromlist=["Sentence"])
-                                                     .Sentence("val", "none", "ambiguous", "two")])
+    m = grounding_metrics(g.ground(["one", "two"]), [Sentence("val", "linear", "plain", "one"),
+                                                     Sentence("val", "none", "ambiguous", "two")])
     assert m["linear"] == 1.0 and m["ambiguous_asked"] == 1.0 and m["overall"] == 1.0
     assert coverage(g, [("one", "linear"), ("none", "rest")]) == {0.02: (1, 2), 0.01: (2, 2)}
 
@@ -216,7 +213,11 @@ def test_a_fitted_grounder_learns_its_rows_and_round_trips_through_its_artefact(
     assert np.allclose(h.scores(["take the box that goes straight"]), g.scores(["take the box that goes straight"]))
 
 
-def test_a_fit_is_the_same_whatever_thread_count_the_caller_runs_with():
+def test_a_fit_is_the_same_whatever_thread_count_the_caller_runs_with(monkeypatch):
+    import ladybot.language.grounder as grounder
+
+    seen, real = [], grounder.train_head
+    monkeypatch.setattr(grounder, "train_head", lambda *a: seen.append(torch.get_num_threads()) or real(*a))
     before = torch.get_num_threads()
     try:
         weights = []
@@ -227,6 +228,7 @@ def test_a_fit_is_the_same_whatever_thread_count_the_caller_runs_with():
     finally:
         torch.set_num_threads(before)
     assert all(torch.equal(a, b) for a, b in zip(*weights))
+    assert seen == [1, 1]  # the head trained on one thread both times
 
 
 def _damaged(tmp_path, g, **changes) -> Path:

@@ -24,18 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ladybot.errors import LadybotError
-from ladybot.stats import wilson_interval
-
-
-def conformal_quantile(scores: np.ndarray, eps: float) -> float:
-    """The ``ceil((n + 1)(1 - eps))``-th smallest of ``scores`` (``inf`` when that exceeds ``n``)."""
-    if not 0.0 < eps < 1.0:
-        raise LadybotError(f"eps must be in (0, 1), got {eps}")
-    s = np.sort(np.asarray(scores, float).ravel())
-    if s.size == 0 or not np.all(np.isfinite(s)):
-        raise LadybotError("conformal calibration needs at least one finite score")
-    k = math.ceil((s.size + 1) * (1.0 - eps) - 1e-9)  # the guard keeps e.g. 20 * 0.95 at 19
-    return float(s[k - 1]) if k <= s.size else math.inf
+from ladybot.stats import conformal_quantile, wilson_interval
 
 
 def lookahead_bin(lookahead: np.ndarray, edges: tuple[int, ...]) -> np.ndarray:

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ladybot import stats
 from ladybot.errors import LadybotError
 from ladybot.language.grounding import Grounding, question, restore_apostrophes
 from ladybot.language.typos import correct_text, vocabulary
@@ -110,11 +111,9 @@ def _pad(feats: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def conformal_quantile(scores: np.ndarray, eps: float) -> float:
-    """The split-conformal threshold of nonconformity ``scores (n,)`` at miscoverage ``eps``:
-    the ``ceil((n + 1)(1 - eps))``-th smallest score (1.0, every class, when n is too small)."""
-    n = len(scores)
-    k = math.ceil((n + 1) * (1 - eps))
-    return 1.0 if k > n else float(np.sort(scores)[k - 1])
+    """:func:`ladybot.stats.conformal_quantile` of nonconformity ``scores (n,)`` in [0, 1], capped
+    at 1.0 (every class) when n is too small for ``eps``."""
+    return min(stats.conformal_quantile(scores, eps), 1.0)
 
 
 @dataclass
@@ -156,8 +155,8 @@ class Grounder:
                         self._memo[t] = np.minimum(row[:-1], row[-1])
         return np.stack([self._memo[t] for t in texts]) if texts else np.zeros((0, len(self.classes)))
 
-    def ground(self, texts: Sequence[str], embed=None, epsilon: float | None = None) -> list[Grounding]:
-        """Decide each text (``embed`` is accepted for the old call shape and unused)."""
+    def ground(self, texts: Sequence[str], epsilon: float | None = None) -> list[Grounding]:
+        """Decide each text at ``epsilon`` (default: the config's): act, ask or refuse."""
         texts = [" ".join(t.split()) for t in texts]
         q = self.quantiles[self.config.epsilon if epsilon is None else epsilon]
         out = []
