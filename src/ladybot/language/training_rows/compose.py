@@ -13,6 +13,12 @@ no motion and a kinematics textbook's other motions (spirals, oscillation, free 
 speed), not from any test sentence: :func:`compose` drops every sentence that uses a word only the
 test set has, or that equals a held-out sentence after normalising.
 
+The lexicon and frames grew once after reading the errors of the ``val`` third (not the
+calibration third, not the test set): "whose path is ..." and "either ... or" frames, heads such
+as "among the moving boxes", rest verbs ("goes nowhere", "just sits there"), request leads
+("hey robot"), and more properties and unknown motions; so the val figures of
+``results/grounder_val.json`` are somewhat optimistic, the calibration and test ones are not.
+
 Seeded and deterministic: ``compose(seed)`` returns the same rows on every machine.
 """
 
